@@ -1,0 +1,182 @@
+"""Pydantic models of a study config (``kind: state_space`` and the shared sections)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from rlformulate.collect.config import CollectConfig
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class TableSchemaConfig(_Strict):
+    """Column roles of a logged table. Built-in collectors write it as ``schema.json``."""
+
+    features: dict[str, list[str]] = Field(
+        description="Feature groups: group name -> feature columns, e.g. {state: [x, y]}."
+    )
+    reward_components: list[str] = Field(
+        min_length=1, description="Reward component names; column = component_prefix + name."
+    )
+    component_prefix: str = Field("r.", description="Prefix of reward component columns.")
+    episode: str = Field("episode", description="Episode id column.")
+    step: str = Field("step", description="Step-within-episode column (0-based).")
+    action: str = Field("action", description="Discrete action column (integers 0..action_size-1).")
+    terminal: str = Field("terminal", description="True when the episode terminated after this step.")
+    truncated: str = Field("truncated", description="True when the episode was cut (time limit) after this step.")
+    propensity: str | None = Field(
+        "behavior_prob", description="Behaviour policy's probability of the logged action, if known."
+    )
+    behavior_policy: str | None = Field("behavior_policy", description="Behaviour policy id column, if any.")
+    action_size: int = Field(ge=2, description="Number of discrete actions.")
+
+
+class DatasetConfig(_Strict):
+    """Where the logged table comes from: a built-in collector, or your own file."""
+
+    source: Literal["lunarlander", "file"] = Field(
+        description="'lunarlander' collects with the built-in collector; 'file' loads Parquet or CSV."
+    )
+    collect: CollectConfig | None = Field(None, description="Collector settings (source: lunarlander).")
+    path: Path | None = Field(None, description="Parquet or CSV file (source: file).")
+    table_schema: TableSchemaConfig | None = Field(
+        None,
+        alias="schema",
+        description="Column roles (source: file). Defaults to the schema.json next to the file.",
+    )
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _source_fields(self) -> DatasetConfig:
+        if self.source == "lunarlander" and self.collect is None:
+            raise ValueError("dataset.collect is required when dataset.source is 'lunarlander'")
+        if self.source == "file" and self.path is None:
+            raise ValueError("dataset.path is required when dataset.source is 'file'")
+        return self
+
+
+class DerivedFeatureConfig(_Strict):
+    """A feature computed from the logged row (and, online, from the observation)."""
+
+    name: str = Field(description="Name of the new feature column.")
+    transform: str = Field(description="Registered transform, e.g. 'gaussian_noise' or 'affine'.")
+    params: dict[str, Any] = Field(default_factory=dict, description="Transform parameters.")
+
+
+class CandidateConfig(_Strict):
+    """One candidate state space: base features plus derived features."""
+
+    name: str = Field(min_length=1, description="Candidate name, e.g. S_orig.")
+    features: list[str] = Field(min_length=0, description="Base feature columns of the logged table.")
+    groups: list[str] = Field(default_factory=list, description="Feature groups to include whole.")
+    derived: list[DerivedFeatureConfig] = Field(default_factory=list, description="Derived features.")
+
+
+class RewardConfig(_Strict):
+    """The reward as a weighted sum of logged reward components."""
+
+    name: str = Field("f", description="Reward function name.")
+    weights: dict[str, float] | None = Field(
+        None, description="Component -> weight. Default: every component with weight 1."
+    )
+
+
+class CQLConfig(_Strict):
+    """d3rlpy DiscreteCQL settings for the per-candidate offline agent."""
+
+    n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
+    n_steps_per_epoch: int = Field(2_000, ge=1, description="Steps per epoch (one metrics point each).")
+    learning_rate: float = Field(5e-5, gt=0, description="Adam learning rate.")
+    batch_size: int = Field(128, ge=1, description="Mini-batch size.")
+    alpha: float = Field(1.0, ge=0, description="Weight of the conservative (logsumexp) term.")
+    target_update_interval: int = Field(2_000, ge=1, description="Hard target-network update period, in steps.")
+    hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+
+    @model_validator(mode="after")
+    def _epochs(self) -> CQLConfig:
+        if self.n_steps_per_epoch > self.n_steps:
+            raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
+        return self
+
+
+class FQEConfig(_Strict):
+    """d3rlpy DiscreteFQE settings, fitted on the union state space over the full dataset."""
+
+    n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
+    n_steps_per_epoch: int = Field(2_000, ge=1, description="Steps per epoch; the initial-state value is logged each epoch.")
+    learning_rate: float = Field(1e-4, gt=0, description="Adam learning rate.")
+    batch_size: int = Field(128, ge=1, description="Mini-batch size.")
+    target_update_interval: int = Field(100, ge=1, description="Hard target-network update period, in steps.")
+    hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+
+    @model_validator(mode="after")
+    def _epochs(self) -> FQEConfig:
+        if self.n_steps_per_epoch > self.n_steps:
+            raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
+        return self
+
+
+class BootstrapConfig(_Strict):
+    n_resamples: int = Field(2_000, ge=100, description="Bootstrap resamples of the initial states.")
+    confidence: float = Field(0.95, gt=0, lt=1, description="Two-sided confidence level.")
+
+
+class OPEConfig(_Strict):
+    fqe: FQEConfig = Field(default_factory=FQEConfig, description="Fitted Q Evaluation.")
+    bootstrap: BootstrapConfig = Field(default_factory=BootstrapConfig, description="Confidence intervals.")
+
+
+class GroundTruthConfig(_Strict):
+    """Greedy rollouts of each candidate's policy in the simulator."""
+
+    enabled: bool = Field(True, description="Roll out each policy to measure its true return.")
+    env: Literal["LunarLander-v3"] = Field("LunarLander-v3", description="Simulator id.")
+    episodes: int = Field(30, ge=1, description="Rollout episodes per candidate.")
+    n_envs: int = Field(8, ge=1, description="Environments stepped in lockstep (batched inference).")
+    max_episode_steps: int = Field(1000, ge=1, description="Time limit per episode.")
+    seed: int = Field(10_000, description="Seed of the rollout episodes (distinct from the data's).")
+
+
+class SelectionConfig(_Strict):
+    rule: Literal["argmax", "lower_bound"] = Field(
+        "argmax", description="'argmax' of the estimate, or of its lower confidence bound."
+    )
+    estimator: str = Field("fqe", description="OPE estimator the rule ranks by.")
+
+
+class RuntimeConfig(_Strict):
+    max_workers: int = Field(2, ge=1, description="Candidates evaluated at once.")
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads.")
+    show_progress: bool = Field(True, description="Progress bars on long work.")
+
+
+class StudyConfig(_Strict):
+    """A whole study. ``kind`` says which flow runs it."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Study name (MLflow experiment, output dir).")
+    kind: Literal["state_space"] = Field(description="Study kind. Implemented: state_space.")
+    seed: int = Field(0, description="Seed of training, FQE and derived features.")
+    gamma: float = Field(0.99, gt=0, le=1, description="Discount used by CQL, FQE and discounted ground truth.")
+    dataset: DatasetConfig = Field(description="The logged data.")
+    candidates: list[CandidateConfig] = Field(min_length=1, description="Candidate state spaces.")
+    reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
+    train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
+    ope: OPEConfig = Field(default_factory=OPEConfig, description="Off-policy evaluation.")
+    ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig, description="Ground truth.")
+    selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
+    runtime: RuntimeConfig = Field(default_factory=RuntimeConfig, description="Parallelism and display.")
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> StudyConfig:
+        seen: set[str] = set()
+        for i, cand in enumerate(self.candidates):
+            if cand.name in seen:
+                raise ValueError(f"candidates[{i}].name: duplicate candidate name {cand.name!r}")
+            seen.add(cand.name)
+        return self

@@ -1,0 +1,184 @@
+"""The logged table: loading, validation, fingerprint, and conversion to d3rlpy.
+
+Every source (a built-in collector or the user's own file) produces the same table: one row
+per step with episode id, step, named feature columns, the action, reward *components*,
+terminal and truncated flags, and optionally the behaviour policy's probability of the
+logged action. Nothing downstream knows which source the table came from.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from rlformulate.config.load import ConfigError
+from rlformulate.config.study import TableSchemaConfig
+
+
+class DatasetError(ConfigError):
+    """A dataset that cannot be used as logged data. Exit code 2 at the CLI."""
+
+
+@dataclass(frozen=True)
+class LoggedDataset:
+    frame: pd.DataFrame
+    schema: TableSchemaConfig
+    path: Path
+    fingerprint: str  # "sha256:<hex>"
+
+    @property
+    def n_transitions(self) -> int:
+        return len(self.frame)
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.frame[self.schema.episode].nunique())
+
+    @property
+    def feature_names(self) -> list[str]:
+        return [c for cols in self.schema.features.values() for c in cols]
+
+    def component_column(self, component: str) -> str:
+        return self.schema.component_prefix + component
+
+    def initial_rows(self) -> np.ndarray:
+        """Row indices of each episode's first step, shape (n_episodes,)."""
+        return np.flatnonzero(self.frame[self.schema.step].to_numpy() == 0)
+
+    def summary(self) -> dict:
+        return {
+            "path": str(self.path),
+            "fingerprint": self.fingerprint,
+            "n_transitions": self.n_transitions,
+            "n_episodes": self.n_episodes,
+        }
+
+
+def fingerprint_frame(frame: pd.DataFrame, schema: TableSchemaConfig) -> str:
+    """Content hash of the table's values, column names and schema (not of file bytes)."""
+    h = hashlib.sha256()
+    h.update(json.dumps(list(map(str, frame.columns))).encode())
+    h.update(schema.model_dump_json().encode())
+    h.update(pd.util.hash_pandas_object(frame, index=False).to_numpy().tobytes())
+    return "sha256:" + h.hexdigest()
+
+
+def read_schema(path: Path) -> TableSchemaConfig:
+    sidecar = path.with_name("schema.json")
+    if not sidecar.is_file():
+        raise DatasetError(
+            f"{path}: no column schema given. Add dataset.schema to the config "
+            f"or put a schema.json next to the file."
+        )
+    return TableSchemaConfig.model_validate_json(sidecar.read_text())
+
+
+def load_dataset(path: str | Path, schema: TableSchemaConfig | None = None) -> LoggedDataset:
+    """Read a Parquet or CSV logged table and validate it against its schema."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"dataset.path: {path} does not exist")
+    schema = schema or read_schema(path)
+    try:
+        frame = pd.read_csv(path) if path.suffix.lower() == ".csv" else pd.read_parquet(path)
+    except Exception as exc:  # noqa: BLE001 - any reader failure is a bad file for the user
+        raise DatasetError(f"{path}: cannot be read as {path.suffix or 'parquet'}: {exc}") from None
+    validate_frame(frame, schema, str(path))
+    return LoggedDataset(frame, schema, path, fingerprint_frame(frame, schema))
+
+
+def _first_bad_row(mask: np.ndarray) -> int:
+    return int(np.flatnonzero(mask)[0])
+
+
+def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -> None:
+    """Check columns, types and episode structure; name the column and row of the first problem."""
+    s = schema
+    required = [s.episode, s.step, s.action, s.terminal, s.truncated]
+    required += [c for cols in s.features.values() for c in cols]
+    required += [s.component_prefix + c for c in s.reward_components]
+    if s.propensity:
+        required.append(s.propensity)
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise DatasetError(f"{where}: missing column(s) {missing}; the schema expects them")
+    if len(frame) == 0:
+        raise DatasetError(f"{where}: the table has no rows")
+    numeric = [c for cols in s.features.values() for c in cols] + [s.component_prefix + c for c in s.reward_components]
+    for col in numeric:
+        values = pd.to_numeric(frame[col], errors="coerce").to_numpy(dtype=float)
+        bad = ~np.isfinite(values)
+        if bad.any():
+            raise DatasetError(f"{where}: column {col!r}, row {_first_bad_row(bad)}: value is not a finite number")
+    actions = pd.to_numeric(frame[s.action], errors="coerce").to_numpy(dtype=float)
+    bad = ~np.isfinite(actions) | (actions != np.round(actions)) | (actions < 0) | (actions >= s.action_size)
+    if bad.any():
+        row = _first_bad_row(bad)
+        raise DatasetError(
+            f"{where}: column {s.action!r}, row {row}: action {frame[s.action].iloc[row]!r} "
+            f"is not an integer in [0, {s.action_size - 1}]"
+        )
+    term = frame[s.terminal].astype(bool).to_numpy()
+    trunc = frame[s.truncated].astype(bool).to_numpy()
+    both = term & trunc
+    if both.any():
+        raise DatasetError(f"{where}: row {_first_bad_row(both)}: terminal and truncated are both true")
+    episode = frame[s.episode].to_numpy()
+    step = frame[s.step].to_numpy()
+    new_episode = np.r_[True, episode[1:] != episode[:-1]]
+    run_start = np.flatnonzero(new_episode)
+    lengths = np.diff(np.r_[run_start, len(frame)])
+    expected = np.arange(len(frame)) - np.repeat(run_start, lengths)
+    bad = step != expected
+    if bad.any():
+        row = _first_bad_row(bad)
+        raise DatasetError(
+            f"{where}: column {s.step!r}, row {row}: expected step {expected[row]} of episode "
+            f"{episode[row]!r}; rows must be sorted by episode and step, starting at 0"
+        )
+    if len(np.unique(episode[run_start])) != len(run_start):
+        raise DatasetError(f"{where}: column {s.episode!r}: an episode id appears in two separate runs of rows")
+    last = np.r_[new_episode[1:], True]
+    ended = term | trunc
+    bad = last & ~ended
+    if bad.any():
+        raise DatasetError(
+            f"{where}: row {_first_bad_row(bad)}: the episode's last step is neither terminal nor "
+            f"truncated; mark it truncated if the log was cut"
+        )
+    bad = ended & ~last
+    if bad.any():
+        raise DatasetError(f"{where}: row {_first_bad_row(bad)}: episode ends (terminal/truncated) before its last row")
+    if s.propensity:
+        p = pd.to_numeric(frame[s.propensity], errors="coerce").to_numpy(dtype=float)
+        bad = ~(p > 0) | ~(p <= 1)
+        if bad.any():
+            raise DatasetError(f"{where}: column {s.propensity!r}, row {_first_bad_row(bad)}: probability must be in (0, 1]")
+
+
+def to_mdp_dataset(
+    observations: np.ndarray,  # (N, D) float32
+    dataset: LoggedDataset,
+    rewards: np.ndarray,  # (N,) float32
+):
+    """Build a d3rlpy MDPDataset with explicit action_size and timeouts from ``truncated``.
+
+    d3rlpy semantics (FACTS.md): an episode ending in a timeout loses its last transition,
+    because its next observation is unknown; terminal episodes keep all of theirs.
+    """
+    from d3rlpy.dataset import MDPDataset
+
+    s = dataset.schema
+    return MDPDataset(
+        observations=np.asarray(observations, dtype=np.float32),
+        actions=dataset.frame[s.action].to_numpy(dtype=np.int64).reshape(-1, 1),
+        rewards=np.asarray(rewards, dtype=np.float32).reshape(-1, 1),
+        terminals=dataset.frame[s.terminal].to_numpy(dtype=bool).astype(np.float32),
+        timeouts=dataset.frame[s.truncated].to_numpy(dtype=bool).astype(np.float32),
+        action_size=s.action_size,
+    )

@@ -1,0 +1,5 @@
+"""Off-policy evaluation: estimates with confidence intervals."""
+
+from rlformulate.ope.bootstrap import Estimate, bootstrap_mean
+
+__all__ = ["Estimate", "bootstrap_mean"]

@@ -1,0 +1,46 @@
+"""Policy wrappers.
+
+``ProjectedPolicy`` lets a d3rlpy FQE fitted on the *union* state space evaluate a policy that
+was trained on a subset of it (the paper's method). d3rlpy's FQE calls
+``algo.impl.predict_best_action(next_obs)`` on its own (union) observations and
+``algo.predict(obs)`` on numpy arrays; both are routed through the projection here. The inner
+algorithm's observation scaler, which its impl would otherwise skip, is applied too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+class _ProjectedImpl:
+    def __init__(self, algo, index: np.ndarray):
+        self._algo = algo
+        self._index = torch.as_tensor(index, dtype=torch.long)
+
+    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:  # x: (B, D_union)
+        x = x.index_select(1, self._index.to(x.device))
+        scaler = self._algo.observation_scaler
+        if scaler is not None:
+            x = scaler.transform(x)
+        return self._algo.impl.predict_best_action(x)
+
+
+class ProjectedPolicy:
+    """A d3rlpy Q-learning algorithm seen through a projection of the union observations."""
+
+    def __init__(self, algo, index: np.ndarray):
+        if algo.impl is None:
+            raise ValueError("the policy must be trained (or built) before it is wrapped")
+        self.algo = algo
+        self.index = np.asarray(index, dtype=np.int64)
+        self.impl = _ProjectedImpl(algo, self.index)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:  # (B, D_union) -> (B,)
+        return self.algo.predict(np.asarray(x, dtype=np.float32)[:, self.index])
+
+    def sample_action(self, x: np.ndarray) -> np.ndarray:
+        return self.algo.sample_action(np.asarray(x, dtype=np.float32)[:, self.index])
+
+    def save_policy(self, fname: str) -> None:
+        self.algo.save_policy(fname)

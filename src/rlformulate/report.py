@@ -1,0 +1,74 @@
+"""The ranked table printed at the end of a study and by ``rlformulate report``; the summary plot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def render(result: dict, console: Console | None = None) -> None:
+    console = console or Console()
+    est = result["selection_rule"].split(":", 1)[-1]
+    table = Table(title=f"{result['study']}  ({result['kind']}, selection {result['selection_rule']})")
+    table.add_column("rank", justify="right")
+    table.add_column("candidate")
+    table.add_column("status")
+    table.add_column(f"OPE {est} [95% CI]", justify="right")
+    table.add_column("GT discounted", justify="right")
+    table.add_column("GT return mean (sd)", justify="right")
+    order = {n: i + 1 for i, n in enumerate(result["ranking"])}
+    rows = sorted(result["candidates"], key=lambda e: order.get(e["name"], 10**6))
+    for e in rows:
+        ope = e.get("ope", {}).get(est)
+        gt = e.get("ground_truth")
+        table.add_row(
+            str(order.get(e["name"], "-")),
+            e["name"] + (" *" if e["name"] == result["selected"] else ""),
+            e["status"] + (" (reused)" if e.get("reused") else ""),
+            f"{ope['value']:.2f} [{ope['ci_low']:.2f}, {ope['ci_high']:.2f}]" if ope else "-",
+            _fmt(gt["discounted_mean"], 2) if gt else "-",
+            f"{gt['return_mean']:.1f} ({gt['return_std']:.1f})" if gt else "-",
+        )
+    console.print(table)
+    for e in rows:
+        if e["status"] == "failed":
+            console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
+    console.print(f"selected: [bold]{result['selected']}[/bold]")
+    gt_pick = result.get("ground_truth_selected")
+    if gt_pick is not None:
+        verdict = "matches" if result.get("selection_matches_ground_truth") else "does NOT match"
+        console.print(f"ground-truth best (discounted return): {gt_pick}; the OPE pick {verdict} it")
+
+
+def plot_estimates(result: dict, path: Path) -> Path:
+    """OPE estimate with its interval next to the discounted ground truth, per candidate."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    est = result["selection_rule"].split(":", 1)[-1]
+    done = [e for e in result["candidates"] if e["status"] == "finished"]
+    fig, ax = plt.subplots(figsize=(1.8 + 1.4 * max(1, len(done)), 3.6))
+    xs = range(len(done))
+    vals = [e["ope"][est]["value"] for e in done]
+    lo = [e["ope"][est]["value"] - e["ope"][est]["ci_low"] for e in done]
+    hi = [e["ope"][est]["ci_high"] - e["ope"][est]["value"] for e in done]
+    ax.errorbar([x - 0.1 for x in xs], vals, yerr=[lo, hi], fmt="o", capsize=4, label=f"OPE {est} (95% CI)")
+    gts = [e["ground_truth"]["discounted_mean"] if e.get("ground_truth") else float("nan") for e in done]
+    ax.plot([x + 0.1 for x in xs], gts, "s", label="ground truth (discounted)")
+    ax.set_xticks(list(xs), [e["name"] for e in done])
+    ax.set_ylabel("discounted return")
+    ax.set_title(result["study"])
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

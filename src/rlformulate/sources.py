@@ -1,0 +1,45 @@
+"""Where the logged table comes from: a built-in collector (cached by config) or the user's file."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+from rlformulate.config.study import DatasetConfig
+from rlformulate.data import LoggedDataset, load_dataset
+
+COLLECTOR_VERSION = "1"  # bump when the collector's output for a given config changes
+
+
+def collect_key(cfg: DatasetConfig) -> str:
+    """Stable id of a collect config: same config, same stored dataset."""
+    payload = json.dumps(
+        {"source": cfg.source, "collect": cfg.collect.model_dump(mode="json"), "v": COLLECTOR_VERSION},
+        sort_keys=True,
+    )
+    return f"{cfg.source}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"
+
+
+def dataset_path(cfg: DatasetConfig, cache_root: Path) -> Path:
+    """Path of the table this config reads (collected tables live under ``cache_root``)."""
+    if cfg.source == "file":
+        return Path(cfg.path).resolve()
+    return (cache_root / collect_key(cfg) / "dataset.parquet").resolve()
+
+
+def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = True) -> Path:
+    """Collect the dataset unless a stored one with the same collect config exists."""
+    path = dataset_path(cfg, cache_root)
+    if cfg.source == "file" or path.is_file():
+        return path
+    if cfg.source == "lunarlander":
+        from rlformulate.collect import collect_lunarlander
+
+        collect_lunarlander(cfg.collect, path.parent, show_progress=show_progress)
+        return path
+    raise ValueError(f"unknown dataset source {cfg.source!r}")
+
+
+def open_dataset(cfg: DatasetConfig, path: Path) -> LoggedDataset:
+    return load_dataset(path, cfg.table_schema if cfg.source == "file" else None)

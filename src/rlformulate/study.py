@@ -1,0 +1,205 @@
+"""The state-space study as plain functions (no Prefect): plan, evaluate one candidate, summarize.
+
+The Prefect flow in ``flows/state_space.py`` calls these in the paper's order; tests call them
+directly.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rlformulate import __version__, tracking
+from rlformulate.config.study import StudyConfig
+from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.ope.bootstrap import bootstrap_mean
+from rlformulate.policies import ProjectedPolicy
+from rlformulate.rewards import RewardFunction, build_reward
+from rlformulate.rollout import rollout
+from rlformulate.spaces import StateSpace, build_space, offline_observations, projection_indices, union_space
+from rlformulate.train import fit_cql, fit_fqe, initial_state_values
+
+
+LOG = logging.getLogger("rlformulate")
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    spaces: dict[str, StateSpace]
+    union: StateSpace
+    reward: RewardFunction
+
+
+@dataclass(frozen=True)
+class TrackingHandle:
+    """What a worker needs to write to MLflow: plain strings, safe to pass between tasks."""
+
+    tracking_uri: str
+    experiment_id: str
+    parent_run_id: str
+
+
+class CandidateFailed(RuntimeError):
+    """A candidate's training or evaluation failed; carries its MLflow run id."""
+
+    def __init__(self, candidate: str, message: str, mlflow_run_id: str | None):
+        super().__init__(f"{candidate}: {message}")
+        self.candidate = candidate
+        self.error = message
+        self.mlflow_run_id = mlflow_run_id
+
+    def __reduce__(self):
+        return (CandidateFailed, (self.candidate, self.error, self.mlflow_run_id))
+
+
+def plan_study(cfg: StudyConfig, dataset: LoggedDataset) -> StudyPlan:
+    """Resolve candidates, their union and the reward against the dataset. Raises ConfigError."""
+    groups = dataset.schema.features
+    spaces = {c.name: build_space(c, groups, i) for i, c in enumerate(cfg.candidates)}
+    union = union_space(list(spaces.values()), dataset.feature_names)
+    reward = build_reward(cfg.reward, dataset.schema.reward_components)
+    return StudyPlan(spaces, union, reward)
+
+
+def _candidate_params(cfg: StudyConfig, space: StateSpace, dataset: LoggedDataset) -> dict:
+    return {
+        "candidate": space.name,
+        "features": ",".join(space.columns),
+        "n_features": space.dim,
+        "derived": json.dumps([d.spec.model_dump() for d in space.derived]),
+        "seed": cfg.seed,
+        "gamma": cfg.gamma,
+        "reward": cfg.reward.name,
+        "dataset.fingerprint": dataset.fingerprint,
+        "dataset.n_transitions": dataset.n_transitions,
+        "rlformulate.version": __version__,
+        **{f"train.{k}": v for k, v in cfg.train.model_dump().items()},
+        **{f"ope.fqe.{k}": v for k, v in cfg.ope.fqe.model_dump().items()},
+    }
+
+
+def evaluate_candidate(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    handle: TrackingHandle,
+    work_dir: Path,
+) -> dict:
+    """Train CQL on the candidate's space, score it with FQE on the union, roll it out.
+
+    Returns the candidate's entry of ``result.json``. Raises CandidateFailed.
+    """
+    plan = plan_study(cfg, dataset)
+    space = plan.spaces[name]
+    uri = handle.tracking_uri
+    run_id = tracking.start_run(
+        uri,
+        handle.experiment_id,
+        run_name=f"{cfg.name}/{name}/{cfg.seed}",
+        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name},
+        parent_run_id=handle.parent_run_id,
+    )
+    started = time.perf_counter()
+    # d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged
+    bars = cfg.runtime.show_progress and cfg.runtime.max_workers == 1
+    try:
+        tracking.log_params(uri, run_id, _candidate_params(cfg, space, dataset))
+        rewards = plan.reward.relabel(dataset)
+        obs = offline_observations(space, dataset.frame, cfg.seed)
+        algo = fit_cql(
+            to_mdp_dataset(obs, dataset, rewards),
+            cfg.train,
+            cfg.gamma,
+            cfg.seed,
+            logger_adapter=tracking.MLflowAdapterFactory(uri, run_id, "cql"),
+            show_progress=bars,
+            label=f"{name} CQL",
+        )
+        union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
+        init_obs = union_obs[dataset.initial_rows()]
+        policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
+        fqe, curve = fit_fqe(
+            policy,
+            to_mdp_dataset(union_obs, dataset, rewards),
+            cfg.ope.fqe,
+            cfg.gamma,
+            cfg.seed,
+            init_obs,
+            logger_adapter=tracking.MLflowAdapterFactory(uri, run_id, "fqe"),
+            show_progress=bars,
+            label=f"{name} FQE",
+        )
+        for epoch, v in enumerate(curve, start=1):
+            tracking.log_metrics(uri, run_id, {"fqe.initial_value": v}, step=epoch)
+        values = initial_state_values(fqe, init_obs)
+        boot = cfg.ope.bootstrap
+        est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
+        tracking.log_metrics(uri, run_id, {f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
+        LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d initial states", name,
+                 est.value, est.ci_low, est.ci_high, len(values))
+        entry = {
+            "name": name,
+            "status": "finished",
+            "reused": False,
+            "mlflow_run_id": run_id,
+            "features": space.columns,
+            "ope": {"fqe": est.to_dict()},
+            "ground_truth": None,
+            "error": None,
+        }
+        if cfg.ground_truth.enabled:
+            gt_cfg = cfg.ground_truth
+            gt = rollout(
+                algo, space, gt_cfg.env, gt_cfg.episodes, cfg.gamma, gt_cfg.seed,
+                n_envs=gt_cfg.n_envs, max_episode_steps=gt_cfg.max_episode_steps, reward=plan.reward,
+            )
+            LOG.info("%s ground truth: %d episodes, return %.1f (sd %.1f), discounted %.2f", name,
+                     gt.episodes, gt.return_mean, gt.return_std, gt.discounted_mean)
+            tracking.log_metrics(uri, run_id, {f"gt.{k}": v for k, v in gt.to_dict().items()})
+            entry["ground_truth"] = gt.to_dict()
+        policy_dir = work_dir / "policies" / name
+        save_policy(algo, space, dataset.schema.action_size, policy_dir)
+        tracking.log_artifact(uri, run_id, str(policy_dir), artifact_path="policy")
+        entry["policy_dir"] = str(policy_dir)
+        entry["wall_time_s"] = round(time.perf_counter() - started, 2)
+        tracking.log_metrics(uri, run_id, {"wall_time_s": entry["wall_time_s"]})
+        tracking.end_run(uri, run_id, "FINISHED")
+        return entry
+    except BaseException as exc:
+        message = f"{type(exc).__name__}: {exc}"
+        tracking.set_tags(uri, run_id, {"rlformulate.error": message[:5000]})
+        tracking.end_run(uri, run_id, "KILLED" if isinstance(exc, KeyboardInterrupt) else "FAILED")
+        if isinstance(exc, KeyboardInterrupt):
+            raise
+        raise CandidateFailed(name, message, run_id) from exc
+
+
+def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:
+    """A self-describing policy: ``policy.d3`` plus the features it expects, in order."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    algo.save(str(out_dir / "policy.d3"))
+    meta = {
+        "features": space.columns,
+        "derived": [d.spec.model_dump() for d in space.derived],
+        "action_size": action_size,
+    }
+    (out_dir / "policy.json").write_text(json.dumps(meta, indent=2))
+    return out_dir
+
+
+def failed_entry(name: str, error: str, run_id: str | None, space: StateSpace | None) -> dict:
+    return {
+        "name": name,
+        "status": "failed",
+        "reused": False,
+        "mlflow_run_id": run_id,
+        "features": space.columns if space else [],
+        "ope": {},
+        "ground_truth": None,
+        "error": error,
+    }

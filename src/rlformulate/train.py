@@ -1,0 +1,152 @@
+"""Offline training with d3rlpy: DiscreteCQL per candidate, DiscreteFQE on the union space.
+
+Training runs through d3rlpy's ``fitter`` so every epoch's metrics can be checked: a non-finite
+loss stops the candidate with ``TrainingDiverged`` instead of producing a NaN policy.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from rlformulate.config.study import CQLConfig, FQEConfig
+
+
+LOG = logging.getLogger("rlformulate")
+
+
+def quiet_d3rlpy_logs() -> None:
+    """Silence d3rlpy's per-epoch structlog lines; rlformulate logs its own epoch summaries."""
+    import d3rlpy  # noqa: F401  (d3rlpy configures structlog on import; override it after)
+    import structlog
+
+    structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.WARNING))
+
+
+class _EpochLog:
+    """One line per epoch: what, epoch i/n, main loss, steps/s."""
+
+    def __init__(self, label: str, n_epochs: int, steps_per_epoch: int):
+        self.label, self.n_epochs, self.steps = label, n_epochs, steps_per_epoch
+        self.t = time.perf_counter()
+
+    def __call__(self, epoch: int, metrics: dict, extra: str = "") -> None:
+        now = time.perf_counter()
+        rate = self.steps / max(now - self.t, 1e-9)
+        self.t = now
+        LOG.info("%s epoch %d/%d: loss=%.4g, %.0f steps/s%s", self.label, epoch, self.n_epochs,
+                 metrics.get("loss", float("nan")), rate, extra)
+
+
+class TrainingDiverged(FloatingPointError):
+    """A loss became NaN or infinite."""
+
+
+def _check_finite(what: str, epoch: int, metrics: dict[str, float]) -> None:
+    bad = {k: v for k, v in metrics.items() if not math.isfinite(v)}
+    if bad:
+        raise TrainingDiverged(
+            f"{what} diverged at epoch {epoch}: non-finite {bad}. Lower the learning rate "
+            f"or check the rewards' scale."
+        )
+
+
+def _encoder(hidden_units: list[int]):
+    from d3rlpy.models.encoders import VectorEncoderFactory
+
+    return VectorEncoderFactory(hidden_units=list(hidden_units), activation="relu")
+
+
+def fit_cql(
+    dataset,  # d3rlpy MDPDataset on the candidate's space
+    cfg: CQLConfig,
+    gamma: float,
+    seed: int,
+    logger_adapter=None,
+    show_progress: bool = False,
+    label: str = "cql",
+):
+    """Train d3rlpy DiscreteCQL. Returns the trained algorithm."""
+    import d3rlpy
+
+    d3rlpy.seed(seed)
+    algo = d3rlpy.algos.DiscreteCQLConfig(
+        learning_rate=cfg.learning_rate,
+        batch_size=cfg.batch_size,
+        gamma=gamma,
+        alpha=cfg.alpha,
+        target_update_interval=cfg.target_update_interval,
+        encoder_factory=_encoder(cfg.hidden_units),
+    ).create(device="cpu:0")
+    logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
+    log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
+    for epoch, metrics in algo.fitter(
+        dataset,
+        n_steps=cfg.n_steps,
+        n_steps_per_epoch=cfg.n_steps_per_epoch,
+        experiment_name="cql",
+        with_timestamp=False,
+        logger_adapter=logger_adapter,
+        show_progress=show_progress,
+        save_interval=10**9,
+    ):
+        _check_finite("CQL", epoch, metrics)
+        log(epoch, metrics)
+    return algo
+
+
+def fit_fqe(
+    policy,  # ProjectedPolicy over the union space
+    dataset,  # d3rlpy MDPDataset on the union space
+    cfg: FQEConfig,
+    gamma: float,
+    seed: int,
+    initial_observations: np.ndarray,  # (n0, D_union)
+    logger_adapter=None,
+    show_progress: bool = False,
+    label: str = "fqe",
+):
+    """Fit d3rlpy DiscreteFQE for ``policy``. Returns (fqe, per-epoch mean initial-state values)."""
+    import d3rlpy
+    from d3rlpy.ope import DiscreteFQE
+    from d3rlpy.ope import FQEConfig as D3FQEConfig
+
+    d3rlpy.seed(seed)
+    fqe = DiscreteFQE(
+        algo=policy,
+        config=D3FQEConfig(
+            learning_rate=cfg.learning_rate,
+            batch_size=cfg.batch_size,
+            gamma=gamma,
+            target_update_interval=cfg.target_update_interval,
+            encoder_factory=_encoder(cfg.hidden_units),
+        ),
+        device="cpu:0",
+    )
+    logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
+    curve: list[float] = []
+    log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
+    for epoch, metrics in fqe.fitter(
+        dataset,
+        n_steps=cfg.n_steps,
+        n_steps_per_epoch=cfg.n_steps_per_epoch,
+        experiment_name="fqe",
+        with_timestamp=False,
+        logger_adapter=logger_adapter,
+        show_progress=show_progress,
+        save_interval=10**9,
+    ):
+        _check_finite("FQE", epoch, metrics)
+        curve.append(float(initial_state_values(fqe, initial_observations).mean()))
+        log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
+    return fqe, curve
+
+
+def initial_state_values(fqe, observations: np.ndarray) -> np.ndarray:
+    """V(s0) = Q(s0, pi(s0)) for each initial state, shape (n0,)."""
+    obs = np.asarray(observations, dtype=np.float32)
+    actions = fqe.predict(obs)
+    return np.asarray(fqe.predict_value(obs, actions), dtype=np.float64).reshape(-1)

@@ -1,0 +1,42 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from rlformulate.config.study import TableSchemaConfig
+from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
+
+FEATURES = ["a", "b", "c"]
+
+
+def make_frame(lengths=(3, 4), ends=("terminal", "truncated"), action_size=4, seed=0) -> pd.DataFrame:
+    """A small valid logged table: episodes of the given lengths and end kinds."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for ep, (n, end) in enumerate(zip(lengths, ends)):
+        for t in range(n):
+            last = t == n - 1
+            rows.append({
+                "episode": ep, "step": t,
+                **{f: float(rng.normal()) for f in FEATURES},
+                "action": int(rng.integers(0, 2)),  # only actions 0 and 1 appear
+                "r.progress": 1.0, "r.cost": -0.5, "r.goal": 10.0 if (last and end == "terminal") else 0.0,
+                "terminal": last and end == "terminal", "truncated": last and end == "truncated",
+                "behavior_prob": 0.5, "behavior_policy": "test",
+            })
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture
+def schema() -> TableSchemaConfig:
+    return TableSchemaConfig(
+        features={"g1": ["a", "b"], "g2": ["c"]},
+        reward_components=["progress", "cost", "goal"],
+        action_size=4,
+    )
+
+
+@pytest.fixture
+def dataset(schema, tmp_path) -> LoggedDataset:
+    frame = make_frame()
+    validate_frame(frame, schema, "test")
+    return LoggedDataset(frame, schema, tmp_path / "d.parquet", fingerprint_frame(frame, schema))

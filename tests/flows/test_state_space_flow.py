@@ -1,0 +1,93 @@
+"""End to end: the real Prefect flow, real d3rlpy training, a real MLflow SQLite store."""
+
+import json
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mlflow import MlflowClient
+
+from flows.state_space import run_state_space_study
+from tests.flows.tiny import tiny_config
+
+SCHEMA = json.loads((Path(__file__).resolve().parents[3] / "shared/result.schema.json").read_text()) \
+    if (Path(__file__).resolve().parents[3] / "shared/result.schema.json").is_file() else None
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def study(tmp_path, monkeypatch, prefect_api):
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "outputs"
+    uri = f"sqlite:///{out / 'mlflow.db'}"
+    out.mkdir()
+    return out, uri, (out / "mlartifacts").as_uri()
+
+
+def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
+    out, uri, artifacts = study
+    cfg = tiny_config()
+    state = run_state_space_study(cfg, out, uri, artifacts)
+    assert state.is_completed()
+    result = json.loads((out / cfg.name / "result.json").read_text())
+    if SCHEMA:
+        jsonschema.validate(result, SCHEMA)
+    assert [c["status"] for c in result["candidates"]] == ["finished"] * 3
+    assert sorted(result["ranking"]) == ["S_less", "S_more", "S_orig"]
+    assert result["selected"] == result["ranking"][0]
+    by_name = {c["name"]: c for c in result["candidates"]}
+    assert by_name["S_more"]["features"][-2:] == ["noise_0", "noise_1"]
+    assert by_name["S_less"]["features"][:2] == ["vx", "vy"]
+    assert result["union_features"] == ["x", "y", "vx", "vy", "angle", "angular_velocity", "left_leg",
+                                        "right_leg", "noise_0", "noise_1"]
+    # ranking follows the estimates
+    values = [by_name[n]["ope"]["fqe"]["value"] for n in result["ranking"]]
+    assert values == sorted(values, reverse=True)
+    for c in result["candidates"]:
+        fqe = c["ope"]["fqe"]
+        assert fqe["ci_low"] <= fqe["value"] <= fqe["ci_high"]
+        assert c["ground_truth"]["episodes"] == 3
+    assert result["selection_matches_ground_truth"] == (result["selected"] == result["ground_truth_selected"])
+
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(cfg.name)
+    assert exp.experiment_id == result["mlflow"]["experiment_id"]
+    parent = client.get_run(result["mlflow"]["parent_run_id"])
+    assert parent.info.status == "FINISHED"
+    assert parent.data.tags["rlformulate.selected"] == result["selected"]
+    children = client.search_runs(
+        [exp.experiment_id], f"tags.mlflow.parentRunId = '{parent.info.run_id}' and attributes.status = 'FINISHED'"
+    )
+    assert sorted(r.data.tags["rlformulate.candidate"] for r in children) == ["S_less", "S_more", "S_orig"]
+    for r in children:
+        name = r.data.tags["rlformulate.candidate"]
+        assert r.data.metrics["ope.fqe.value"] == pytest.approx(by_name[name]["ope"]["fqe"]["value"])
+        assert r.data.metrics["gt.discounted_mean"] == pytest.approx(by_name[name]["ground_truth"]["discounted_mean"])
+        assert [m.step for m in client.get_metric_history(r.info.run_id, "cql.loss")] == [1, 2]
+        assert len(client.get_metric_history(r.info.run_id, "fqe.initial_value")) == 2
+        assert r.info.run_name == f"{cfg.name}/{name}/0"
+    champion = client.get_model_version_by_alias(f"{cfg.name}-policy", "champion")
+    winner_run = by_name[result["selected"]]["mlflow_run_id"]
+    assert champion.run_id == winner_run or champion.source.startswith("models:/")
+    assert not (tmp_path / "d3rlpy_logs").exists()
+    assert not (tmp_path / "mlruns").exists()
+
+    # the registered champion is a usable pyfunc policy over named feature columns
+    import mlflow
+    import pandas as pd
+
+    mlflow.set_tracking_uri(uri)
+    model = mlflow.pyfunc.load_model(f"models:/{cfg.name}-policy@champion")
+    frame = pd.read_parquet(result["dataset"]["path"]).head(5)
+    if result["selected"] == "S_more":
+        frame["noise_0"] = frame["noise_1"] = 0.0
+    assert model.predict(frame).shape == (5,)
+
+    # the same collect config reuses the stored dataset: not collected again
+    mtime = Path(result["dataset"]["path"]).stat().st_mtime_ns
+    state2 = run_state_space_study(tiny_config("name=tiny-again", "train.n_steps=100"), out, uri, artifacts)
+    assert state2.is_completed()
+    again = json.loads((out / "tiny-again" / "result.json").read_text())
+    assert again["dataset"] == result["dataset"]
+    assert Path(result["dataset"]["path"]).stat().st_mtime_ns == mtime

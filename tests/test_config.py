@@ -1,0 +1,65 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rlformulate.config import ConfigError, apply_overrides, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "configs/lunarlander/state_space.quick.yaml"
+
+
+def test_shipped_configs_load():
+    for path in sorted((ROOT / "configs").rglob("*.yaml")):
+        cfg = load_config(path)
+        assert cfg.candidates
+
+
+def test_overrides_parse_yaml_values():
+    cfg = load_config(QUICK, ["train.n_steps=3000", "train.learning_rate=1e-3", "candidates.0.name=S_x",
+                              "ground_truth.enabled=false"])
+    assert cfg.train.n_steps == 3000 and cfg.train.learning_rate == 1e-3
+    assert cfg.candidates[0].name == "S_x" and cfg.ground_truth.enabled is False
+    with pytest.raises(ConfigError, match="not a valid list index"):
+        apply_overrides({"candidates": []}, ["candidates.3.name=x"])
+    with pytest.raises(ConfigError, match="expected key.path=value"):
+        apply_overrides({}, ["train.n_steps"])
+
+
+@pytest.mark.parametrize(
+    "override, expect",
+    [
+        ("train.n_stepz=5", "train.n_stepz: unknown key"),
+        ("train.n_steps_per_epoch=999999", "n_steps_per_epoch must be <= n_steps"),
+        ("kind=bandit", "kind: Input should be 'state_space'"),
+        ("candidates.1.name=S_orig", "duplicate candidate name 'S_orig'"),
+        ("dataset.collect.behavior.0.episodes=0", "dataset.collect.behavior.0.episodes"),
+    ],
+)
+def test_bad_config_names_the_field(override, expect):
+    with pytest.raises(ConfigError) as err:
+        load_config(QUICK, [override])
+    assert expect in str(err.value)
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "rlformulate.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_rejects_bad_config_with_exit_2_and_no_traceback(tmp_path):
+    proc = _cli("run", str(QUICK), "--set", "candidates.2.features.0=altitude", "--output-dir", str(tmp_path / "o"),
+                cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "candidates[2].features[0]" in proc.stderr and "'altitude'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()  # nothing half-written
+    proc = _cli("validate", str(tmp_path / "missing.yaml"), cwd=tmp_path)
+    assert proc.returncode == 2 and "config file not found" in proc.stderr
+
+
+def test_cli_validate_ok(tmp_path):
+    proc = _cli("validate", str(QUICK), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "noise_0" in proc.stdout and "3 candidates" in proc.stdout
