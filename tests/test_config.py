@@ -63,3 +63,9 @@ def test_cli_validate_ok(tmp_path):
     proc = _cli("validate", str(QUICK), cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "noise_0" in proc.stdout and "3 candidates" in proc.stdout
+
+
+def test_readme_config_reference_is_current():
+    from rlformulate.config.reference import markdown
+
+    assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.config.reference"

@@ -7,6 +7,7 @@ best-evaluating model (``ddqn_best``) and the model at a fixed early step
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,9 @@ POLICY_FILES: dict[str, str] = {
 # SeedSequence namespaces under cfg.seed (logging uses namespace 0).
 _EVAL_NAMESPACE = 1
 _TRAIN_NAMESPACE = 2
+
+
+LOG = logging.getLogger("rlformulate")
 
 
 def evaluate_greedy(
@@ -109,6 +113,7 @@ def train_ddqn(cfg: CollectConfig, out_dir: Path, show_progress: bool = True) ->
         mean, sd = evaluate_greedy(algo_, cfg, d.eval_episodes)
         if is_eval:
             curve.append({"step": total_step, "return_mean": mean, "return_sd": sd})
+            LOG.info("DDQN step %d/%d: greedy eval return %.1f (sd %.1f)", total_step, d.n_steps, mean, sd)
             best = checkpoints.get("ddqn_best")
             if best is None or mean > best["return_mean"]:
                 save("ddqn_best", total_step, mean, sd)

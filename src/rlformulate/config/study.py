@@ -73,7 +73,7 @@ class CandidateConfig(_Strict):
     """One candidate state space: base features plus derived features."""
 
     name: str = Field(min_length=1, description="Candidate name, e.g. S_orig.")
-    features: list[str] = Field(min_length=0, description="Base feature columns of the logged table.")
+    features: list[str] = Field(default_factory=list, description="Base feature columns of the logged table.")
     groups: list[str] = Field(default_factory=list, description="Feature groups to include whole.")
     derived: list[DerivedFeatureConfig] = Field(default_factory=list, description="Derived features.")
 

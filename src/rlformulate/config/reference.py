@@ -1,0 +1,45 @@
+"""Print the config reference (markdown) from the pydantic models: ``python -m rlformulate.config.reference``."""
+
+from __future__ import annotations
+
+import typing
+
+from pydantic import BaseModel
+
+from rlformulate.config.study import StudyConfig
+
+
+def _models_in(annotation) -> list[type[BaseModel]]:
+    args = typing.get_args(annotation) or (annotation,)
+    found = []
+    for a in args:
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            found.append(a)
+        else:
+            found += [m for m in _models_in(a) if m not in found] if typing.get_args(a) else []
+    return found
+
+
+def rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str, str]]:
+    out = []
+    for name, f in model.model_fields.items():
+        key = f"{prefix}{f.alias or name}"
+        nested = _models_in(f.annotation)
+        default = "required" if f.is_required() else repr(f.get_default(call_default_factory=True))
+        if nested and not f.is_required() and isinstance(f.get_default(call_default_factory=True), BaseModel):
+            default = "(section)"
+        out.append((key, default if len(default) < 40 else "(see configs)", (f.description or "").replace("|", "/")))
+        for sub in nested:
+            list_prefix = "[]." if typing.get_origin(f.annotation) is list else "."
+            out += rows(sub, key + list_prefix)
+    return out
+
+
+def markdown() -> str:
+    lines = ["| key | default | meaning |", "|---|---|---|"]
+    lines += [f"| `{k}` | `{d}` | {m} |" for k, d, m in rows(StudyConfig)]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown())

@@ -1,0 +1,101 @@
+"""The union-space FQE path against an exact answer: a tabular MDP solved by dynamic programming."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from rlformulate.config.study import CandidateConfig, FQEConfig, TableSchemaConfig
+from rlformulate.data import LoggedDataset, fingerprint_frame, to_mdp_dataset, validate_frame
+from rlformulate.policies import ProjectedPolicy
+from rlformulate.spaces import build_space, offline_observations, projection_indices, union_space
+from rlformulate.train import fit_fqe, initial_state_values
+
+GAMMA = 0.9
+N_STATES = 4  # chain s0 -> s1 -> s2 -> s3 (terminal); action 1 moves right, action 0 stays
+STAY_REWARD, GOAL_REWARD = 0.5, 1.0
+TABLE = np.array([1, 0, 1])  # the evaluated policy: move, stay (forever), move
+
+
+def step(s, a):
+    if a == 0:
+        return s, STAY_REWARD, False
+    return s + 1, (GOAL_REWARD if s + 1 == N_STATES - 1 else 0.0), s + 1 == N_STATES - 1
+
+
+def dp_value(s0=0):
+    """Policy evaluation by iterating the Bellman equation to convergence."""
+    v = np.zeros(N_STATES)
+    for _ in range(2000):
+        for s in range(N_STATES - 1):
+            s2, r, done = step(s, TABLE[s])
+            v[s] = r + (0.0 if done else GAMMA * v[s2])
+    return v[s0]
+
+
+class TablePolicy:
+    """A fake d3rlpy algorithm: a lookup table over one-hot state features."""
+
+    observation_scaler = None
+
+    def __init__(self):
+        self.impl = self
+        self.seen_dims = set()
+
+    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:
+        self.seen_dims.add(x.shape[1])
+        return torch.as_tensor(TABLE)[x[:, :3].argmax(dim=1)] * (x[:, :3].sum(dim=1) > 0)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return self.predict_best_action(torch.as_tensor(x)).numpy()
+
+
+def logged_chain(n_episodes=300, horizon=12, seed=0) -> LoggedDataset:
+    rng = np.random.default_rng(seed)
+    rows = []
+    for ep in range(n_episodes):
+        s = 0
+        for t in range(horizon):
+            a = int(rng.integers(2))
+            s2, r, done = step(s, a)
+            rows.append({"episode": ep, "step": t, **{f"s{i}": float(s == i) for i in range(3)}, "action": a,
+                         "r.task": r, "terminal": done, "truncated": (t == horizon - 1) and not done,
+                         "behavior_prob": 0.5})
+            s = s2
+            if done:
+                break
+    frame = pd.DataFrame(rows)
+    schema = TableSchemaConfig(features={"state": ["s0", "s1", "s2"]}, reward_components=["task"], action_size=2)
+    validate_frame(frame, schema, "chain")
+    return LoggedDataset(frame, schema, None, fingerprint_frame(frame, schema))
+
+
+def test_projected_policy_routes_union_observations():
+    policy = TablePolicy()
+    wrapped = ProjectedPolicy(policy, np.array([3, 1, 0]))
+    union = np.array([[0, 0, 0, 1, 9.0], [0, 1, 0, 0, 9.0]], dtype=np.float32)  # columns: junk, s1, junk, s0, noise
+    np.testing.assert_array_equal(wrapped.predict(union), [1, 0])
+    np.testing.assert_array_equal(wrapped.impl.predict_best_action(torch.as_tensor(union)).numpy(), [1, 0])
+
+
+def test_fqe_on_union_space_matches_dynamic_programming():
+    dataset = logged_chain()
+    noise = {"name": "n0", "transform": "gaussian_noise"}
+    cand = build_space(CandidateConfig(name="S", features=["s0", "s1", "s2"]), dataset.schema.features, 0)
+    other = build_space(CandidateConfig(name="S_noise", features=["s2"], derived=[noise]), dataset.schema.features, 1)
+    union = union_space([other, cand], dataset.feature_names)
+    assert union.columns == ["s0", "s1", "s2", "n0"]
+    policy = TablePolicy()
+    wrapped = ProjectedPolicy(policy, projection_indices(cand, union))
+    obs = offline_observations(union, dataset.frame, seed=0)
+    rewards = dataset.frame["r.task"].to_numpy()
+    cfg = FQEConfig(n_steps=4000, n_steps_per_epoch=2000, learning_rate=1e-3, batch_size=64,
+                    target_update_interval=100, hidden_units=[64, 64])
+    init = obs[dataset.initial_rows()]
+    fqe, curve = fit_fqe(wrapped, to_mdp_dataset(obs, dataset, rewards), cfg, GAMMA, seed=0, initial_observations=init)
+    estimate = initial_state_values(fqe, init).mean()
+    truth = dp_value()
+    assert truth == pytest.approx(4.5)  # 0 + 0.9 * 0.5 / (1 - 0.9)
+    assert estimate == pytest.approx(truth, rel=0.08)
+    assert policy.seen_dims == {3}  # the policy only ever saw its own 3 features
+    assert len(curve) == 2
