@@ -2,7 +2,8 @@
 
 Read top to bottom, it is the paper's method: collect the logged data, fan out one task per
 candidate (CQL on the candidate's space, FQE on the union, ground-truth rollouts), fan in,
-select the argmax, record it.
+select the argmax, record it. Finished candidates are persisted by their key, so a rerun
+reuses them and computes only what is missing or failed.
 """
 
 from __future__ import annotations
@@ -12,25 +13,31 @@ from pathlib import Path
 from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
-from prefect.task_runners import ThreadPoolTaskRunner
 
+from flows.runtime import task_runner
 from rlformulate import sources
 from rlformulate.config.study import StudyConfig
-from rlformulate.results import build_result, record_selection
+from rlformulate.results import build_result
+from rlformulate.session import attach_reused
 from rlformulate.study import CandidateFailed, failed_entry, plan_study
-from tasks.study import collect_dataset, evaluate_candidate, open_study
+from tasks.study import collect_dataset, evaluate_candidate, open_study, record_selection
 
 
 @flow(name="state-space-study", log_prints=True)
-def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, artifact_root: str | None = None) -> dict:
+def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, artifact_root: str | None = None,
+                      parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = out / config.name
     dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
-    mlflow_info = open_study(config, dataset_path, tracking_uri, artifact_root)
+    session = open_study(config, dataset_path, tracking_uri, artifact_root, str(study_dir), parent_run_id)
 
     names = [c.name for c in config.candidates]
-    futures = evaluate_candidate.map(
-        names, unmapped(config), unmapped(dataset_path), unmapped(mlflow_info), unmapped(str(study_dir))
+    evaluate = evaluate_candidate.with_options(
+        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds
+    )
+    futures = evaluate.map(
+        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        unmapped(session), unmapped(str(study_dir)),
     )
     wait(futures)
 
@@ -38,24 +45,26 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     plan = plan_study(config, dataset)
     entries = []
     for name, future in zip(names, futures):
-        if future.state.is_completed():
-            entries.append(future.result())
+        state = future.state
+        if state.is_completed():
+            entry = future.result()
+            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
             continue
-        exc = future.state.result(raise_on_failure=False)
+        exc = state.result(raise_on_failure=False)
         run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
         error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
         print(f"candidate {name} failed: {error}")
         entries.append(failed_entry(name, error, run_id, plan.spaces[name]))
 
-    info = {k: mlflow_info[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
+    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     result = build_result(config, entries, dataset, info, str(flow_run.id), plan.union.columns)
-    return record_selection(result, study_dir)
+    return record_selection(result, str(study_dir))
 
 
-def run_state_space_study(config: StudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None):
-    """Run the flow with the configured parallelism. Returns the flow's final state."""
-    runner = ThreadPoolTaskRunner(max_workers=config.runtime.max_workers)
-    return state_space_study.with_options(task_runner=runner)(
+def run_state_space_study(config: StudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
+                          parent_run_id: str | None = None):
+    """Run the flow with the configured task runner. Returns the flow's final state."""
+    return state_space_study.with_options(task_runner=task_runner(config.runtime))(
         config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
-        artifact_root=artifact_root, return_state=True,
+        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
     )

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import sources, study, tracking
+from rlformulate import session, sources, study
 from rlformulate.config.study import DatasetConfig, StudyConfig
+from rlformulate.train import quiet_d3rlpy_logs
 
 
 def _collect_cache_key(context, parameters) -> str | None:
@@ -22,34 +24,43 @@ def _collect_cache_key(context, parameters) -> str | None:
 
 @task(name="collect-dataset", cache_key_fn=_collect_cache_key, persist_result=True)
 def collect_dataset(dataset: DatasetConfig, cache_root: str, show_progress: bool = True) -> str:
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
     return str(sources.ensure_dataset(dataset, Path(cache_root), show_progress))
 
 
 @task(name="open-study", cache_policy=NO_CACHE)
-def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifact_root: str | None) -> dict:
-    """Check the plan against the dataset, then start the MLflow parent run."""
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    plan = study.plan_study(config, dataset)
-    exp = tracking.get_or_create_experiment(tracking_uri, config.name, artifact_root)
+def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifact_root: str | None,
+               study_dir: str, parent_run_id: str | None = None) -> dict:
+    """Check the plan against the dataset, then start (or resume) the MLflow parent run."""
     from prefect.runtime import flow_run
 
-    parent = tracking.start_run(
-        tracking_uri, exp, run_name=f"{config.name}/{flow_run.name or 'run'}",
-        tags={"rlformulate.study": config.name, "rlformulate.kind": config.kind,
-              "prefect.flow_run_id": str(flow_run.id or "")},
-    )
-    tracking.log_params(tracking_uri, parent, {
-        "dataset.fingerprint": dataset.fingerprint, "dataset.path": dataset_path,
-        "union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces),
-        "gamma": config.gamma, "seed": config.seed,
-    })
-    tracking.log_dict(tracking_uri, parent, config.model_dump(mode="json", by_alias=True), "config.json")
-    return {"tracking_uri": tracking_uri, "experiment_id": exp, "parent_run_id": parent,
-            "union_features": plan.union.columns}
-
-
-@task(name="evaluate-candidate", task_run_name="evaluate-{name}", cache_policy=NO_CACHE)
-def evaluate_candidate(name: str, config: StudyConfig, dataset_path: str, mlflow_info: dict, work_dir: str) -> dict:
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = study.TrackingHandle(mlflow_info["tracking_uri"], mlflow_info["experiment_id"], mlflow_info["parent_run_id"])
-    return study.evaluate_candidate(config, name, dataset, handle, Path(work_dir))
+    return session.open_session(config, dataset, tracking_uri, artifact_root, Path(study_dir),
+                                (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+
+
+def _candidate_cache_key(context, parameters) -> str:
+    """Persisted by the candidate's key: dataset fingerprint, spec, train/OPE config, seed, version."""
+    return f"candidate-{parameters['name']}-{parameters['key']}"
+
+
+@task(name="evaluate-candidate", task_run_name="evaluate-{name}", cache_key_fn=_candidate_cache_key,
+      persist_result=True)
+def evaluate_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session_info: dict,
+                       work_dir: str) -> dict:
+    import torch
+
+    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
+    logging.getLogger("rlformulate").setLevel(logging.INFO)  # epoch lines reach Prefect's handlers
+    quiet_d3rlpy_logs()
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    handle = study.TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"],
+                                  session_info["parent_run_id"])
+    return study.evaluate_candidate(config, name, dataset, handle, Path(work_dir), key)
+
+
+@task(name="record-selection", cache_policy=NO_CACHE)
+def record_selection(result: dict, study_dir: str) -> dict:
+    from rlformulate.results import record_selection as record
+
+    return record(result, Path(study_dir))

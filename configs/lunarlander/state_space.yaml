@@ -13,21 +13,21 @@ dataset:
     seed: 0
     max_episode_steps: 1000
     ddqn:                      # the paper: gamma 0.99, lr 5e-5, batch 128, 2x256 ReLU
-      n_steps: 150000
+      n_steps: 300000               # about 1000 episodes, as in the paper
       n_steps_per_epoch: 10000
       learning_rate: 5.0e-5
       batch_size: 128
       gamma: 0.99
       hidden_units: [256, 256]
       target_update_interval: 500   # hard updates (d3rlpy); the paper used soft tau=0.01
-      buffer_size: 150000
+      buffer_size: 300000
       update_start_step: 1000
       explore_start: 1.0
       explore_end: 0.05
-      explore_decay_steps: 50000
-      eval_interval_steps: 5000
+      explore_decay_steps: 100000
+      eval_interval_steps: 10000
       eval_episodes: 5
-      avg_checkpoint_step: 20000    # the paper's "Avg." model came early in training (episode 100)
+      avg_checkpoint_step: 30000    # the paper's "Avg." model came early in training (episode 100)
     behavior:
       - {policy: random, episodes: 100}
       - {policy: ddqn_avg, epsilon: 0.1, episodes: 150}

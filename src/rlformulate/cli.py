@@ -28,6 +28,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--output-dir", type=Path, default=None, help="default: $RLFORMULATE_OUTPUT_DIR or ./outputs")
     run.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
 
+    rer = sub.add_parser("rerun", help="retrain only the candidates that did not finish, under the same parent run")
+    rer.add_argument("target", help="a study directory (outputs/<study>) or an MLflow parent run id")
+    rer.add_argument("--output-dir", type=Path, default=None)
+    rer.add_argument("--tracking-uri", default=None)
+
     val = sub.add_parser("validate", help="check a config and its dataset without training")
     val.add_argument("config", type=Path)
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
@@ -82,8 +87,39 @@ def cmd_run(args) -> int:
     cfg = load_config(args.config, args.overrides)
     validate_study(cfg)
     out = _output_dir(args.output_dir)
+    return _execute(cfg, out, _tracking_uri(args.tracking_uri, out))
+
+
+def cmd_rerun(args) -> int:
+    from rlformulate.config import StudyConfig
+    from rlformulate.session import load_record
+
+    out = _output_dir(args.output_dir)
+    target = Path(args.target)
+    record = load_record(target) if target.is_dir() else None
+    if record:
+        uri, parent, config = record["tracking_uri"], record["parent_run_id"], record["config"]
+        out = target.resolve().parent
+    else:
+        uri = _tracking_uri(args.tracking_uri, out)
+        parent, config = args.target, _config_of_run(uri, args.target)
+    cfg = StudyConfig.model_validate(config)
+    return _execute(cfg, out, uri, parent_run_id=parent)
+
+
+def _config_of_run(uri: str, run_id: str) -> dict:
+    from rlformulate import tracking
+
+    try:
+        return tracking.load_dict(uri, run_id, "config.json")
+    except Exception as exc:  # noqa: BLE001 - any lookup failure means: not a study's parent run
+        raise ConfigError(
+            f"{run_id}: neither a study directory with run.json nor a parent run in {uri} ({type(exc).__name__})"
+        ) from None
+
+
+def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
-    uri = _tracking_uri(args.tracking_uri, out)
     _configure_prefect(out)
 
     import torch
@@ -92,10 +128,17 @@ def cmd_run(args) -> int:
     from rlformulate.train import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
+    from flows.runtime import local_api
     from flows.state_space import run_state_space_study
     from rlformulate.report import render
+    from rlformulate.session import interrupt_session
 
-    state = run_state_space_study(cfg, out, uri, _artifact_root(uri, out))
+    try:
+        with local_api(needed=cfg.runtime.task_runner == "process"):
+            state = run_state_space_study(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
+    except KeyboardInterrupt:
+        interrupt_session(out / cfg.name)
+        raise
     if not state.is_completed():
         exc = state.result(raise_on_failure=False)
         if isinstance(exc, ConfigError):
@@ -131,7 +174,7 @@ def cmd_ui(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handler = {"run": cmd_run, "validate": cmd_validate, "report": cmd_report, "ui": cmd_ui}[args.command]
+    handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "ui": cmd_ui}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

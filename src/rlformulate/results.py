@@ -83,4 +83,7 @@ def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict
     write_json_atomic(result, out_dir / "result.json")
     tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
     tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
+    from rlformulate.session import update_record
+
+    update_record(out_dir, status="incomplete" if failed else "complete")
     return result

@@ -6,13 +6,13 @@ directly.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 
 from rlformulate import __version__, tracking
 from rlformulate.config.study import StudyConfig
@@ -66,7 +66,7 @@ def plan_study(cfg: StudyConfig, dataset: LoggedDataset) -> StudyPlan:
     return StudyPlan(spaces, union, reward)
 
 
-def _candidate_params(cfg: StudyConfig, space: StateSpace, dataset: LoggedDataset) -> dict:
+def _candidate_params(cfg: StudyConfig, space: StateSpace, dataset: LoggedDataset, train_cfg) -> dict:
     return {
         "candidate": space.name,
         "features": ",".join(space.columns),
@@ -78,9 +78,100 @@ def _candidate_params(cfg: StudyConfig, space: StateSpace, dataset: LoggedDatase
         "dataset.fingerprint": dataset.fingerprint,
         "dataset.n_transitions": dataset.n_transitions,
         "rlformulate.version": __version__,
-        **{f"train.{k}": v for k, v in cfg.train.model_dump().items()},
+        **{f"train.{k}": v for k, v in train_cfg.model_dump().items()},
         **{f"ope.fqe.{k}": v for k, v in cfg.ope.fqe.model_dump().items()},
     }
+
+
+class NullRecorder:
+    """Records nothing: the library used directly, without MLflow."""
+
+    def params(self, params) -> None: ...
+
+    def metrics(self, metrics, step: int = 0) -> None: ...
+
+    def adapter(self, prefix: str):
+        import d3rlpy
+
+        return d3rlpy.logging.NoopAdapterFactory()
+
+    def artifact(self, local_path: str, artifact_path: str | None = None) -> None: ...
+
+
+def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
+    """Stable id of everything a candidate's result depends on.
+
+    Dataset fingerprint, the candidate's spec, its training and OPE config, reward, gamma,
+    seed, ground-truth settings and the package version. Same key, same result: a finished
+    candidate with this key is reused instead of retrained.
+    """
+    cand = next(c for c in cfg.candidates if c.name == name)
+    payload = {
+        "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
+        "ope": cfg.ope.model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
+        "ground_truth": cfg.ground_truth.model_dump(), "version": __version__, "tracking_uri": tracking_uri,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def score_candidate(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    policy_dir: Path,
+    recorder=None,  # MLflowRecorder-like; NullRecorder when None
+) -> dict:
+    """Train CQL on the candidate's space, score it with FQE on the union, roll it out.
+
+    Returns the candidate's ``result.json`` entry (without MLflow ids). Pure library work.
+    """
+    rec = recorder or NullRecorder()
+    plan = plan_study(cfg, dataset)
+    space = plan.spaces[name]
+    train_cfg = cfg.train_for(name)
+    started = time.perf_counter()
+    # d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged
+    bars = cfg.runtime.show_progress and cfg.runtime.workers() == 1
+    rec.params(_candidate_params(cfg, space, dataset, train_cfg))
+    rewards = plan.reward.relabel(dataset)
+    obs = offline_observations(space, dataset.frame, cfg.seed)
+    algo = fit_cql(
+        to_mdp_dataset(obs, dataset, rewards), train_cfg, cfg.gamma, cfg.seed,
+        logger_adapter=rec.adapter("cql"), show_progress=bars, label=f"{name} CQL",
+    )
+    union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
+    init_obs = union_obs[dataset.initial_rows()]
+    policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
+    fqe, curve = fit_fqe(
+        policy, to_mdp_dataset(union_obs, dataset, rewards), cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+        logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE",
+    )
+    for epoch, v in enumerate(curve, start=1):
+        rec.metrics({"fqe.initial_value": v}, step=epoch)
+    values = initial_state_values(fqe, init_obs)
+    boot = cfg.ope.bootstrap
+    est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
+    rec.metrics({f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
+    LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d initial states", name,
+             est.value, est.ci_low, est.ci_high, len(values))
+    entry = {
+        "name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
+        "features": space.columns, "ope": {"fqe": est.to_dict()}, "ground_truth": None, "error": None,
+    }
+    if cfg.ground_truth.enabled:
+        g = cfg.ground_truth
+        gt = rollout(algo, space, g.env, g.episodes, cfg.gamma, g.seed, n_envs=g.n_envs,
+                     max_episode_steps=g.max_episode_steps, reward=plan.reward)
+        LOG.info("%s ground truth: %d episodes, return %.1f (sd %.1f), discounted %.2f", name,
+                 gt.episodes, gt.return_mean, gt.return_std, gt.discounted_mean)
+        rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
+        entry["ground_truth"] = gt.to_dict()
+    save_policy(algo, space, dataset.schema.action_size, policy_dir)
+    rec.artifact(str(policy_dir), artifact_path="policy")
+    entry["policy_dir"] = str(policy_dir)
+    entry["wall_time_s"] = round(time.perf_counter() - started, 2)
+    rec.metrics({"wall_time_s": entry["wall_time_s"]})
+    return entry
 
 
 def evaluate_candidate(
@@ -89,93 +180,34 @@ def evaluate_candidate(
     dataset: LoggedDataset,
     handle: TrackingHandle,
     work_dir: Path,
+    key: str = "",
 ) -> dict:
-    """Train CQL on the candidate's space, score it with FQE on the union, roll it out.
+    """``score_candidate`` inside its own MLflow child run of the study's parent run.
 
-    Returns the candidate's entry of ``result.json``. Raises CandidateFailed.
+    The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
+    KILLED (Ctrl-C). Raises CandidateFailed.
     """
-    plan = plan_study(cfg, dataset)
-    space = plan.spaces[name]
     uri = handle.tracking_uri
     run_id = tracking.start_run(
-        uri,
-        handle.experiment_id,
-        run_name=f"{cfg.name}/{name}/{cfg.seed}",
-        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name},
+        uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
+        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key},
         parent_run_id=handle.parent_run_id,
     )
-    started = time.perf_counter()
-    # d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged
-    bars = cfg.runtime.show_progress and cfg.runtime.max_workers == 1
     try:
-        tracking.log_params(uri, run_id, _candidate_params(cfg, space, dataset))
-        rewards = plan.reward.relabel(dataset)
-        obs = offline_observations(space, dataset.frame, cfg.seed)
-        algo = fit_cql(
-            to_mdp_dataset(obs, dataset, rewards),
-            cfg.train,
-            cfg.gamma,
-            cfg.seed,
-            logger_adapter=tracking.MLflowAdapterFactory(uri, run_id, "cql"),
-            show_progress=bars,
-            label=f"{name} CQL",
-        )
-        union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
-        init_obs = union_obs[dataset.initial_rows()]
-        policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
-        fqe, curve = fit_fqe(
-            policy,
-            to_mdp_dataset(union_obs, dataset, rewards),
-            cfg.ope.fqe,
-            cfg.gamma,
-            cfg.seed,
-            init_obs,
-            logger_adapter=tracking.MLflowAdapterFactory(uri, run_id, "fqe"),
-            show_progress=bars,
-            label=f"{name} FQE",
-        )
-        for epoch, v in enumerate(curve, start=1):
-            tracking.log_metrics(uri, run_id, {"fqe.initial_value": v}, step=epoch)
-        values = initial_state_values(fqe, init_obs)
-        boot = cfg.ope.bootstrap
-        est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
-        tracking.log_metrics(uri, run_id, {f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
-        LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d initial states", name,
-                 est.value, est.ci_low, est.ci_high, len(values))
-        entry = {
-            "name": name,
-            "status": "finished",
-            "reused": False,
-            "mlflow_run_id": run_id,
-            "features": space.columns,
-            "ope": {"fqe": est.to_dict()},
-            "ground_truth": None,
-            "error": None,
-        }
-        if cfg.ground_truth.enabled:
-            gt_cfg = cfg.ground_truth
-            gt = rollout(
-                algo, space, gt_cfg.env, gt_cfg.episodes, cfg.gamma, gt_cfg.seed,
-                n_envs=gt_cfg.n_envs, max_episode_steps=gt_cfg.max_episode_steps, reward=plan.reward,
-            )
-            LOG.info("%s ground truth: %d episodes, return %.1f (sd %.1f), discounted %.2f", name,
-                     gt.episodes, gt.return_mean, gt.return_std, gt.discounted_mean)
-            tracking.log_metrics(uri, run_id, {f"gt.{k}": v for k, v in gt.to_dict().items()})
-            entry["ground_truth"] = gt.to_dict()
-        policy_dir = work_dir / "policies" / name
-        save_policy(algo, space, dataset.schema.action_size, policy_dir)
-        tracking.log_artifact(uri, run_id, str(policy_dir), artifact_path="policy")
-        entry["policy_dir"] = str(policy_dir)
-        entry["wall_time_s"] = round(time.perf_counter() - started, 2)
-        tracking.log_metrics(uri, run_id, {"wall_time_s": entry["wall_time_s"]})
+        policy_dir = work_dir / "policies" / (f"{name}-{key[:12]}" if key else name)
+        entry = score_candidate(cfg, name, dataset, policy_dir, tracking.MLflowRecorder(uri, run_id))
+        entry["mlflow_run_id"] = run_id
         tracking.end_run(uri, run_id, "FINISHED")
         return entry
     except BaseException as exc:
         message = f"{type(exc).__name__}: {exc}"
-        tracking.set_tags(uri, run_id, {"rlformulate.error": message[:5000]})
-        tracking.end_run(uri, run_id, "KILLED" if isinstance(exc, KeyboardInterrupt) else "FAILED")
-        if isinstance(exc, KeyboardInterrupt):
-            raise
+        interrupted = isinstance(exc, (KeyboardInterrupt, SystemExit))
+        try:
+            tracking.set_tags(uri, run_id, {"rlformulate.error": message[:5000]})
+            tracking.end_run(uri, run_id, "KILLED" if interrupted else "FAILED")
+        finally:
+            if interrupted:
+                raise
         raise CandidateFailed(name, message, run_id) from exc
 
 

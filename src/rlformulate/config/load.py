@@ -63,7 +63,7 @@ def format_validation_error(err: ValidationError, source: str) -> str:
             msg = "unknown key (check the spelling; see the README's config reference)"
         elif e["type"] == "missing":
             msg = "required field is missing"
-        parts.append(f"{loc or '<top>'}: {msg}")
+        parts.append(f"{loc}: {msg}" if loc else msg)
     more = len(err.errors()) - 5
     tail = f" (and {more} more)" if more > 0 else ""
     return f"{source}: invalid config: " + "; ".join(parts) + tail + "."

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from rlformulate.collect.config import CollectConfig
 
@@ -76,6 +77,9 @@ class CandidateConfig(_Strict):
     features: list[str] = Field(default_factory=list, description="Base feature columns of the logged table.")
     groups: list[str] = Field(default_factory=list, description="Feature groups to include whole.")
     derived: list[DerivedFeatureConfig] = Field(default_factory=list, description="Derived features.")
+    train: dict[str, Any] = Field(
+        default_factory=dict, description="Overrides of the study's `train` settings for this candidate only."
+    )
 
 
 class RewardConfig(_Strict):
@@ -151,9 +155,17 @@ class SelectionConfig(_Strict):
 
 
 class RuntimeConfig(_Strict):
-    max_workers: int = Field(2, ge=1, description="Candidates evaluated at once.")
-    torch_threads: int = Field(1, ge=1, description="torch intra-op threads.")
+    task_runner: Literal["process", "thread"] = Field(
+        "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': in threads."
+    )
+    max_workers: int | None = Field(None, ge=1, description="Candidates evaluated at once. Default: the number of cores.")
+    torch_threads: int = Field(1, ge=1, description="torch intra-op threads per worker.")
+    retries: int = Field(0, ge=0, description="Retries of a failed candidate task (a diverged candidate fails again).")
+    retry_delay_seconds: list[float] = Field([10.0, 60.0], description="Backoff between retries (last value repeats).")
     show_progress: bool = Field(True, description="Progress bars on long work.")
+
+    def workers(self) -> int:
+        return self.max_workers or os.cpu_count() or 1
 
 
 class StudyConfig(_Strict):
@@ -179,4 +191,15 @@ class StudyConfig(_Strict):
             if cand.name in seen:
                 raise ValueError(f"candidates[{i}].name: duplicate candidate name {cand.name!r}")
             seen.add(cand.name)
+            try:
+                CQLConfig.model_validate({**self.train.model_dump(), **cand.train})
+            except ValidationError as err:
+                first = err.errors()[0]
+                loc = ".".join(map(str, first["loc"]))
+                raise ValueError(f"candidates[{i}].train.{loc}: {first['msg']}") from None
         return self
+
+    def train_for(self, name: str) -> CQLConfig:
+        """The study's CQL settings with the candidate's overrides applied."""
+        cand = next(c for c in self.candidates if c.name == name)
+        return CQLConfig.model_validate({**self.train.model_dump(), **cand.train})

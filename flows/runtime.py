@@ -1,0 +1,41 @@
+"""Where the flow runs: its task runner, and one local Prefect API shared by worker processes."""
+
+from __future__ import annotations
+
+import os
+from contextlib import contextmanager
+from typing import Iterator
+
+from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
+
+from rlformulate.config.study import RuntimeConfig
+
+
+def task_runner(runtime: RuntimeConfig):
+    """Candidates are CPU-bound: worker processes by default, threads on request."""
+    if runtime.task_runner == "process":
+        return ProcessPoolTaskRunner(max_workers=runtime.workers())
+    return ThreadPoolTaskRunner(max_workers=runtime.workers())
+
+
+@contextmanager
+def local_api(needed: bool = True) -> Iterator[str | None]:
+    """One local Prefect API for this process and its workers.
+
+    With no ``PREFECT_API_URL``, every spawned worker would start its own temporary server
+    (FACTS.md measured 13–19 s of overhead); starting one here and exporting its URL lets the
+    workers share it. An API the user configured is left alone.
+    """
+    if not needed or os.environ.get("PREFECT_API_URL"):
+        yield os.environ.get("PREFECT_API_URL")
+        return
+    from prefect.server.api.server import SubprocessASGIServer
+
+    server = SubprocessASGIServer()
+    server.start(timeout=int(os.environ.get("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")))
+    os.environ["PREFECT_API_URL"] = server.api_url
+    try:
+        yield server.api_url
+    finally:
+        os.environ.pop("PREFECT_API_URL", None)
+        server.stop()

@@ -1,0 +1,315 @@
+"""A simulated MATB-II operator: traits, limited attention, latent workload, performance.
+
+Each simulated second the operator
+
+1. perceives the tasks (failures are noticed with a probability that is high for the task in
+   focus and lower, and falling with workload, for the others; an own-callsign prompt is heard
+   with a probability falling with workload);
+2. keeps or moves its single focus among the four tasks by urgency, or rests when nothing is
+   urgent (``focus = -1``); a switch costs ``SWITCH_S``;
+3. acts on the focused task: system-monitoring key presses after a log-normal response time,
+   pump toggles (two per second at most), the radio/frequency/confirm sequence of a prompt,
+   and joystick control of tracking (full gain in focus, a peripheral gain otherwise);
+4. updates its latent workload ``W`` (first order, time constant ``TAU_S``) toward
+   ``0.05 + sensitivity * sum_k m_k * demand_k``, with ``m_k = AUTOMATED_RESIDUAL`` for the
+   automated task and 1 otherwise.
+
+Performance degrades with ``W``: response times stretch by ``1 + 0.9 * max(W - 0.3, 0)``,
+peripheral noticing and hearing drop, control gain falls and motor noise grows, and slips
+(false alarms, wrong frequencies, answering another callsign) become likelier. A second with
+no key press, toggle, radio action or joystick deflection is *idle*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rlformulate.envs.matb.randomness import RandomStream
+from rlformulate.envs.matb.tasks import (
+    Communications,
+    ResourceManagement,
+    SystemMonitoring,
+    Tracking,
+)
+
+__all__ = ["TASKS", "Operator", "Participant", "task_demand"]
+
+#: Task order used by actions (1 + index), engagement features and demands.
+TASKS: tuple[str, ...] = ("sysmon", "tracking", "resman", "comm")
+
+
+@dataclass(frozen=True)
+class Participant:
+    """Individual differences of one simulated participant (drawn from its id alone).
+
+    Physiological numbers follow shared/FACTS.md: heart rate 78-86 bpm with 7-11 bpm between
+    people, RMSSD 45-59 ms falling with workload (more reliably than heart rate rises),
+    respiration 17-19 breaths/min; gains are per unit of latent workload.
+    """
+
+    pid: int
+    skill: float  # 1 = average: control gain and response speed
+    wl_sensitivity: float  # multiplies task demand in the latent workload
+    rest_tendency: float  # chance per free second to rest rather than track
+    peripheral: float  # chance per second to notice a light failure outside the focus
+    hr_base: float  # bpm
+    hr_gain: float  # bpm per unit W (some people ~0)
+    hrv_base: float  # RMSSD, ms
+    hrv_gain: float  # ms per unit W (negative)
+    resp_base: float  # breaths/min
+    resp_gain: float
+    posture_base: float  # forward trunk inclination, degrees
+    posture_gain: float
+    pitch_base: float  # speech F0, Hz
+    pitch_gain: float
+    intensity_base: float  # speech intensity, dB
+    intensity_gain: float
+    noise_base: float  # ambient noise at the microphone, dB(A)
+
+    @classmethod
+    def draw(cls, pid: int) -> Participant:
+        r = np.random.default_rng([int(pid), 0x4D415442])
+        n = r.normal
+        return cls(
+            pid=int(pid),
+            skill=float(np.clip(n(1.0, 0.15), 0.6, 1.4)),
+            wl_sensitivity=float(np.clip(math.exp(n(0.0, 0.15)), 0.7, 1.4)),
+            rest_tendency=float(r.uniform(0.05, 0.3)),
+            peripheral=float(np.clip(n(0.55, 0.1), 0.3, 0.8)),
+            hr_base=float(n(78.0, 9.0)),
+            hr_gain=float(max(n(7.0, 3.0), 0.0)),
+            hrv_base=float(max(n(65.0, 12.0), 25.0)),
+            hrv_gain=float(min(n(-20.0, 5.0), -5.0)),
+            resp_base=float(n(16.3, 1.5)),
+            resp_gain=float(max(n(2.5, 0.8), 0.3)),
+            posture_base=float(n(8.0, 4.0)),
+            posture_gain=float(n(3.0, 1.5)),
+            pitch_base=float((120.0 if r.uniform() < 0.5 else 210.0) + n(0.0, 15.0)),
+            pitch_gain=float(max(n(10.0, 4.0), 0.0)),
+            intensity_base=float(n(62.0, 3.0)),
+            intensity_gain=float(max(n(2.0, 1.0), 0.0)),
+            noise_base=float(n(45.0, 2.0)),
+        )
+
+
+def task_demand(
+    sysmon: SystemMonitoring, tracking: Tracking, resman: ResourceManagement, comm: Communications, t: float
+) -> tuple[float, float, float, float]:
+    """Momentary demand of each task (before automation), in latent-workload units."""
+    d_sys = 0.08 + 0.18 * len(sysmon.failing)
+    err = min(tracking.error_px / (0.5 * tracking.half_size_px), 1.0)
+    d_trk = 0.10 + 0.25 * (1.0 - tracking.target_proportion) + 0.15 * err
+    dev = min((resman.out_of_range(0) + resman.out_of_range(1)) / 500.0, 1.0)
+    failed = sum(1 for s in resman.pump if s < 0)
+    d_res = 0.05 + 0.20 * resman.leak_per_min / 1200.0 + 0.15 * dev + 0.05 * failed
+    busy = comm.prompt is not None or comm.audio_playing(t)
+    d_com = 0.02 + 0.30 * busy
+    return d_sys, d_trk, d_res, d_com
+
+
+class Operator:
+    """The simulated operator; the env calls ``begin_second``, ``joystick`` and ``end_second``."""
+
+    TAU_S = 15.0
+    AUTOMATED_RESIDUAL = 0.2  # share of an automated task's demand left (monitoring it)
+    SWITCH_S = 0.4
+    TUNE_TENTHS_PER_S = 20  # held arrow key: 2 MHz/s
+    DEADBAND_PX = 5.0
+
+    def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
+        self.p = person
+        self.rng = rng
+        self.W = w0
+        self.focus = -1
+        self.dwell = 0
+        self.noticed: set[int] = set()
+        self.press_at: tuple[float, int] | None = None  # (time, gauge)
+        self._prompt_seen: float | None = None  # onset of the prompt already judged
+        self._responding = False  # an answer (own or mistaken) is under way
+        self._own = False
+        self._ready_at = 0.0
+        self._resman_seen = 0.0  # resman urgency at the last glance
+        self._answer: tuple[int, int] | None = None  # (radio, frequency) the operator aims at
+        self._select_left = 0.0
+        self.acted = False
+        self.moved = False
+
+    # ------------------------------------------------------------------ perception & focus
+    def _rt_scale(self) -> float:
+        return (1.0 + 0.9 * max(self.W - 0.3, 0.0)) / self.p.skill
+
+    def _urgencies(self, sm, trk, rm, cm, t, auto) -> list[float]:
+        u = self.rng.uniform
+        load = min(self.W, 1.2)
+        periph = self.p.peripheral * (1.0 - 0.35 * load)
+        for g in sm.failing:
+            if g not in self.noticed:
+                p = 0.9 if self.focus == 0 else (periph if g >= 4 else 0.55 * periph)
+                if u() < p:
+                    self.noticed.add(g)
+        self.noticed &= set(sm.failing)
+        if self.focus == 2 or u() < 0.25 * periph:  # a glance at the tanks
+            dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
+            self._resman_seen = max((dev - 350.0) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
+        urg = [
+            1.0 * len(self.noticed),
+            max(trk.error_px / max(trk.target_radius_px, 5.0) - 0.6, 0.0),
+            self._resman_seen,
+            0.0,
+        ]
+        if cm.prompt is not None or cm.audio_playing(t):
+            self._hear(cm, t, load)
+        if self._responding and t >= self._ready_at:
+            urg[3] = 4.0
+        if auto >= 0:
+            urg[auto] = 0.0
+        return urg
+
+    def _hear(self, cm: Communications, t: float, load: float) -> None:
+        """Judges each prompt once, at its onset: heard as own, missed, or mistaken as own."""
+        onset = cm.audio_until - cm.AUDIO_S
+        if self._prompt_seen == onset:
+            return
+        self._prompt_seen = onset
+        own = cm.prompt is not None and cm.prompt[0] == onset
+        u = self.rng.uniform
+        if own:
+            if u() >= 0.98 - 0.08 * load:  # not heard
+                self._responding = False
+                return
+            radio, target = cm.prompt[1], cm.prompt[2]
+            if u() < 0.02 + 0.08 * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
+                target += (self.rng.integer(5) + 1) * (1 if u() < 0.5 else -1)
+        elif u() < 0.02 + 0.06 * load:  # answers another callsign
+            radio = self.rng.integer(4)
+            target = cm.freq[radio] + 50
+        else:
+            return
+        self._responding, self._own = True, own
+        self._answer = (radio, min(max(target, cm.F_MIN), cm.F_MAX))
+        self._select_left = 0.6 * self._rt_scale()
+        self._ready_at = onset + cm.AUDIO_S  # the instruction has been heard
+
+    def _choose_focus(self, urg: list[float], tracking_automated: bool) -> int:
+        if self.press_at is not None and self.focus == 0:
+            return 0
+        if self._responding and self.focus == 3:
+            return 3
+        u = self.rng.uniform
+        if self.focus >= 0 and urg[self.focus] > 0.3 and self.dwell < 8 and u() < 0.6:
+            return self.focus
+        weights = [min(x, 4.0) ** 1.5 if x > 0.3 else 0.0 for x in urg]
+        total = sum(weights)
+        if total > 0.0:
+            pick, acc = u() * total, 0.0
+            for k, w in enumerate(weights):
+                acc += w
+                if pick < acc:
+                    return k
+            return max(range(4), key=lambda k: weights[k])
+        if u() < self.p.rest_tendency or tracking_automated:
+            return -1
+        return 1
+
+    # ------------------------------------------------------------------ a simulated second
+    def begin_second(self, t: float, sm, trk, rm, cm, auto: int) -> None:
+        """Perceives, picks the focus and acts on it for the second ``[t, t+1)``.
+
+        ``auto`` is the automated task's index (``-1`` for none). System-monitoring presses are
+        only scheduled here (``press_at``); the env executes them inside the 200 ms updates.
+        """
+        self.acted = self.moved = False
+        urg = self._urgencies(sm, trk, rm, cm, t, auto)
+        focus = self._choose_focus(urg, auto == 1)
+        start = t if focus == self.focus else t + self.SWITCH_S
+        self.dwell = self.dwell + 1 if focus == self.focus else 0
+        self.focus = focus
+        if focus == 0:
+            self._act_sysmon(t, start, sm)
+        elif focus == 2:
+            self._act_resman(rm)
+        elif focus == 3:
+            self._act_comm(t, start, cm)
+
+    def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:
+        if self.press_at is not None:
+            return
+        if self.noticed:
+            g = min(self.noticed, key=lambda k: sm.onset[k])
+            rt = self.rng.lognormal(0.6 * self._rt_scale(), 0.35)
+            self.press_at = (start + rt, g)
+            self.noticed.discard(g)
+        elif self.rng.uniform() < 0.01 + 0.05 * max(self.W - 0.5, 0.0):  # false alarm
+            self.press_at = (start + 0.5, self.rng.integer(6))
+
+    def due_press(self, now: float) -> int | None:
+        """The gauge whose key the operator presses at or before ``now``, if any."""
+        if self.press_at is not None and self.press_at[0] <= now + 1e-9:
+            g = self.press_at[1]
+            self.press_at = None
+            self.acted = True
+            return g
+        return None
+
+    def _act_resman(self, rm: ResourceManagement) -> None:
+        band = 200.0 + 150.0 * (1.0 - self.p.skill) + 100.0 * max(self.W - 0.5, 0.0)
+        toggles = 0
+        for p, s in rm.desired_pumps(band).items():
+            if toggles < 2 and rm.pump[p] >= 0 and rm.pump[p] != s:
+                rm.toggle(p)
+                toggles += 1
+        self.acted |= toggles > 0
+
+    def _act_comm(self, t: float, start: float, cm: Communications) -> None:
+        if not self._responding or self._answer is None or t < self._ready_at:
+            return
+        if self._own and cm.prompt is None:  # timed out: give up
+            self._responding, self._answer = False, None
+            return
+        budget = t + 1.0 - start
+        radio, target = self._answer
+        if self._select_left > 0:
+            used = min(budget, self._select_left)
+            self._select_left -= used
+            budget -= used
+            if self._select_left <= 0:
+                cm.select(radio)
+            self.acted = True
+        if budget <= 0 or self._select_left > 0:
+            return
+        gap = target - cm.freq[radio]
+        step = int(self.TUNE_TENTHS_PER_S * budget * self.p.skill / (1.0 + 0.3 * max(self.W - 0.5, 0.0)))
+        if gap != 0:
+            cm.tune(max(-step, min(step, gap)))
+            self.acted = True
+        elif budget > 0.3:
+            cm.confirm(t + 1.0 - budget + 0.3)
+            self._responding = False
+            self._answer = None
+            self.acted = True
+
+    def joystick(self, trk: Tracking, tracking_automated: bool) -> tuple[float, float]:
+        """Joystick deflection for the next 200 ms, from the cursor seen now."""
+        if tracking_automated or self.focus == -1:
+            return 0.0, 0.0
+        gain = 0.05 * self.p.skill / (1.0 + 0.6 * max(self.W - 0.4, 0.0))
+        if self.focus != 1:
+            gain *= 0.35
+        x, y = trk.x, trk.y
+        if x * x + y * y < self.DEADBAND_PX ** 2:
+            return 0.0, 0.0
+        noise = 0.12 + 0.2 * min(self.W, 1.2)
+        jx = min(max(-gain * x + self.rng.normal(0.0, noise), -1.0), 1.0)
+        jy = min(max(-gain * y + self.rng.normal(0.0, noise), -1.0), 1.0)
+        self.moved = True
+        return jx, jy
+
+    def end_second(self, demand: tuple[float, float, float, float], auto: int) -> bool:
+        """Latent-workload update over the second; returns whether the second was idle."""
+        total = sum(d * (self.AUTOMATED_RESIDUAL if k == auto else 1.0) for k, d in enumerate(demand))
+        target = 0.05 + 0.8 * self.p.wl_sensitivity * total
+        self.W += (target - self.W) / self.TAU_S
+        return not (self.acted or self.moved)

@@ -1,0 +1,85 @@
+"""The paper's MATB-II reward terms, as named components and weights.
+
+The paper's table (shared/paper, "Reward function candidates for the NASA-MATB-II task
+environment") lists the terms of r1 (penalise bad behaviour, weights a-g) and r2 (reward good
+behaviour, weights h-m); ``r3 = p * r1 + q * r2``. Each term below is one component of
+``info["reward_components"]``, logged **unweighted and with its sign**. A component is the sum,
+over the five simulated seconds of an env step, of the term evaluated once per second (the
+study's 1 s timestep), except ``sysmon_fixes``, which counts events.
+
+r1 (each <= 0)
+
+=================== ==== ==================================================== ===============
+component           wt   per-second term                                       unit (per step)
+=================== ==== ==================================================== ===============
+sysmon_gauges_out   a    -(# scales outside the normal zone 3-7)               gauge * s
+sysmon_lights_out   b    -(# lights not in their default state)                light * s
+track_error         c    -(RMS cursor-centre distance over the second)         px * s
+resman_out_of_range d    -(units A is outside 2000-3000 + units B is outside)  unit * s
+comm_timeout        e    -max(t_since_prompt - 8, 0) * (radio_ok + freq_ok)/2  s * s
+human_idle          f    -1 if the operator made no input in the second        s
+automation_on       g    -1 if a task is automated                             s
+=================== ==== ==================================================== ===============
+
+r2 (each >= 0)
+
+=================== ==== ==================================================== ===============
+component           wt   term                                                  unit (per step)
+=================== ==== ==================================================== ===============
+sysmon_fixes        h    +1 per gauge or light failure fixed (by the operator  fix
+                         or by automation) in the step
+track_bonus         i    +max(max_err/2 - tracking error, 0), max_err = the    px * s
+                         reticle's half-diagonal (the largest possible error)
+resman_in_range     j    +1 per target tank (A, B) inside 2000-3000            tank * s
+comm_ok             k    +(radio_ok + freq_ok)/2                               s
+human_active        l    +1 if the operator made some input in the second      s
+no_automation       m    +1 if no task is automated                            s
+=================== ==== ==================================================== ===============
+
+``comm_timeout`` follows the paper's formula literally: it is non-zero only while an
+own-callsign prompt is pending and more than 8 s old, scaled by how much of the answer is
+already set (``radio_ok``: the prompt's radio is selected; ``freq_ok``: that radio is on the
+target frequency). With no prompt pending both flags are 1 (nothing to fix) and the term is 0.
+
+The weights are ours (the paper gives only letters): they put a typical 5 s step's terms on a
+common scale of about 1-5 per component.
+"""
+
+from __future__ import annotations
+
+__all__ = ["R1_WEIGHTS", "R2_WEIGHTS", "R3_PQ", "REWARD_COMPONENTS", "r3_weights", "weighted_sum"]
+
+#: r1 component -> weight (the paper's a-g).
+R1_WEIGHTS: dict[str, float] = {
+    "sysmon_gauges_out": 1.0,  # a
+    "sysmon_lights_out": 1.0,  # b
+    "track_error": 0.02,  # c, per px*s
+    "resman_out_of_range": 0.002,  # d, per unit*s
+    "comm_timeout": 0.1,  # e
+    "human_idle": 0.5,  # f
+    "automation_on": 0.2,  # g
+}
+#: r2 component -> weight (the paper's h-m).
+R2_WEIGHTS: dict[str, float] = {
+    "sysmon_fixes": 2.0,  # h
+    "track_bonus": 0.02,  # i
+    "resman_in_range": 0.5,  # j
+    "comm_ok": 0.5,  # k
+    "human_active": 0.25,  # l
+    "no_automation": 0.2,  # m
+}
+#: Default (p, q) of r3 = p * r1 + q * r2; the env's own reward uses them.
+R3_PQ: tuple[float, float] = (1.0, 1.0)
+
+#: Names written into ``info["reward_components"]``, r1's then r2's.
+REWARD_COMPONENTS: tuple[str, ...] = tuple(R1_WEIGHTS) + tuple(R2_WEIGHTS)
+
+
+def r3_weights(p: float = R3_PQ[0], q: float = R3_PQ[1]) -> dict[str, float]:
+    """Component weights of r3 = p * r1 + q * r2."""
+    return {**{c: p * w for c, w in R1_WEIGHTS.items()}, **{c: q * w for c, w in R2_WEIGHTS.items()}}
+
+
+def weighted_sum(components: dict[str, float], weights: dict[str, float]) -> float:
+    """``sum_c weights[c] * components[c]``."""
+    return float(sum(w * components[c] for c, w in weights.items()))

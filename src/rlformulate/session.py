@@ -1,0 +1,122 @@
+"""One execution of a study in MLflow: open or resume its parent run, keep its record on disk.
+
+``<study_dir>/run.json`` records the execution in progress (parent run id, tracking URI,
+config, status). An execution that did not complete — a candidate failed, the process was
+killed, or Ctrl-C — is resumed by the next ``run`` of the same study or by ``rerun``: its
+parent run is reopened, runs left RUNNING by a crash are marked KILLED, finished candidates
+are reused and only the rest are computed.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from rlformulate import tracking
+from rlformulate.config.study import StudyConfig
+from rlformulate.data import LoggedDataset
+from rlformulate.results import write_json_atomic
+from rlformulate.study import candidate_key, plan_study
+
+RECORD = "run.json"
+
+
+def load_record(study_dir: Path) -> dict | None:
+    path = Path(study_dir) / RECORD
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def update_record(study_dir: Path, **fields) -> dict:
+    record = {**(load_record(study_dir) or {}), **fields, "updated": time.time()}
+    write_json_atomic(record, Path(study_dir) / RECORD)
+    return record
+
+
+def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
+    """The parent run of this study's last execution, if it did not complete."""
+    record = load_record(study_dir)
+    if not record or record.get("status") == "complete" or record.get("tracking_uri") != tracking_uri:
+        return None
+    try:
+        tracking.get_run_info(tracking_uri, record["parent_run_id"])
+    except Exception:  # noqa: BLE001 - the store was reset or the run deleted: start afresh
+        return None
+    return record["parent_run_id"]
+
+
+def open_session(
+    cfg: StudyConfig,
+    dataset: LoggedDataset,
+    tracking_uri: str,
+    artifact_root: str | None,
+    study_dir: Path,
+    flow_run: tuple[str, str] = ("", ""),  # (id, name)
+    parent_run_id: str | None = None,
+) -> dict:
+    """Start (or resume) the parent run; returns the handles the candidate tasks need."""
+    plan = plan_study(cfg, dataset)
+    keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
+    exp = tracking.get_or_create_experiment(tracking_uri, cfg.name, artifact_root)
+    parent = parent_run_id or resumable_parent(study_dir, tracking_uri)
+    resumed = parent is not None
+    if resumed:
+        tracking.reopen_run(tracking_uri, parent)
+        _close_leftovers(tracking_uri, exp, parent, keys)
+    else:
+        parent = tracking.start_run(
+            tracking_uri, exp, run_name=f"{cfg.name}/{flow_run[1] or 'run'}",
+            tags={"rlformulate.study": cfg.name, "rlformulate.kind": cfg.kind},
+        )
+    tracking.set_tags(tracking_uri, parent, {"prefect.flow_run_id": flow_run[0]})
+    if not resumed:  # MLflow params are immutable; a resumed parent keeps its first ones
+        tracking.log_params(tracking_uri, parent, {
+            "dataset.fingerprint": dataset.fingerprint, "dataset.path": str(dataset.path),
+            "union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces),
+            "gamma": cfg.gamma, "seed": cfg.seed,
+        })
+    tracking.log_dict(tracking_uri, parent, cfg.model_dump(mode="json", by_alias=True), "config.json")
+    update_record(study_dir, study=cfg.name, status="running", parent_run_id=parent, experiment_id=exp,
+                  tracking_uri=tracking_uri, config=cfg.model_dump(mode="json", by_alias=True))
+    return {"tracking_uri": tracking_uri, "experiment_id": exp, "parent_run_id": parent, "keys": keys,
+            "resumed": resumed}
+
+
+def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> None:
+    """Runs a crash left RUNNING become KILLED; finished runs whose config changed are superseded."""
+    for run in tracking.child_runs(uri, exp, parent):
+        name = run["tags"].get("rlformulate.candidate")
+        if run["status"] == "RUNNING":
+            tracking.set_tags(uri, run["run_id"], {"rlformulate.error": "interrupted: the process stopped"})
+            tracking.end_run(uri, run["run_id"], "KILLED")
+        elif run["status"] == "FINISHED" and run["tags"].get("rlformulate.key") != keys.get(name):
+            tracking.set_tags(uri, run["run_id"], {"rlformulate.superseded": "config changed; retrained"})
+            tracking.end_run(uri, run["run_id"], "KILLED")
+
+
+def attach_reused(entry: dict, session: dict, cfg: StudyConfig) -> dict:
+    """A reused result must have its FINISHED child under *this* parent run: copy it if needed."""
+    entry = {**entry, "reused": True}
+    source = entry.get("mlflow_run_id")
+    if not source:
+        return entry
+    info = tracking.get_run_info(session["tracking_uri"], source)
+    if info["tags"].get("mlflow.parentRunId") == session["parent_run_id"] and info["status"] == "FINISHED":
+        return entry
+    entry["mlflow_run_id"] = tracking.copy_run(
+        session["tracking_uri"], source, session["experiment_id"], session["parent_run_id"],
+        run_name=f"{cfg.name}/{entry['name']}/{cfg.seed}", tags={"rlformulate.reused_from": source},
+    )
+    return entry
+
+
+def interrupt_session(study_dir: Path) -> None:
+    """Ctrl-C: the parent and any child still RUNNING end KILLED; the record says so."""
+    record = load_record(study_dir)
+    if not record or record.get("status") != "running":
+        return
+    uri, exp, parent = record["tracking_uri"], record["experiment_id"], record["parent_run_id"]
+    for run in tracking.child_runs(uri, exp, parent, status="RUNNING"):
+        tracking.end_run(uri, run["run_id"], "KILLED")
+    tracking.end_run(uri, parent, "KILLED")
+    update_record(study_dir, status="interrupted")

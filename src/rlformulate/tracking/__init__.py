@@ -1,0 +1,34 @@
+"""MLflow: runs, the d3rlpy logger adapter, the model registry, and the candidate recorder.
+
+This package is the only part of the library that imports mlflow. Every function takes an
+explicit tracking URI and run id: MLflow's fluent "active run" is thread-local and its tracking
+URI is process-global, while these functions are called from worker threads and processes.
+The registry URI is always the tracking URI.
+"""
+
+from rlformulate.tracking.adapter import MLflowAdapter, MLflowAdapterFactory
+from rlformulate.tracking.recorder import MLflowRecorder
+from rlformulate.tracking.registry import PolicyModel, register_policy
+from rlformulate.tracking.runs import (
+    child_runs,
+    copy_run,
+    end_run,
+    flatten_params,
+    get_or_create_experiment,
+    get_run_info,
+    load_dict,
+    log_artifact,
+    log_dict,
+    log_figure,
+    log_metrics,
+    log_params,
+    reopen_run,
+    set_tags,
+    start_run,
+)
+
+__all__ = [
+    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "PolicyModel", "child_runs", "copy_run", "end_run",
+    "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
+    "log_metrics", "log_params", "register_policy", "reopen_run", "set_tags", "start_run",
+]  # fmt: skip

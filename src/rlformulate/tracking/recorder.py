@@ -1,0 +1,27 @@
+"""Where one candidate's numbers go: an MLflow run (``MLflowRecorder``)."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from rlformulate.tracking.adapter import MLflowAdapterFactory
+from rlformulate.tracking.runs import log_artifact, log_metrics, log_params
+
+
+class MLflowRecorder:
+    """Records a candidate into an existing MLflow run."""
+
+    def __init__(self, tracking_uri: str, run_id: str):
+        self.tracking_uri, self.run_id = tracking_uri, run_id
+
+    def params(self, params: Mapping[str, Any]) -> None:
+        log_params(self.tracking_uri, self.run_id, params)
+
+    def metrics(self, metrics: Mapping[str, float], step: int = 0) -> None:
+        log_metrics(self.tracking_uri, self.run_id, metrics, step=step)
+
+    def adapter(self, prefix: str) -> MLflowAdapterFactory:
+        return MLflowAdapterFactory(self.tracking_uri, self.run_id, prefix)
+
+    def artifact(self, local_path: str, artifact_path: str | None = None) -> None:
+        log_artifact(self.tracking_uri, self.run_id, local_path, artifact_path)

@@ -1,0 +1,141 @@
+"""The model registry: the winner's d3rlpy policy as an MLflow pyfunc model with an alias."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import threading
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Iterator
+
+import mlflow
+import mlflow.pyfunc
+import numpy as np
+import pandas as pd
+from mlflow.exceptions import MlflowException
+from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
+
+
+from rlformulate.tracking.runs import _client
+
+_GLOBAL_URI_LOCK = threading.Lock()
+_EXISTS = {ErrorCode.Name(RESOURCE_ALREADY_EXISTS), ErrorCode.Name(ALREADY_EXISTS)}
+
+
+class PolicyModel(mlflow.pyfunc.PythonModel):
+    """Pyfunc wrapper of a d3rlpy policy saved as ``policy_dir/policy.d3``.
+
+    ``policy_dir/policy.json`` holds ``{"features": [names...], "action_size": int}``.
+    ``predict`` takes a DataFrame with (at least) those columns, in any order,
+    and returns the greedy actions, shape (n,), int64.
+    """
+
+    def load_context(self, context: Any) -> None:
+        import d3rlpy
+
+        policy_dir = Path(context.artifacts["policy_dir"])
+        spec = json.loads((policy_dir / "policy.json").read_text())
+        self.features: list[str] = list(spec["features"])
+        self.action_size = int(spec["action_size"])
+        self.algo = d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device=None)
+
+    # A DataFrame type hint turns off MLflow's input validation (no signature is
+    # logged), so extra columns and any column order reach predict unchanged.
+    def predict(self, context: Any, model_input: pd.DataFrame, params: Any = None) -> np.ndarray:
+        missing = [c for c in self.features if c not in model_input.columns]
+        if missing:
+            raise KeyError(
+                f"policy input is missing feature columns {missing}; the policy needs "
+                f"{self.features} (extra columns are ignored)"
+            )
+        x = model_input[self.features].to_numpy(dtype=np.float32)  # (n, n_features)
+        return np.asarray(self.algo.predict(x), dtype=np.int64)  # (n,)
+
+
+# mlflow.pyfunc warnings that do not apply: PolicyModel is ours and has no signature on purpose.
+_PYFUNC_NOISE = ("Passing a Python object as `python_model`", "Failed to infer model signature")
+
+
+def _not_noise(record: logging.LogRecord) -> bool:
+    return not record.getMessage().startswith(_PYFUNC_NOISE)
+
+
+@contextmanager
+def _global_tracking_uri(tracking_uri: str) -> Iterator[None]:
+    """Point MLflow's process-global tracking URI at ``tracking_uri``, under a lock.
+
+    ``mlflow.set_tracking_uri`` also writes (or, for None, deletes) the
+    ``MLFLOW_TRACKING_URI`` environment variable, so both are restored. The
+    artifact-copy progress bar and two inapplicable pyfunc warnings are muted.
+    """
+    from mlflow.tracking._tracking_service import utils as tracking_utils
+
+    pyfunc_logger = logging.getLogger("mlflow.pyfunc")
+    env_keys = ("MLFLOW_TRACKING_URI", "MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR")
+    with _GLOBAL_URI_LOCK:
+        old_uri = getattr(tracking_utils, "_tracking_uri", None)
+        old_env = {k: os.environ.get(k) for k in env_keys}
+        mlflow.set_tracking_uri(tracking_uri)
+        os.environ["MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"] = "false"
+        pyfunc_logger.addFilter(_not_noise)
+        try:
+            yield
+        finally:
+            pyfunc_logger.removeFilter(_not_noise)
+            mlflow.set_tracking_uri(old_uri)
+            for key, value in old_env.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+
+def register_policy(
+    tracking_uri: str, run_id: str, model_dir: Path, model_name: str, alias: str = "champion"
+) -> str:
+    """Log ``model_dir`` (policy.d3 + policy.json) as a pyfunc model of ``run_id``,
+    register it as a new version of ``model_name``, point ``alias`` at it, and
+    return the version. Load it with ``mlflow.pyfunc.load_model(f"models:/{model_name}@{alias}")``.
+    """
+    import d3rlpy
+    import torch
+
+    model_dir = Path(model_dir)
+    for needed in ("policy.d3", "policy.json"):
+        if not (model_dir / needed).is_file():
+            raise FileNotFoundError(f"register_policy: {model_dir / needed} does not exist")
+    client = _client(tracking_uri)
+    experiment_id = client.get_run(run_id).info.experiment_id
+    # Made here so it lands in the run's experiment (Model.log would use the default one).
+    logged = client.create_logged_model(experiment_id, name="policy", source_run_id=run_id)
+    # The SQL registry store resolves a `models:/<model_id>` source with the
+    # global MlflowClient(), so registration also runs under the global URI.
+    with _global_tracking_uri(tracking_uri):
+        info = mlflow.models.Model.log(
+            artifact_path=None,  # required positionally; MLflow 3 uses `name`
+            name="policy",
+            flavor=mlflow.pyfunc,
+            run_id=run_id,
+            model_id=logged.model_id,
+            python_model=PolicyModel(),
+            artifacts={"policy_dir": str(model_dir)},
+            pip_requirements=[  # explicit: inference is slow and warns
+                f"d3rlpy=={d3rlpy.__version__}",
+                f"torch=={torch.__version__.split('+')[0]}",
+                f"numpy=={np.__version__}",
+                f"pandas=={pd.__version__}",
+                f"mlflow=={mlflow.__version__}",
+            ],
+        )
+        try:
+            client.create_registered_model(model_name)
+        except MlflowException as e:
+            if e.error_code not in _EXISTS:
+                raise
+        version = client.create_model_version(
+            model_name, source=info.model_uri, run_id=run_id, model_id=logged.model_id
+        ).version
+    client.set_registered_model_alias(model_name, alias, str(version))
+    return str(version)

@@ -1,0 +1,209 @@
+"""MLflow runs with explicit tracking URIs and run ids (the fluent active run is thread-local)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any, Mapping
+
+import mlflow
+import mlflow.pyfunc
+import numpy as np
+from mlflow.entities import Metric, Param, RunTag
+from mlflow.exceptions import MlflowException
+from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
+
+
+MAX_PARAM_VALUE_LENGTH = 6000  # mlflow.utils.validation.MAX_PARAM_VAL_LENGTH
+_BATCH_LIMITS = {"metrics": 1000, "params": 100, "tags": 100}  # per log_batch request
+_SCALARS = (str, bool, int, float, np.generic, type(None))
+_RUN_END_STATUSES = ("FINISHED", "FAILED", "KILLED")
+PARENT_RUN_TAG = "mlflow.parentRunId"
+
+# mlflow.models.Model.log resolves the process-global tracking URI; serialise it.
+_GLOBAL_URI_LOCK = threading.Lock()
+_EXISTS = {ErrorCode.Name(RESOURCE_ALREADY_EXISTS), ErrorCode.Name(ALREADY_EXISTS)}
+
+
+def _client(tracking_uri: str) -> mlflow.MlflowClient:
+    return mlflow.MlflowClient(tracking_uri=tracking_uri, registry_uri=tracking_uri)
+
+
+def _log_batch(client: mlflow.MlflowClient, run_id: str, kind: str, entities: list) -> None:
+    """``log_batch`` of ``kind`` ("metrics", "params" or "tags"), chunked within MLflow's limits."""
+    size = _BATCH_LIMITS[kind]
+    for i in range(0, len(entities), size):
+        client.log_batch(run_id, **{kind: entities[i : i + size]})
+
+
+def flatten_params(params: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
+    """Flatten nested params into dotted ``{key: str}`` pairs MLflow accepts.
+
+    d3rlpy's ``{"type": t, "params": {...}}`` factories become ``key=t`` plus
+    ``key.<param>`` entries. Lists of scalars are JSON-encoded; values that are
+    neither scalars, lists of scalars nor mappings are skipped. Values are
+    truncated to MLflow's 6000-character limit.
+    """
+    out: dict[str, str] = {}
+    for key, value in params.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            if set(value) == {"type", "params"} and isinstance(value["params"], Mapping):
+                out[name] = str(value["type"])
+                out.update(flatten_params(value["params"], name))
+            else:
+                out.update(flatten_params(value, name))
+            continue
+        if isinstance(value, (list, tuple)) and all(isinstance(v, _SCALARS) for v in value):
+            value = json.dumps([v.item() if isinstance(v, np.generic) else v for v in value])
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, _SCALARS):
+            out[name] = str(value)[:MAX_PARAM_VALUE_LENGTH]
+    return out
+
+
+
+def get_or_create_experiment(
+    tracking_uri: str, name: str, artifact_location: str | None = None
+) -> str:
+    """Id of the experiment ``name``, created (with ``artifact_location``) if new."""
+    client = _client(tracking_uri)
+    experiment = client.get_experiment_by_name(name)
+    if experiment is None:
+        try:
+            return client.create_experiment(name, artifact_location=artifact_location)
+        except MlflowException as e:  # another worker created it first
+            if e.error_code not in _EXISTS:
+                raise
+            experiment = client.get_experiment_by_name(name)
+            assert experiment is not None
+    if experiment.lifecycle_stage == "deleted":
+        raise ValueError(
+            f"MLflow experiment {name!r} (id {experiment.experiment_id}) at {tracking_uri} is "
+            "deleted. Restore it in the MLflow UI, or purge it with `mlflow gc`, then run again."
+        )
+    return experiment.experiment_id
+
+
+def start_run(
+    tracking_uri: str,
+    experiment_id: str,
+    run_name: str,
+    tags: Mapping[str, Any],
+    parent_run_id: str | None = None,
+) -> str:
+    """Create a RUNNING run and return its id; ``parent_run_id`` makes it a child run."""
+    all_tags = {k: str(v) for k, v in tags.items()}
+    if parent_run_id is not None:
+        all_tags[PARENT_RUN_TAG] = parent_run_id
+    run = _client(tracking_uri).create_run(experiment_id, tags=all_tags, run_name=run_name)
+    return run.info.run_id
+
+
+def log_params(tracking_uri: str, run_id: str, params: Mapping[str, Any]) -> None:
+    """Log params, flattening nested mappings to dotted keys (see ``flatten_params``)."""
+    entities = [Param(k, v) for k, v in flatten_params(params).items()]
+    _log_batch(_client(tracking_uri), run_id, "params", entities)
+
+
+def log_metrics(
+    tracking_uri: str, run_id: str, metrics: Mapping[str, float], step: int = 0
+) -> None:
+    ts = int(time.time() * 1000)
+    entities = [Metric(k, float(v), ts, int(step)) for k, v in metrics.items()]
+    _log_batch(_client(tracking_uri), run_id, "metrics", entities)
+
+
+def set_tags(tracking_uri: str, run_id: str, tags: Mapping[str, Any]) -> None:
+    entities = [RunTag(k, str(v)) for k, v in tags.items()]
+    _log_batch(_client(tracking_uri), run_id, "tags", entities)
+
+
+def log_artifact(
+    tracking_uri: str, run_id: str, local_path: str | Path, artifact_path: str | None = None
+) -> None:
+    """Upload a file or directory into the run's artifacts."""
+    path = Path(local_path)
+    client = _client(tracking_uri)
+    upload = client.log_artifacts if path.is_dir() else client.log_artifact
+    upload(run_id, str(path), artifact_path)
+
+
+def log_dict(tracking_uri: str, run_id: str, obj: Any, artifact_file: str) -> None:
+    """Write ``obj`` as JSON or YAML (by the extension of ``artifact_file``)."""
+    _client(tracking_uri).log_dict(run_id, obj, artifact_file)
+
+
+def log_figure(tracking_uri: str, run_id: str, fig: Any, artifact_file: str) -> None:
+    _client(tracking_uri).log_figure(run_id, fig, artifact_file)
+
+
+def end_run(tracking_uri: str, run_id: str, status: str = "FINISHED") -> None:
+    if status not in _RUN_END_STATUSES:
+        raise ValueError(f"end_run status must be one of {_RUN_END_STATUSES}, got {status!r}")
+    _client(tracking_uri).set_terminated(run_id, status=status)
+
+
+def child_runs(
+    tracking_uri: str, experiment_id: str, parent_run_id: str, status: str | None = None
+) -> list[dict[str, Any]]:
+    """Children of ``parent_run_id`` (only those in ``status``, if given), oldest first,
+    as dicts ``{run_id, run_name, status, tags, metrics}``."""
+    query = f"tags.`{PARENT_RUN_TAG}` = '{parent_run_id}'"
+    if status is not None:
+        query += f" and attributes.status = '{status}'"
+    client, order = _client(tracking_uri), ["attributes.start_time ASC"]
+    out: list[dict[str, Any]] = []
+    token = None
+    while True:
+        page = client.search_runs([experiment_id], query, order_by=order, page_token=token)
+        out += [
+            {"run_id": r.info.run_id, "run_name": r.info.run_name, "status": r.info.status,
+             "tags": dict(r.data.tags), "metrics": dict(r.data.metrics)}
+            for r in page
+        ]  # fmt: skip
+        token = page.token
+        if not token:
+            return out
+
+
+def get_run_info(tracking_uri: str, run_id: str) -> dict[str, Any]:
+    """``{run_id, experiment_id, status, tags, params, metrics}`` of one run."""
+    run = _client(tracking_uri).get_run(run_id)
+    return {"run_id": run.info.run_id, "experiment_id": run.info.experiment_id, "status": run.info.status,
+            "tags": dict(run.data.tags), "params": dict(run.data.params), "metrics": dict(run.data.metrics)}
+
+
+def reopen_run(tracking_uri: str, run_id: str) -> None:
+    """Mark a run RUNNING again (a rerun attaching to its parent run)."""
+    _client(tracking_uri).update_run(run_id, status="RUNNING")
+
+
+def copy_run(
+    tracking_uri: str, source_run_id: str, experiment_id: str, parent_run_id: str, run_name: str,
+    tags: Mapping[str, Any],
+) -> str:
+    """A FINISHED child of ``parent_run_id`` with the source run's params, tags and metric histories."""
+    client = _client(tracking_uri)
+    source = client.get_run(source_run_id)
+    keep = {k: v for k, v in source.data.tags.items() if not k.startswith("mlflow.")}
+    run_id = start_run(tracking_uri, experiment_id, run_name, {**keep, **tags}, parent_run_id=parent_run_id)
+    _log_batch(client, run_id, "params", [Param(k, v) for k, v in source.data.params.items()])
+    metrics = []
+    for key in source.data.metrics:
+        metrics += [Metric(m.key, m.value, m.timestamp, m.step) for m in client.get_metric_history(source_run_id, key)]
+    _log_batch(client, run_id, "metrics", metrics)
+    end_run(tracking_uri, run_id, "FINISHED")
+    return run_id
+
+
+def load_dict(tracking_uri: str, run_id: str, artifact_file: str) -> Any:
+    """A JSON artifact of a run (e.g. the parent run's ``config.json``)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = _client(tracking_uri).download_artifacts(run_id, artifact_file, tmp)
+        return json.loads(Path(path).read_text())

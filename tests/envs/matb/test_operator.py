@@ -1,0 +1,122 @@
+"""The simulated operator: individual differences, workload monotonicity, physiology, RB agent."""
+
+import numpy as np
+import pytest
+
+from rlformulate.envs.matb import FEATURES, MATBEnv, rule_based_action
+from rlformulate.envs.matb.operator import Participant
+from rlformulate.envs.matb.physiology import SIGNALS, PhysiologySimulator
+
+PIDS = range(9)
+
+
+def _block_stats(condition, pid, policy=lambda obs: 0, seconds=450):
+    env = MATBEnv(schedule=[(condition, seconds)], participant=pid)
+    obs, _ = env.reset(seed=1000 + pid)
+    rows, perf = [], []
+    trunc = False
+    while not trunc:
+        obs, _, _, trunc, info = env.step(policy(obs))
+        rows.append((obs, info["latent_workload"]))
+        perf.append(info["performance"])
+    keep = rows[6:]  # after the first 30 s window
+    f = {name: float(np.mean([o[FEATURES.index(name)] for o, _ in keep]))
+         for name in ("hr_mean", "hrv_mean", "resp_mean", "track_error_px", "wl_overall")}
+    f["W"] = float(np.mean([w for _, w in keep]))
+    rts = [rt for p in perf for rt in p["sysmon_response_times"]]
+    f["sysmon_rt"] = float(np.mean(rts))
+    f["sysmon_misses"] = sum(p["sysmon_misses"] for p in perf)
+    return f
+
+
+@pytest.fixture(scope="module")
+def population():
+    """Per condition, per participant block statistics with no automation (9 x 3 blocks)."""
+    return {c: [_block_stats(c, pid) for pid in PIDS] for c in ("UL", "NL", "OL")}
+
+
+def _mean(population, cond, key):
+    return float(np.mean([s[key] for s in population[cond]]))
+
+
+def test_participants_are_drawn_from_their_id():
+    assert Participant.draw(3) == Participant.draw(3)
+    assert Participant.draw(3) != Participant.draw(4)
+    people = [Participant.draw(i) for i in range(400)]
+    hr = np.array([p.hr_base for p in people])
+    assert 7.0 <= hr.std() <= 11.0  # between-person SD of heart rate
+    assert all(p.hrv_gain < 0 for p in people) and all(p.hr_gain >= 0 for p in people)
+    assert np.std([p.skill for p in people]) > 0.1 and np.std([p.wl_sensitivity for p in people]) > 0.05
+
+
+def test_more_load_gives_higher_latent_workload_and_worse_performance(population):
+    w = [_mean(population, c, "W") for c in ("UL", "NL", "OL")]
+    assert w[0] < w[1] < w[2]
+    err = [_mean(population, c, "track_error_px") for c in ("UL", "NL", "OL")]
+    assert err[0] < err[1] < err[2]
+    assert 15.0 <= err[0] and err[2] <= 35.0  # the study's 18.7-28.5 px, with some slack
+    rt = [_mean(population, c, "sysmon_rt") for c in ("UL", "NL", "OL")]
+    assert rt[0] < rt[2] and 1.0 <= rt[0] <= 6.0 and rt[2] <= 7.0
+    assert _mean(population, "OL", "sysmon_misses") > _mean(population, "UL", "sysmon_misses")
+
+
+def test_physiology_moves_with_workload_within_plausible_ranges(population):
+    hr = [_mean(population, c, "hr_mean") for c in ("UL", "NL", "OL")]
+    hrv = [_mean(population, c, "hrv_mean") for c in ("UL", "NL", "OL")]
+    resp = [_mean(population, c, "resp_mean") for c in ("UL", "NL", "OL")]
+    assert hr[0] < hr[1] < hr[2] and hrv[0] > hrv[1] > hrv[2] and resp[0] < resp[1] < resp[2]
+    # shared/FACTS.md: HR 78-86 bpm, HRV 45-59, respiration 17-19 (+-1 unit of slack)
+    assert all(77 <= v <= 87 for v in hr) and all(44 <= v <= 60 for v in hrv) and all(16 <= v <= 20 for v in resp)
+    # HRV falls more reliably than HR rises: it does so for (nearly) every participant
+    drops = sum(ol["hrv_mean"] < ul["hrv_mean"] for ul, ol in zip(population["UL"], population["OL"]))
+    assert drops >= 8
+    hr_sd = np.std([s["hr_mean"] for s in population["NL"]])
+    assert 5.0 <= hr_sd <= 13.0  # between people
+
+
+def test_workload_estimate_in_the_study_ranges(population):
+    wl = {c: _mean(population, c, "wl_overall") for c in ("UL", "NL", "OL")}
+    assert 17 <= wl["UL"] <= 20 and 26 <= wl["NL"] <= 34 and 33 <= wl["OL"] <= 40
+
+
+def test_automation_reduces_latent_workload():
+    none = [_block_stats("OL", pid, seconds=300)["W"] for pid in range(3)]
+    auto = [_block_stats("OL", pid, policy=lambda obs: 2, seconds=300)["W"] for pid in range(3)]
+    assert all(a < n for a, n in zip(auto, none))
+
+
+def test_window_summary_is_mean_sd_and_least_squares_slope():
+    sim = PhysiologySimulator(Participant.draw(0), np.random.default_rng(0))
+    t = np.arange(30.0)
+    x = np.stack([3.0 + 0.5 * t + (k + 1) * np.sin(t) for k in range(len(SIGNALS))], axis=1)
+    sim.push(x[:20])
+    sim.push(x[20:])
+    feats = sim.features().reshape(len(SIGNALS), 3)
+    for k in range(len(SIGNALS)):
+        assert feats[k, 0] == pytest.approx(x[:, k].mean())
+        assert feats[k, 1] == pytest.approx(x[:, k].std(ddof=1))
+        assert feats[k, 2] == pytest.approx(np.polyfit(t, x[:, k], 1)[0])
+
+
+def _obs(wl, engaged=None, auto=None):
+    o = np.zeros(len(FEATURES), dtype=np.float32)
+    o[FEATURES.index("wl_overall")] = wl
+    if engaged:
+        o[FEATURES.index(f"engaged_{engaged}")] = 0.8
+    if auto:
+        o[FEATURES.index(f"auto_{auto}")] = 1.0
+    return o
+
+
+def test_rule_based_agent_automates_the_farthest_task_when_overloaded():
+    assert rule_based_action(_obs(20.0, "tracking")) == 0
+    assert rule_based_action(_obs(36.0, "tracking")) == 4  # tracking (top-centre) -> comm (bottom-left)
+    assert rule_based_action(_obs(36.0, "comm")) == 2
+    assert rule_based_action(_obs(36.0, "sysmon")) == 3  # sysmon (top-left) -> resman (bottom-centre)
+    assert rule_based_action(_obs(36.0, "resman")) == 1
+    assert rule_based_action(_obs(36.0)) == 2  # engaged with none: tracking
+    assert rule_based_action(_obs(31.0, "sysmon")) == 0  # below the threshold
+    assert rule_based_action(_obs(31.0, "sysmon", auto="resman")) == 3  # hysteresis keeps it on
+    assert rule_based_action(_obs(29.0, "sysmon", auto="resman")) == 0
+    with pytest.raises(ValueError, match="feature names"):
+        rule_based_action(np.zeros(3))
