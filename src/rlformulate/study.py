@@ -101,13 +101,13 @@ class NullRecorder:
 def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
     """Stable id of everything a candidate's result depends on.
 
-    Dataset fingerprint, the candidate's spec, its training and OPE config, reward, gamma,
+    Study name, dataset fingerprint, the candidate's spec, its training and OPE config, reward, gamma,
     seed, ground-truth settings and the package version. Same key, same result: a finished
     candidate with this key is reused instead of retrained.
     """
     cand = next(c for c in cfg.candidates if c.name == name)
     payload = {
-        "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
+        "study": cfg.name, "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
         "ope": cfg.ope.model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
         "ground_truth": cfg.ground_truth.model_dump(), "version": __version__, "tracking_uri": tracking_uri,
     }
