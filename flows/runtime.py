@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 from contextlib import contextmanager
 from typing import Iterator
@@ -9,6 +10,8 @@ from typing import Iterator
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rlformulate.config.study import RuntimeConfig
+
+_SERVERS: list = []  # local API servers started by this process
 
 
 def task_runner(runtime: RuntimeConfig):
@@ -34,8 +37,18 @@ def local_api(needed: bool = True) -> Iterator[str | None]:
     server = SubprocessASGIServer()
     server.start(timeout=int(os.environ.get("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")))
     os.environ["PREFECT_API_URL"] = server.api_url
+    _SERVERS.append(server)
     try:
         yield server.api_url
     finally:
         os.environ.pop("PREFECT_API_URL", None)
+        server.stop()
+        _SERVERS.remove(server)
+
+
+def stop_workers() -> None:
+    """Terminate worker processes and the local API (on Ctrl-C, before exiting)."""
+    for child in multiprocessing.active_children():
+        child.terminate()
+    for server in list(_SERVERS):
         server.stop()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -128,17 +129,25 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     from rlformulate.train import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
-    from flows.runtime import local_api
+    from flows.runtime import local_api, stop_workers
     from flows.state_space import run_state_space_study
     from rlformulate.report import render
     from rlformulate.session import interrupt_session
 
-    try:
-        with local_api(needed=cfg.runtime.task_runner == "process"):
-            state = run_state_space_study(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
-    except KeyboardInterrupt:
-        interrupt_session(out / cfg.name)
-        raise
+    def stop(signum, frame):  # Ctrl-C: mark the runs KILLED, stop the workers, exit 130
+        print("\nrlformulate: interrupted; marking the study's runs KILLED", file=sys.stderr)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            interrupt_session(out / cfg.name)
+        finally:
+            stop_workers()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
+
+    signal.signal(signal.SIGINT, stop)
+    with local_api(needed=cfg.runtime.task_runner == "process"):
+        state = run_state_space_study(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
     if not state.is_completed():
         exc = state.result(raise_on_failure=False)
         if isinstance(exc, ConfigError):

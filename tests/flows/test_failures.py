@@ -138,3 +138,29 @@ def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path):
     assert finished_per_candidate(uri, result) == {"S_orig": 1, "S_more": 1, "S_less": 1}
     statuses = {s for _, s, _ in children(uri, result)}
     assert "RUNNING" not in statuses
+
+
+def test_ctrl_c_stops_cleanly_and_marks_runs_killed(tmp_path):
+    sets = [a for s in TINY + ["name=intr", "runtime.max_workers=1", "train.n_steps=20000", "train.n_steps_per_epoch=500"]
+            for a in ("--set", s)]
+    proc = _cli("run", str(QUICK), *sets, cwd=tmp_path)
+    uri = f"sqlite:///{tmp_path / 'outputs/mlflow.db'}"
+    deadline, running = time.time() + 400, []
+    while time.time() < deadline and not running:
+        time.sleep(1)
+        record = tmp_path / "outputs/intr/run.json"
+        if record.is_file():
+            rec = json.loads(record.read_text())
+            running = MlflowClient(uri).search_runs(
+                [rec["experiment_id"]], f"tags.mlflow.parentRunId = '{rec['parent_run_id']}' and attributes.status = 'RUNNING'")
+    assert running, "no candidate started in time"
+    time.sleep(3)
+    os.killpg(proc.pid, signal.SIGINT)
+    output, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, output[-3000:]
+    assert "Traceback" not in output[-2000:]
+    client = MlflowClient(uri)
+    assert client.get_run(rec["parent_run_id"]).info.status == "KILLED"
+    kids = client.search_runs([rec["experiment_id"]], f"tags.mlflow.parentRunId = '{rec['parent_run_id']}'")
+    assert kids and {r.info.status for r in kids} <= {"KILLED", "FINISHED"}
+    assert json.loads((tmp_path / "outputs/intr/run.json").read_text())["status"] == "interrupted"
