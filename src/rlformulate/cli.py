@@ -73,26 +73,26 @@ def _configure_prefect(out: Path) -> None:
 
 def cmd_validate(args) -> int:
     from rlformulate.config import load_config
-    from rlformulate.validate import validate_study
+    from rlformulate.config.kinds import validator
 
     cfg = load_config(args.config, args.overrides)
-    summary = validate_study(cfg)
+    summary = validator(cfg.kind)(cfg)
     print(f"{args.config}: ok. {summary}")
     return EXIT_OK
 
 
 def cmd_run(args) -> int:
     from rlformulate.config import load_config
-    from rlformulate.validate import validate_study
+    from rlformulate.config.kinds import validator
 
     cfg = load_config(args.config, args.overrides)
-    validate_study(cfg)
+    validator(cfg.kind)(cfg)
     out = _output_dir(args.output_dir)
     return _execute(cfg, out, _tracking_uri(args.tracking_uri, out))
 
 
 def cmd_rerun(args) -> int:
-    from rlformulate.config import StudyConfig
+    from rlformulate.config.load import parse_config
     from rlformulate.session import load_record
 
     out = _output_dir(args.output_dir)
@@ -104,7 +104,7 @@ def cmd_rerun(args) -> int:
     else:
         uri = _tracking_uri(args.tracking_uri, out)
         parent, config = args.target, _config_of_run(uri, args.target)
-    cfg = StudyConfig.model_validate(config)
+    cfg = parse_config(config, f"config of {args.target}")
     return _execute(cfg, out, uri, parent_run_id=parent)
 
 
@@ -129,8 +129,8 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     from rlformulate.train import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
+    from flows import runner
     from flows.runtime import local_api, stop_workers
-    from flows.state_space import run_state_space_study
     from rlformulate.report import render
     from rlformulate.session import interrupt_session
 
@@ -147,7 +147,7 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
 
     signal.signal(signal.SIGINT, stop)
     with local_api(needed=cfg.runtime.task_runner == "process"):
-        state = run_state_space_study(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
+        state = runner(cfg.kind)(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
     if not state.is_completed():
         exc = state.result(raise_on_failure=False)
         if isinstance(exc, ConfigError):

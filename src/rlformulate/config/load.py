@@ -69,9 +69,21 @@ def format_validation_error(err: ValidationError, source: str) -> str:
     return f"{source}: invalid config: " + "; ".join(parts) + tail + "."
 
 
+def parse_config(data: dict, source: str = "config"):
+    """Validate an already loaded config mapping (e.g. a stored ``config.json``)."""
+    from rlformulate.config.kinds import config_model, known_kinds
+
+    if data.get("kind") not in known_kinds():
+        raise ConfigError(f"{source}: kind: expected one of {known_kinds()}")
+    try:
+        return config_model(data["kind"]).model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, source)) from None
+
+
 def load_config(path: str | Path, overrides: list[str] | None = None):
     """Read, override and validate a study config. Raises ConfigError with a readable message."""
-    from rlformulate.config.study import StudyConfig
+    from rlformulate.config.kinds import config_model, known_kinds
 
     path = Path(path)
     if not path.is_file():
@@ -85,7 +97,11 @@ def load_config(path: str | Path, overrides: list[str] | None = None):
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of config sections")
     data = apply_overrides(data, list(overrides or []))
+    kind = data.get("kind")
+    if kind not in known_kinds():
+        got = "missing" if kind is None else f"{kind!r} is not a study kind"
+        raise ConfigError(f"{path}: invalid config: kind: {got}; expected one of {known_kinds()}.")
     try:
-        return StudyConfig.model_validate(data)
+        return config_model(kind).model_validate(data)
     except ValidationError as err:
         raise ConfigError(format_validation_error(err, str(path))) from None

@@ -168,21 +168,26 @@ class RuntimeConfig(_Strict):
         return self.max_workers or os.cpu_count() or 1
 
 
-class StudyConfig(_Strict):
-    """A whole study. ``kind`` says which flow runs it."""
+class StudyBase(_Strict):
+    """What every study kind has: a name, the data, OPE, ground truth and runtime settings."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Study name (MLflow experiment, output dir).")
-    kind: Literal["state_space"] = Field(description="Study kind. Implemented: state_space.")
     seed: int = Field(0, description="Seed of training, FQE and derived features.")
     gamma: float = Field(0.99, gt=0, le=1, description="Discount used by CQL, FQE and discounted ground truth.")
     dataset: DatasetConfig = Field(description="The logged data.")
+    ope: OPEConfig = Field(default_factory=OPEConfig, description="Off-policy evaluation.")
+    ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig, description="Ground truth.")
+    runtime: RuntimeConfig = Field(default_factory=RuntimeConfig, description="Parallelism and display.")
+
+
+class StudyConfig(StudyBase):
+    """A state-space selection study (``kind: state_space``)."""
+
+    kind: Literal["state_space"] = Field(description="Study kind; see the README for the kinds.")
     candidates: list[CandidateConfig] = Field(min_length=1, description="Candidate state spaces.")
     reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
     train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
-    ope: OPEConfig = Field(default_factory=OPEConfig, description="Off-policy evaluation.")
-    ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig, description="Ground truth.")
     selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
-    runtime: RuntimeConfig = Field(default_factory=RuntimeConfig, description="Parallelism and display.")
 
     @model_validator(mode="after")
     def _unique_names(self) -> StudyConfig:
