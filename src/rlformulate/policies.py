@@ -44,3 +44,23 @@ class ProjectedPolicy:
 
     def save_policy(self, fname: str) -> None:
         self.algo.save_policy(fname)
+
+
+class RandomPolicy:
+    """The uniform random baseline, shaped like a d3rlpy algorithm for FQE and rollouts."""
+
+    observation_scaler = None
+
+    def __init__(self, action_size: int, seed: int = 0):
+        self.action_size = action_size
+        self.impl = self
+        self._rng = np.random.default_rng(seed)
+        self._gen = torch.Generator().manual_seed(seed)
+
+    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B,)
+        return torch.randint(self.action_size, (x.shape[0],), generator=self._gen).to(x.device)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return self._rng.integers(self.action_size, size=len(x))
+
+    sample_action = predict

@@ -72,3 +72,21 @@ def plot_estimates(result: dict, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_utilization(su: dict, title: str):
+    """Bar chart of per-feature state utilization, coloured by modality. Returns the figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    feats = list(su["features"])
+    fig, ax = plt.subplots(figsize=(max(4.0, 0.25 * len(feats) + 2), 3.2))
+    ax.bar(range(len(feats)), [su["features"][f] for f in feats])
+    ax.set_xticks(range(len(feats)), feats, rotation=90, fontsize=6)
+    shares = ", ".join(f"{g} {v:.0%}" for g, v in su["groups"].items())
+    ax.set_title(f"{title}: state utilization ({shares})", fontsize=8)
+    ax.set_ylabel("SU")
+    fig.tight_layout()
+    return fig

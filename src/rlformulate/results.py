@@ -75,9 +75,9 @@ def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict
         tracking.log_artifact(uri, parent, str(plot))
     if result["selection_matches_ground_truth"] is not None:
         tracking.log_metrics(uri, parent, {"selection_matches_ground_truth": float(result["selection_matches_ground_truth"])})
-    if register and result["selected"]:
-        winner = next(e for e in result["candidates"] if e["name"] == result["selected"])
-        name = f"{result['study']}-policy"
+    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
+    if register and winner and (Path(winner["policy_dir"]) / "policy.d3").is_file():
+        name = f"{result['study']}-policy"  # a winning random baseline has no model to register
         version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
         result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
     write_json_atomic(result, out_dir / "result.json")

@@ -32,6 +32,10 @@ def env_factory(env_id: str):
         from rlformulate.envs.lunarlander import FEATURES, make_env
 
         return make_env, list(FEATURES)
+    if env_id == "rlformulate/MATB-v0":
+        from rlformulate.envs.matb import FEATURES, make_env
+
+        return make_env, list(FEATURES)
     raise ValueError(f"no simulator registered for {env_id!r}")
 
 

@@ -38,6 +38,10 @@ def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = T
 
         collect_lunarlander(cfg.collect, path.parent, show_progress=show_progress)
         return path
+    if cfg.source == "matb":
+        from rlformulate.collect.matb import collect_matb
+
+        return collect_matb(cfg.collect, path.parent, show_progress=show_progress)
     raise ValueError(f"unknown dataset source {cfg.source!r}")
 
 

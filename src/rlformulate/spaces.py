@@ -75,7 +75,7 @@ def build_space(cand: CandidateConfig, groups: dict[str, list[str]], index: int)
             if src not in known:
                 raise ConfigError(f"{where}: transform input {src!r} is not a feature of the dataset")
         derived.append(DerivedFeature(d.name, tf, d))
-    if not base and not derived:
+    if not base and not derived and cand.policy != "random":
         raise ConfigError(f"candidates[{index}]: candidate {cand.name!r} has no features")
     return StateSpace(cand.name, tuple(base), tuple(derived))
 

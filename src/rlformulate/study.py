@@ -18,7 +18,9 @@ from rlformulate import __version__, tracking
 from rlformulate.config.study import StudyConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_mean
-from rlformulate.policies import ProjectedPolicy
+from rlformulate.policies import ProjectedPolicy, RandomPolicy
+from rlformulate.report import plot_utilization
+from rlformulate.utilization import state_utilization
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.spaces import StateSpace, build_space, offline_observations, projection_indices, union_space
@@ -97,6 +99,8 @@ class NullRecorder:
 
     def artifact(self, local_path: str, artifact_path: str | None = None) -> None: ...
 
+    def figure(self, fig, artifact_file: str) -> None: ...
+
 
 def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
     """Stable id of everything a candidate's result depends on.
@@ -135,10 +139,14 @@ def score_candidate(
     rec.params(_candidate_params(cfg, space, dataset, train_cfg))
     rewards = plan.reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
-    algo = fit_cql(
-        to_mdp_dataset(obs, dataset, rewards), train_cfg, cfg.gamma, cfg.seed,
-        logger_adapter=rec.adapter("cql"), show_progress=bars, label=f"{name} CQL",
-    )
+    baseline = next(c for c in cfg.candidates if c.name == name).policy == "random"
+    if baseline:
+        algo = RandomPolicy(dataset.schema.action_size, cfg.seed)
+    else:
+        algo = fit_cql(
+            to_mdp_dataset(obs, dataset, rewards), train_cfg, cfg.gamma, cfg.seed,
+            logger_adapter=rec.adapter("cql"), show_progress=bars, label=f"{name} CQL",
+        )
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     init_obs = union_obs[dataset.initial_rows()]
     policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
@@ -166,6 +174,11 @@ def score_candidate(
                  gt.episodes, gt.return_mean, gt.return_std, gt.discounted_mean)
         rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
         entry["ground_truth"] = gt.to_dict()
+    if not baseline:
+        su = state_utilization(algo, obs[: min(len(obs), 2048)], space.columns, dataset.schema.features, cfg.seed)
+        entry["state_utilization"] = su
+        rec.metrics({f"su.{g}": v for g, v in su["groups"].items()})
+        rec.figure(plot_utilization(su, name), "state_utilization.png")
     save_policy(algo, space, dataset.schema.action_size, policy_dir)
     rec.artifact(str(policy_dir), artifact_path="policy")
     entry["policy_dir"] = str(policy_dir)
@@ -214,6 +227,9 @@ def evaluate_candidate(
 def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:
     """A self-describing policy: ``policy.d3`` plus the features it expects, in order."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    if isinstance(algo, RandomPolicy):
+        (out_dir / "policy.json").write_text(json.dumps({"policy": "random", "action_size": action_size}))
+        return out_dir
     algo.save(str(out_dir / "policy.d3"))
     meta = {
         "features": space.columns,

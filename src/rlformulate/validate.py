@@ -15,6 +15,10 @@ def collector_schema(source: str) -> TableSchemaConfig:
         from rlformulate.envs.lunarlander import FEATURES, REWARD_COMPONENTS
 
         return TableSchemaConfig(features={"state": list(FEATURES)}, reward_components=list(REWARD_COMPONENTS), action_size=4)
+    if source == "matb":
+        from rlformulate.collect.matb import matb_schema_json
+
+        return TableSchemaConfig.model_validate(matb_schema_json())
     raise ValueError(f"unknown collector {source!r}")
 
 

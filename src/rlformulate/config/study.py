@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
 
 from rlformulate.collect.config import CollectConfig
+from rlformulate.collect.matb import MATBCollectConfig
 
 
 class _Strict(BaseModel):
@@ -37,13 +38,21 @@ class TableSchemaConfig(_Strict):
     action_size: int = Field(ge=2, description="Number of discrete actions.")
 
 
+def _collector_of(value) -> str:
+    env = value.get("env", "") if isinstance(value, dict) else getattr(value, "env", "")
+    return "matb" if str(env).startswith("rlformulate/MATB") else "lunarlander"
+
+
 class DatasetConfig(_Strict):
     """Where the logged table comes from: a built-in collector, or your own file."""
 
-    source: Literal["lunarlander", "file"] = Field(
-        description="'lunarlander' collects with the built-in collector; 'file' loads Parquet or CSV."
+    source: Literal["lunarlander", "matb", "file"] = Field(
+        description="'lunarlander' or 'matb' collect with a built-in collector; 'file' loads Parquet or CSV."
     )
-    collect: CollectConfig | None = Field(None, description="Collector settings (source: lunarlander).")
+    collect: Annotated[
+        Union[Annotated[CollectConfig, Tag("lunarlander")], Annotated[MATBCollectConfig, Tag("matb")]],
+        Discriminator(_collector_of),
+    ] | None = Field(None, description="Collector settings (source: lunarlander or matb); `env` names the simulator.")
     path: Path | None = Field(None, description="Parquet or CSV file (source: file).")
     table_schema: TableSchemaConfig | None = Field(
         None,
@@ -55,8 +64,10 @@ class DatasetConfig(_Strict):
 
     @model_validator(mode="after")
     def _source_fields(self) -> DatasetConfig:
-        if self.source == "lunarlander" and self.collect is None:
-            raise ValueError("dataset.collect is required when dataset.source is 'lunarlander'")
+        if self.source in ("lunarlander", "matb") and self.collect is None:
+            raise ValueError(f"dataset.collect is required when dataset.source is '{self.source}'")
+        if self.collect is not None and _collector_of(self.collect) != self.source:
+            raise ValueError(f"dataset.collect.env {self.collect.env!r} does not belong to source '{self.source}'")
         if self.source == "file" and self.path is None:
             raise ValueError("dataset.path is required when dataset.source is 'file'")
         return self
@@ -74,6 +85,9 @@ class CandidateConfig(_Strict):
     """One candidate state space: base features plus derived features."""
 
     name: str = Field(min_length=1, description="Candidate name, e.g. S_orig.")
+    policy: Literal["cql", "random"] = Field(
+        "cql", description="'cql' trains an offline agent on the space; 'random' is the uniform baseline (no training)."
+    )
     features: list[str] = Field(default_factory=list, description="Base feature columns of the logged table.")
     groups: list[str] = Field(default_factory=list, description="Feature groups to include whole.")
     derived: list[DerivedFeatureConfig] = Field(default_factory=list, description="Derived features.")
@@ -140,7 +154,7 @@ class GroundTruthConfig(_Strict):
     """Greedy rollouts of each candidate's policy in the simulator."""
 
     enabled: bool = Field(True, description="Roll out each policy to measure its true return.")
-    env: Literal["LunarLander-v3"] = Field("LunarLander-v3", description="Simulator id.")
+    env: Literal["LunarLander-v3", "rlformulate/MATB-v0"] = Field("LunarLander-v3", description="Simulator id.")
     episodes: int = Field(30, ge=1, description="Rollout episodes per candidate.")
     n_envs: int = Field(8, ge=1, description="Environments stepped in lockstep (batched inference).")
     max_episode_steps: int = Field(1000, ge=1, description="Time limit per episode.")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from rlformulate.tracking.adapter import MLflowAdapterFactory
-from rlformulate.tracking.runs import log_artifact, log_metrics, log_params
+from rlformulate.tracking.runs import log_artifact, log_figure, log_metrics, log_params
 
 
 class MLflowRecorder:
@@ -25,3 +25,9 @@ class MLflowRecorder:
 
     def artifact(self, local_path: str, artifact_path: str | None = None) -> None:
         log_artifact(self.tracking_uri, self.run_id, local_path, artifact_path)
+
+    def figure(self, fig: Any, artifact_file: str) -> None:
+        import matplotlib.pyplot as plt
+
+        log_figure(self.tracking_uri, self.run_id, fig, artifact_file)
+        plt.close(fig)

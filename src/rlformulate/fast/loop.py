@@ -1,0 +1,100 @@
+"""d3rlpy's offline training loop (``QLearningAlgoBase.fitter``) with batches from ``TransitionSampler``.
+
+Everything that defines the algorithm stays d3rlpy's: the impl's ``update`` (``inner_update``:
+losses, optimizer step, target-network sync when ``grad_step % target_update_interval == 0``), the
+grad-step counter, the scalers, the logger (``D3RLPyLogger``: the same adapter calls, the same
+per-epoch means, the same ``time_*`` metrics). Only the batch comes from preallocated tensors
+instead of being built transition by transition and copied from numpy on every step.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from contextlib import contextmanager
+from typing import Iterator
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from rlformulate.fast.sampler import TransitionSampler, UnsupportedDataset
+
+
+def fast_fitter(
+    algo,  # d3rlpy QLearningAlgoBase (DiscreteCQL, DiscreteFQE, ...)
+    dataset,  # d3rlpy ReplayBuffer / MDPDataset
+    n_steps: int,
+    n_steps_per_epoch: int = 10000,
+    experiment_name: str | None = None,
+    with_timestamp: bool = True,
+    logger_adapter=None,  # d3rlpy LoggerAdapterFactory; Noop when None
+    show_progress: bool = True,
+    save_interval: int = 1,
+) -> Iterator[tuple[int, dict[str, float]]]:
+    """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics)."""
+    from d3rlpy.algos.utility import assert_action_space_with_dataset, build_scalers_with_transition_picker
+    from d3rlpy.base import save_config
+    from d3rlpy.logging import D3RLPyLogger, NoopAdapterFactory
+
+    if algo.need_returns_to_go:
+        raise UnsupportedDataset(f"{type(algo).__name__} needs returns-to-go; train with trainer='d3rlpy'")
+
+    # the fitter's preamble, in its order (the shape probe draws one index, as stock does)
+    assert_action_space_with_dataset(algo, dataset.dataset_info)
+    build_scalers_with_transition_picker(algo, dataset)
+    if algo.impl is None:
+        shape = dataset.sample_transition().observation_signature.shape
+        algo.create_impl(shape[0] if len(shape) == 1 else shape, dataset.dataset_info.action_size)
+    logger = D3RLPyLogger(
+        algo=algo,
+        adapter_factory=logger_adapter or NoopAdapterFactory(),
+        experiment_name=experiment_name or type(algo).__name__,
+        n_steps_per_epoch=n_steps_per_epoch,
+        with_timestamp=with_timestamp,
+    )
+    save_config(algo, logger)
+    sampler = TransitionSampler.for_algo(algo, dataset)
+    impl, batch_size = algo.impl, algo.config.batch_size
+
+    n_epochs = n_steps // n_steps_per_epoch
+    total_step = 0
+    for epoch in range(1, n_epochs + 1):
+        epoch_loss: dict[str, list[float]] = defaultdict(list)
+        steps = tqdm(range(n_steps_per_epoch), disable=not show_progress, desc=f"Epoch {epoch}/{n_epochs}")
+        for itr in steps:
+            with logger.measure_time("step"):
+                with logger.measure_time("sample_batch"):
+                    batch = sampler.sample(batch_size)
+                with logger.measure_time("algorithm_update"):
+                    # QLearningAlgoBase.update without the numpy -> torch conversion
+                    loss = impl.update(batch, algo.grad_step)
+                    algo.set_grad_step(algo.grad_step + 1)
+                for name, val in loss.items():
+                    logger.add_metric(name, val)
+                    epoch_loss[name].append(val)
+                if show_progress and itr % 10 == 0:
+                    steps.set_postfix({k: np.mean(v) for k, v in epoch_loss.items()})
+            total_step += 1
+        metrics = logger.commit(epoch, total_step)
+        if epoch % save_interval == 0:
+            logger.save_model(total_step, algo)
+        yield epoch, metrics
+    logger.close()
+
+
+@contextmanager
+def frozen_parameters(algo) -> Iterator[None]:
+    """Turn off ``requires_grad`` on a d3rlpy algorithm's parameters for the duration.
+
+    FQE calls the evaluated policy's ``predict_best_action`` inside its update without
+    ``torch.no_grad``, so autograd records the policy's forward pass on every step only to drop
+    it (an argmax has no gradient). Freezing the policy skips that work; no value changes.
+    """
+    params = [p for m in algo.impl.modules.get_torch_modules().values() for p in m.parameters()]
+    flags = [p.requires_grad for p in params]
+    for p in params:
+        p.requires_grad_(False)
+    try:
+        yield
+    finally:
+        for p, flag in zip(params, flags):
+            p.requires_grad_(flag)

@@ -1,0 +1,44 @@
+"""State utilization (Singh et al. 2024): how much an agent's Q-values depend on each feature.
+
+For feature i: shuffle column i across a batch (other columns fixed); D_i is the mean Euclidean
+distance between the Q-value vectors before and after; SU_i = D_i / sum_j D_j. A modality's
+share is the sum of SU_i over its features.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def q_values(algo, observations: np.ndarray) -> np.ndarray:
+    """Q(s, a) for every action, shape (N, A)."""
+    obs = np.asarray(observations, dtype=np.float32)
+    n_actions = algo.action_size
+    return np.stack([algo.predict_value(obs, np.full(len(obs), a)) for a in range(n_actions)], axis=1)
+
+
+def state_utilization(
+    algo,
+    observations: np.ndarray,  # (N, D) in the agent's own feature order
+    features: list[str],
+    groups: dict[str, list[str]],
+    seed: int = 0,
+    repeats: int = 3,
+) -> dict:
+    """Per-feature SU (sums to 1) and per-group shares over ``groups`` (features not listed: 'other')."""
+    rng = np.random.default_rng(seed)
+    obs = np.asarray(observations, dtype=np.float32)
+    base = q_values(algo, obs)
+    dist = np.zeros(len(features))
+    for i in range(len(features)):
+        for _ in range(repeats):
+            shuffled = obs.copy()
+            shuffled[:, i] = rng.permutation(shuffled[:, i])
+            dist[i] += np.linalg.norm(q_values(algo, shuffled) - base, axis=1).mean() / repeats
+    su = dist / dist.sum() if dist.sum() > 0 else np.full(len(features), 1.0 / max(1, len(features)))
+    by_feature = {f: float(v) for f, v in zip(features, su)}
+    owner = {f: g for g, cols in groups.items() for f in cols}
+    by_group: dict[str, float] = {}
+    for f, v in by_feature.items():
+        by_group[owner.get(f, "other")] = by_group.get(owner.get(f, "other"), 0.0) + v
+    return {"features": by_feature, "groups": by_group}
