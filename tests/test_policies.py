@@ -99,3 +99,15 @@ def test_fqe_on_union_space_matches_dynamic_programming():
     assert estimate == pytest.approx(truth, rel=0.08)
     assert policy.seen_dims == {3}  # the policy only ever saw its own 3 features
     assert len(curve) == 2
+
+
+def test_random_policy_is_uniform_for_fqe_and_rollouts():
+    from rlformulate.policies import RandomPolicy
+
+    p = RandomPolicy(5, seed=0)
+    a = p.impl.predict_best_action(torch.zeros(50000, 0))
+    counts = np.bincount(a.numpy(), minlength=5) / 50000
+    np.testing.assert_allclose(counts, 0.2, atol=0.01)
+    assert p.predict(np.zeros((7, 0))).shape == (7,)
+    wrapped = ProjectedPolicy(p, np.array([], dtype=np.int64))
+    assert wrapped.predict(np.zeros((3, 4), np.float32)).shape == (3,)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from rich.console import Console
@@ -13,7 +14,8 @@ def _fmt(x: float | None, digits: int = 1) -> str:
 
 
 def render(result: dict, console: Console | None = None) -> None:
-    console = console or Console()
+    # a pipe or a CI log gets a wide table instead of rich's 80 columns
+    console = console or Console(width=None if sys.stdout.isatty() else 140)
     est = result["selection_rule"].split(":", 1)[-1]
     table = Table(title=f"{result['study']}  ({result['kind']}, selection {result['selection_rule']})")
     table.add_column("rank", justify="right")

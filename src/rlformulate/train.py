@@ -1,7 +1,9 @@
 """Offline training with d3rlpy: DiscreteCQL per candidate, DiscreteFQE on the union space.
 
 Training runs through d3rlpy's ``fitter`` so every epoch's metrics can be checked: a non-finite
-loss stops the candidate with ``TrainingDiverged`` instead of producing a NaN policy.
+loss stops the candidate with ``TrainingDiverged`` instead of producing a NaN policy. With
+``trainer: fast`` (the default) the same epochs run through ``rlformulate.fast.fast_fitter``:
+d3rlpy's own updates and logger, with batches sampled from tensors (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -54,6 +56,15 @@ def _check_finite(what: str, epoch: int, metrics: dict[str, float]) -> None:
         )
 
 
+def _epochs(algo, dataset, trainer: str, **fitter_kwargs):
+    """Epoch iterator of d3rlpy's ``fitter`` (``trainer='d3rlpy'``) or of the fast path (``'fast'``)."""
+    if trainer == "fast":
+        from rlformulate.fast import fast_fitter
+
+        return fast_fitter(algo, dataset, **fitter_kwargs)
+    return algo.fitter(dataset, **fitter_kwargs)
+
+
 def _encoder(hidden_units: list[int]):
     from d3rlpy.models.encoders import VectorEncoderFactory
 
@@ -83,8 +94,8 @@ def fit_cql(
     ).create(device="cpu:0")
     logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
     log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
-    for epoch, metrics in algo.fitter(
-        dataset,
+    for epoch, metrics in _epochs(
+        algo, dataset, cfg.trainer,
         n_steps=cfg.n_steps,
         n_steps_per_epoch=cfg.n_steps_per_epoch,
         experiment_name="cql",
@@ -129,8 +140,8 @@ def fit_fqe(
     logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
     curve: list[float] = []
     log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
-    for epoch, metrics in fqe.fitter(
-        dataset,
+    epochs = _epochs(
+        fqe, dataset, cfg.trainer,
         n_steps=cfg.n_steps,
         n_steps_per_epoch=cfg.n_steps_per_epoch,
         experiment_name="fqe",
@@ -138,11 +149,24 @@ def fit_fqe(
         logger_adapter=logger_adapter,
         show_progress=show_progress,
         save_interval=10**9,
-    ):
-        _check_finite("FQE", epoch, metrics)
-        curve.append(float(initial_state_values(fqe, initial_observations).mean()))
-        log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
+    )
+    with _frozen_policy(policy, cfg.trainer == "fast"):
+        for epoch, metrics in epochs:
+            _check_finite("FQE", epoch, metrics)
+            curve.append(float(initial_state_values(fqe, initial_observations).mean()))
+            log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
     return fqe, curve
+
+
+def _frozen_policy(policy, enabled: bool):
+    """The evaluated policy's weights without autograd while FQE trains (fast path only)."""
+    from contextlib import nullcontext
+
+    if not enabled:
+        return nullcontext()
+    from rlformulate.fast import frozen_parameters
+
+    return frozen_parameters(getattr(policy, "algo", policy))  # ProjectedPolicy wraps the trained algo
 
 
 def initial_state_values(fqe, observations: np.ndarray) -> np.ndarray:

@@ -115,6 +115,9 @@ class CQLConfig(_Strict):
     alpha: float = Field(1.0, ge=0, description="Weight of the conservative (logsumexp) term.")
     target_update_interval: int = Field(2_000, ge=1, description="Hard target-network update period, in steps.")
     hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+    trainer: Literal["fast", "d3rlpy"] = Field(
+        "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
+    )
 
     @model_validator(mode="after")
     def _epochs(self) -> CQLConfig:
@@ -132,6 +135,9 @@ class FQEConfig(_Strict):
     batch_size: int = Field(128, ge=1, description="Mini-batch size.")
     target_update_interval: int = Field(100, ge=1, description="Hard target-network update period, in steps.")
     hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+    trainer: Literal["fast", "d3rlpy"] = Field(
+        "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
+    )
 
     @model_validator(mode="after")
     def _epochs(self) -> FQEConfig:

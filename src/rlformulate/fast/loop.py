@@ -3,8 +3,16 @@
 Everything that defines the algorithm stays d3rlpy's: the impl's ``update`` (``inner_update``:
 losses, optimizer step, target-network sync when ``grad_step % target_update_interval == 0``), the
 grad-step counter, the scalers, the logger (``D3RLPyLogger``: the same adapter calls, the same
-per-epoch means, the same ``time_*`` metrics). Only the batch comes from preallocated tensors
-instead of being built transition by transition and copied from numpy on every step.
+per-epoch means, the same ``time_*`` metrics). What changes is how the work is done, not what:
+
+- the batch comes from preallocated tensors (``TransitionSampler``) instead of being built
+  transition by transition and copied from numpy on every step;
+- a repeated forward pass of the online Q-network on the same batch within one update is computed
+  once (``SharedForward``). DiscreteCQL's loss evaluates ``Q(s)`` twice, once in the TD error and
+  once in the logsumexp term; sharing the output gives the same losses and the same gradient (the
+  two paths' gradients are summed at the output instead of at the weights, so they agree to float
+  rounding, not bit for bit). At batch 128 and 2x256 the update is compute-bound, so this is the
+  largest single saving after sampling.
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ from contextlib import contextmanager
 from typing import Iterator
 
 import numpy as np
+import torch
 from tqdm.auto import tqdm
 
 from rlformulate.fast.sampler import TransitionSampler, UnsupportedDataset
@@ -29,8 +38,13 @@ def fast_fitter(
     logger_adapter=None,  # d3rlpy LoggerAdapterFactory; Noop when None
     show_progress: bool = True,
     save_interval: int = 1,
+    share_forward: bool = True,
 ) -> Iterator[tuple[int, dict[str, float]]]:
-    """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics)."""
+    """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics).
+
+    ``share_forward=False`` runs d3rlpy's update exactly as stock ``fit`` does: from the same seed
+    the losses are then bit-identical to ``algo.fitter``'s.
+    """
     from d3rlpy.algos.utility import assert_action_space_with_dataset, build_scalers_with_transition_picker
     from d3rlpy.base import save_config
     from d3rlpy.logging import D3RLPyLogger, NoopAdapterFactory
@@ -54,7 +68,17 @@ def fast_fitter(
     save_config(algo, logger)
     sampler = TransitionSampler.for_algo(algo, dataset)
     impl, batch_size = algo.impl, algo.config.batch_size
+    shared = SharedForward(impl.modules.q_funcs if share_forward else [])
+    try:
+        yield from _epochs(algo, impl, sampler, batch_size, logger, shared, n_steps, n_steps_per_epoch,
+                           show_progress, save_interval)
+    finally:
+        shared.remove()
+    logger.close()
 
+
+def _epochs(algo, impl, sampler, batch_size, logger, shared, n_steps, n_steps_per_epoch, show_progress,
+            save_interval):
     n_epochs = n_steps // n_steps_per_epoch
     total_step = 0
     for epoch in range(1, n_epochs + 1):
@@ -68,6 +92,7 @@ def fast_fitter(
                     # QLearningAlgoBase.update without the numpy -> torch conversion
                     loss = impl.update(batch, algo.grad_step)
                     algo.set_grad_step(algo.grad_step + 1)
+                    shared.clear()
                 for name, val in loss.items():
                     logger.add_metric(name, val)
                     epoch_loss[name].append(val)
@@ -78,7 +103,51 @@ def fast_fitter(
         if epoch % save_interval == 0:
             logger.save_model(total_step, algo)
         yield epoch, metrics
-    logger.close()
+
+
+class SharedForward:
+    """Within one update, a module called again on the same input returns its first output.
+
+    Installed on the online Q-functions for the duration of training (``remove()`` restores their
+    ``forward``). A call is served from the cache only if the input is the very same tensor object,
+    unmodified, with the same grad mode, train/eval mode and parameter versions (any optimizer
+    step or target sync bumps those); the loop also clears the cache after every update.
+    """
+
+    def __init__(self, modules):
+        self._wrapped = []
+        for module in modules:
+            module.forward = _ForwardOnce(module, module.forward)
+            self._wrapped.append(module)
+
+    def clear(self) -> None:
+        for module in self._wrapped:
+            module.forward.clear()
+
+    def remove(self) -> None:
+        for module in self._wrapped:
+            del module.forward  # the instance attribute; the class's forward shows through again
+        self._wrapped = []
+
+
+class _ForwardOnce:
+    def __init__(self, module, forward):
+        self._module, self._forward = module, forward
+        self._params = list(module.parameters())
+        self._input = self._state = self._output = None
+
+    def clear(self) -> None:
+        self._input = self._state = self._output = None
+
+    def __call__(self, x, *args, **kwargs):
+        if args or kwargs or not isinstance(x, torch.Tensor):
+            return self._forward(x, *args, **kwargs)
+        state = (x._version, torch.is_grad_enabled(), self._module.training, [p._version for p in self._params])
+        if x is self._input and state == self._state:
+            return self._output
+        self._output = self._forward(x)
+        self._input, self._state = x, state
+        return self._output
 
 
 @contextmanager

@@ -1,0 +1,162 @@
+"""The fast path trains d3rlpy's algorithms to the same losses, through the same logger calls."""
+
+import numpy as np
+import pytest
+import torch
+
+from rlformulate.config.study import CQLConfig, FQEConfig
+from rlformulate.fast import fast_fitter
+from rlformulate.fast.loop import SharedForward
+from rlformulate.policies import ProjectedPolicy
+from rlformulate.train import TrainingDiverged, fit_cql, fit_fqe
+
+D_UNION, ACTIONS = 5, 3
+SUBSET = np.array([0, 2, 3])
+
+
+def synthetic(n=3000, dim=D_UNION, seed=0, reward_scale=1.0):
+    """Random episodes of 20-80 steps, alternating terminal and timeout ends."""
+    from d3rlpy.dataset import MDPDataset
+
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(n, dim)).astype(np.float32)
+    actions = rng.integers(0, ACTIONS, size=(n, 1))
+    rewards = (reward_scale * (obs[:, :1] + 0.1 * rng.normal(size=(n, 1)))).astype(np.float32)
+    terminals, timeouts = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    end, k = -1, 0
+    while True:
+        end += int(rng.integers(20, 80))
+        if end >= n - 1:
+            break
+        (terminals if k % 2 else timeouts)[end], k = 1.0, k + 1
+    terminals[-1] = 1.0
+    return MDPDataset(obs, actions, rewards, terminals, timeouts, action_size=ACTIONS)
+
+
+class Recorder:
+    """A d3rlpy LoggerAdapter(Factory) that records every call."""
+
+    def __init__(self):
+        self.calls = []
+
+    def create(self, algo, experiment_name, n_steps_per_epoch):
+        self.calls.append(("create", experiment_name, n_steps_per_epoch))
+        return self
+
+    def write_params(self, params):
+        self.calls.append(("write_params", sorted(params)))
+
+    def before_write_metric(self, epoch, step):
+        self.calls.append(("before", epoch, step))
+
+    def write_metric(self, epoch, step, name, value):
+        self.calls.append(("metric", epoch, step, name, value))
+
+    def after_write_metric(self, epoch, step):
+        self.calls.append(("after", epoch, step))
+
+    def save_model(self, epoch, algo):
+        self.calls.append(("save_model", epoch))
+
+    def watch_model(self, epoch, step):
+        self.calls.append(("watch", epoch, step))
+
+    def close(self):
+        self.calls.append(("close",))
+
+    def shape(self):
+        """Calls with metric values dropped and ``time_*`` metrics kept by name only."""
+        return [c[:4] if c[0] == "metric" else c for c in self.calls]
+
+    def losses(self):
+        return {(c[1], c[3]): c[4] for c in self.calls if c[0] == "metric" and not c[3].startswith("time_")}
+
+
+CQL = dict(n_steps=300, n_steps_per_epoch=100, batch_size=32, hidden_units=[32, 32], target_update_interval=50,
+           learning_rate=3e-4)
+FQE = dict(n_steps=300, n_steps_per_epoch=100, batch_size=32, hidden_units=[32, 32], target_update_interval=50,
+           learning_rate=3e-4)
+
+
+def train_cql(trainer, dataset, recorder=None):
+    return fit_cql(dataset, CQLConfig(**CQL, trainer=trainer), 0.99, seed=3, logger_adapter=recorder)
+
+
+def test_fast_fitter_without_sharing_is_bit_identical_to_d3rlpys_fitter():
+    import d3rlpy
+
+    from rlformulate.train import _encoder
+
+    ds = synthetic(n=1500, dim=D_UNION)
+    runs = []
+    for kind in ("stock", "fast"):
+        d3rlpy.seed(7)
+        algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=32, target_update_interval=30, learning_rate=3e-4,
+                                              encoder_factory=_encoder([32, 32])).create(device="cpu:0")
+        kw = dict(n_steps=200, n_steps_per_epoch=50, experiment_name="x", with_timestamp=False,
+                  logger_adapter=d3rlpy.logging.NoopAdapterFactory(), show_progress=False, save_interval=10**9)
+        epochs = algo.fitter(ds, **kw) if kind == "stock" else fast_fitter(algo, ds, share_forward=False, **kw)
+        metrics = [{k: v for k, v in m.items() if not k.startswith("time_")} for _, m in epochs]
+        runs.append((metrics, [p.detach().clone() for p in algo.impl.q_function.parameters()], algo.grad_step))
+    (m_stock, w_stock, g_stock), (m_fast, w_fast, g_fast) = runs
+    assert m_fast == m_stock and g_fast == g_stock == 200
+    assert all(torch.equal(a, b) for a, b in zip(w_fast, w_stock))
+
+
+def test_fit_cql_fast_reaches_stock_losses_through_the_same_logger_calls():
+    ds = synthetic()
+    stock_log, fast_log = Recorder(), Recorder()
+    stock = train_cql("d3rlpy", ds, stock_log)
+    fast = train_cql("fast", ds, fast_log)
+    assert fast_log.shape() == stock_log.shape()  # same adapter calls, epochs, steps and metric names
+    want, got = stock_log.losses(), fast_log.losses()
+    assert set(got) == {(e, k) for e in (1, 2, 3) for k in ("loss", "td_loss", "conservative_loss")}
+    for key, value in want.items():  # the shared Q(s) forward only changes float rounding
+        assert got[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    obs = np.random.default_rng(1).normal(size=(200, D_UNION)).astype(np.float32)
+    assert np.allclose(fast.predict_value(obs, fast.predict(obs)), stock.predict_value(obs, stock.predict(obs)),
+                       rtol=1e-3, atol=1e-4)
+    assert "forward" not in vars(fast.impl.q_function[0])  # the shared forward was removed after training
+
+
+def test_fit_fqe_fast_matches_stock_through_the_projected_policy():
+    union = synthetic(dim=D_UNION)
+    algo = train_cql("fast", synthetic(dim=len(SUBSET), seed=4))
+    policy = ProjectedPolicy(algo, SUBSET)
+    init = union.episodes[0].observations[:1].repeat(4, axis=0) + np.arange(4, dtype=np.float32)[:, None] * 0.1
+    results = {}
+    for trainer in ("d3rlpy", "fast"):
+        log = Recorder()
+        fqe, curve = fit_fqe(policy, union, FQEConfig(**FQE, trainer=trainer), 0.99, seed=5,
+                             initial_observations=init, logger_adapter=log)
+        results[trainer] = (fqe, curve, log)
+    (_, c_stock, l_stock), (fqe, c_fast, l_fast) = results["d3rlpy"], results["fast"]
+    assert len(c_fast) == 3 and c_fast == c_stock  # FQE computes Q(s) once: nothing to share, bit-identical
+    assert l_fast.shape() == l_stock.shape()
+    for key, value in l_stock.losses().items():
+        assert l_fast.losses()[key] == value, key
+    assert fqe.algo is policy  # FQE evaluated the projected policy
+    assert all(p.requires_grad for p in algo.impl.q_function.parameters())  # the policy was unfrozen after
+
+
+def test_fast_path_keeps_the_nan_guard():
+    ds = synthetic(n=600, reward_scale=np.inf)
+    with pytest.raises(TrainingDiverged, match="CQL diverged at epoch 1"):
+        train_cql("fast", ds)
+
+
+def test_shared_forward_serves_only_the_same_unchanged_input():
+    net = torch.nn.Linear(3, 2)
+    shared = SharedForward([net])
+    x = torch.randn(4, 3)
+    first = net(x)
+    assert net(x) is first  # same tensor object, same weights: the first output
+    assert net(x.clone()) is not first  # equal values, other tensor: computed
+    again = net(x)
+    with torch.no_grad():
+        net.weight.add_(1.0)  # any in-place change of a parameter (an optimizer step) invalidates
+    assert net(x) is not again
+    with torch.no_grad():
+        assert not net(x).requires_grad  # grad mode is part of the key
+    shared.remove()
+    assert "forward" not in vars(net) and net(x) is not net(x)
