@@ -38,6 +38,7 @@ def render(result: dict, console: Console | None = None) -> None:
             f"{gt['return_mean']:.1f} ({gt['return_std']:.1f})" if gt else "-",
         )
     console.print(table)
+    _render_utilization(rows, console)
     for e in rows:
         if e["status"] == "failed":
             console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
@@ -46,6 +47,21 @@ def render(result: dict, console: Console | None = None) -> None:
     if gt_pick is not None:
         verdict = "matches" if result.get("selection_matches_ground_truth") else "does NOT match"
         console.print(f"ground-truth best (discounted return): {gt_pick}; the OPE pick {verdict} it")
+
+
+def _render_utilization(rows: list[dict], console: Console) -> None:
+    """The paper's SU table: each agent's share of state utilization per modality ('-' if absent)."""
+    sus = [(e["name"], e["state_utilization"]["groups"]) for e in rows if e.get("state_utilization")]
+    groups = sorted({g for _, su in sus for g in su})
+    if len(groups) < 2:
+        return
+    table = Table(title="state utilization by modality (Singh et al. 2024)")
+    table.add_column("candidate")
+    for g in groups:
+        table.add_column(g, justify="right")
+    for name, su in sus:
+        table.add_row(name, *[f"{su[g]:.1%}" if g in su else "-" for g in groups])
+    console.print(table)
 
 
 def plot_estimates(result: dict, path: Path) -> Path:
