@@ -5,6 +5,7 @@ import importlib
 # kind -> "module:function(config, output_dir, tracking_uri, artifact_root, parent_run_id) -> flow state"
 RUNNERS = {
     "state_space": "flows.state_space:run_state_space_study",
+    "reward": "flows.reward:run_reward_study",
 }
 
 

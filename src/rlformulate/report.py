@@ -16,6 +16,10 @@ def _fmt(x: float | None, digits: int = 1) -> str:
 def render(result: dict, console: Console | None = None) -> None:
     # a pipe or a CI log gets a wide table instead of rich's 80 columns
     console = console or Console(width=None if sys.stdout.isatty() else 140)
+    if result["kind"] == "reward":
+        from rlformulate.reward_results import render_reward
+
+        return render_reward(result, console)
     est = result["selection_rule"].split(":", 1)[-1]
     table = Table(title=f"{result['study']}  ({result['kind']}, selection {result['selection_rule']})")
     table.add_column("rank", justify="right")

@@ -45,6 +45,13 @@ def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
     return record["parent_run_id"]
 
 
+def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str) -> tuple[dict, dict]:
+    """Candidate keys and parent-run params of a state-space study."""
+    plan = plan_study(cfg, dataset)
+    keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
+    return keys, {"union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces)}
+
+
 def open_session(
     cfg: StudyConfig,
     dataset: LoggedDataset,
@@ -53,10 +60,10 @@ def open_session(
     study_dir: Path,
     flow_run: tuple[str, str] = ("", ""),  # (id, name)
     parent_run_id: str | None = None,
+    describe=None,  # (cfg, dataset, tracking_uri) -> (candidate keys, parent params); default: state space
 ) -> dict:
     """Start (or resume) the parent run; returns the handles the candidate tasks need."""
-    plan = plan_study(cfg, dataset)
-    keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
+    keys, plan_params = (describe or describe_state_space)(cfg, dataset, tracking_uri)
     exp = tracking.get_or_create_experiment(tracking_uri, cfg.name, artifact_root)
     parent = parent_run_id or resumable_parent(study_dir, tracking_uri)
     resumed = parent is not None
@@ -72,8 +79,7 @@ def open_session(
     if not resumed:  # MLflow params are immutable; a resumed parent keeps its first ones
         tracking.log_params(tracking_uri, parent, {
             "dataset.fingerprint": dataset.fingerprint, "dataset.path": str(dataset.path),
-            "union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces),
-            "gamma": cfg.gamma, "seed": cfg.seed,
+            **plan_params, "gamma": cfg.gamma, "seed": cfg.seed,
         })
     tracking.log_dict(tracking_uri, parent, cfg.model_dump(mode="json", by_alias=True), "config.json")
     update_record(study_dir, study=cfg.name, status="running", parent_run_id=parent, experiment_id=exp,

@@ -10,6 +10,7 @@ import importlib
 # kind -> (config model, validator "module:function")
 STUDY_KINDS: dict[str, tuple[str, str]] = {
     "state_space": ("rlformulate.config.study:StudyConfig", "rlformulate.validate:validate_study"),
+    "reward": ("rlformulate.config.reward:RewardStudyConfig", "rlformulate.reward_study:validate_reward_study"),
 }
 
 

@@ -120,7 +120,8 @@ class RewardStudyConfig(StudyBase):
                 CQLConfig.model_validate({**self.train.model_dump(), **extra})
             except ValidationError as err:
                 first = err.errors()[0]
-                raise ValueError(f"{where}.{'.'.join(map(str, first['loc']))}: {first['msg']}") from None
+                loc = "".join(f".{p}" for p in first["loc"])
+                raise ValueError(f"{where}{loc}: {first['msg'].removeprefix('Value error, ')}") from None
         return self
 
     @property

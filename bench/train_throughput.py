@@ -1,0 +1,382 @@
+"""Training throughput: stock d3rlpy vs the platform's fast path vs a raw PyTorch update, and the study.
+
+Everything is measured in one run, on one collected Lunar Lander table (heuristic controller
+with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a 2x256 ReLU MLP:
+
+1. stock d3rlpy ``fitter`` for DiscreteCQL and DiscreteFQE (``trainer: d3rlpy``), on 1 thread, and
+   CQL on 2 threads;
+2. the platform path (``trainer: fast``) through the same ``fit_cql`` / ``fit_fqe`` the study uses;
+   FQE evaluates the CQL policy through ``ProjectedPolicy``;
+3. raw PyTorch reference updates on 1 thread, tensors in memory: double DQN + CQL logsumexp term
+   (the issue's reference) and, for FQE, the same network with the FQE target;
+4. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
+   MLflow on SQLite), ``runtime.max_workers=1`` then ``2``; peak RSS (VmHWM) of every worker.
+
+Steps/s are steady-state: wall time between the end of the first epoch and the end of the last,
+so model building and the sampler's one-off tensor layout are excluded (and reported as setup).
+Prints a table, then one JSON line.
+
+    python bench/train_throughput.py [--quick]
+
+Run the full mode on a quiet machine: the numbers are wall-clock rates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import platform
+import resource
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # flows/ and tasks/ are importable from a source checkout
+QUICK_CONFIG = ROOT / "configs/lunarlander/state_space.quick.yaml"
+
+SIZES = {  # steps per epoch, epochs (the first is warm-up), behaviour episodes, study budget, candidates
+    "full": dict(epoch=1000, epochs=5, ref_steps=3000, episodes=(120, 40, 40), study_steps=6000, study_k=4),
+    "quick": dict(epoch=200, epochs=3, ref_steps=500, episodes=(30, 10, 10), study_steps=600, study_k=2),
+}
+CANDIDATES = [
+    "{name: S_orig, features: [x, y, vx, vy, angle, angular_velocity, left_leg, right_leg]}",
+    "{name: S_less, features: [vx, vy, angle, angular_velocity, left_leg, right_leg]}",
+    "{name: S_pos, features: [x, y, vx, vy, angle, angular_velocity]}",
+    "{name: S_legs, features: [x, y, vx, vy, left_leg, right_leg]}",
+]
+
+
+def overrides(size: dict, k: int, steps: int, name: str) -> list[str]:
+    a, b, c = size["episodes"]
+    return [
+        f"name={name}",
+        "dataset.collect.behavior=[{policy: heuristic, epsilon: 0.1, episodes: %d}, "
+        "{policy: heuristic, epsilon: 0.5, episodes: %d}, {policy: random, episodes: %d}]" % (a, b, c),
+        f"candidates=[{', '.join(CANDIDATES[:k])}]",
+        f"train.n_steps={steps}", f"train.n_steps_per_epoch={steps // 2}", "train.batch_size=128",
+        f"ope.fqe.n_steps={steps}", f"ope.fqe.n_steps_per_epoch={steps // 2}", "ope.fqe.batch_size=128",
+        "train.hidden_units=[256, 256]", "ope.fqe.hidden_units=[256, 256]",
+        "ope.bootstrap.n_resamples=200", "ground_truth.episodes=2", "ground_truth.n_envs=2",
+        "runtime.show_progress=false", "runtime.torch_threads=1", "runtime.task_runner=process",
+    ]
+
+
+class EpochClock:
+    """A d3rlpy LoggerAdapterFactory that timestamps the end of every epoch (no output)."""
+
+    def __init__(self):
+        self.t: list[float] = []
+
+    def create(self, algo, experiment_name, n_steps_per_epoch):
+        return self
+
+    def after_write_metric(self, epoch, step):
+        self.t.append(time.perf_counter())
+
+    def write_params(self, params): ...
+    def before_write_metric(self, epoch, step): ...
+    def write_metric(self, epoch, step, name, value): ...
+    def save_model(self, epoch, algo): ...
+    def watch_model(self, epoch, step): ...
+    def close(self): ...
+
+    def rate(self, steps_per_epoch: int) -> float:
+        return steps_per_epoch * (len(self.t) - 1) / (self.t[-1] - self.t[0])
+
+
+def timed(fn, steps_per_epoch: int) -> tuple[object, float, float]:
+    """Run ``fn(clock)``; returns (its result, steady steps/s, seconds before the first epoch's steps)."""
+    clock = EpochClock()
+    start = time.perf_counter()
+    out = fn(clock)
+    rate = clock.rate(steps_per_epoch)
+    setup = (clock.t[0] - start) - steps_per_epoch / rate
+    return out, rate, setup
+
+
+def reference_cql(tables: dict, steps: int, gamma: float, alpha: float, target_every: int) -> float:
+    """Raw PyTorch double DQN + CQL update, batch 128, 2x256, tensors in memory; steps/s."""
+    import torch
+    import torch.nn.functional as F
+
+    obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
+    q = mlp(obs.shape[1], 4)
+    q_t = copy.deepcopy(q)
+    opt = torch.optim.Adam(q.parameters(), lr=5e-5)
+
+    def step(i: int) -> float:
+        idx = torch.randint(0, len(obs), (128,))
+        o, n, a, r, d = obs[idx], nxt[idx], act[idx], rew[idx], term[idx]
+        with torch.no_grad():
+            y = r + gamma * (1 - d) * q_t(n).gather(1, q(n).argmax(1, keepdim=True))
+        values = q(o)
+        q_a = values.gather(1, a)
+        loss = F.smooth_l1_loss(q_a, y) + alpha * (torch.logsumexp(values, 1, keepdim=True) - q_a).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if i % target_every == 0:
+            q_t.load_state_dict(q.state_dict())
+        return loss.item()
+
+    return loop_rate(step, steps)
+
+
+def reference_fqe(tables: dict, steps: int, gamma: float, target_every: int) -> float:
+    """Raw PyTorch FQE update (greedy target policy on projected observations); steps/s."""
+    import torch
+    import torch.nn.functional as F
+
+    obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
+    index = torch.arange(obs.shape[1])
+    policy = mlp(obs.shape[1], 4).requires_grad_(False)
+    q = mlp(obs.shape[1], 4)
+    q_t = copy.deepcopy(q)
+    opt = torch.optim.Adam(q.parameters(), lr=1e-4)
+
+    def step(i: int) -> float:
+        idx = torch.randint(0, len(obs), (128,))
+        o, n, a, r, d = obs[idx], nxt[idx], act[idx], rew[idx], term[idx]
+        with torch.no_grad():
+            a_next = policy(n.index_select(1, index)).argmax(1, keepdim=True)
+            y = r + gamma * (1 - d) * q_t(n).gather(1, a_next)
+        loss = F.smooth_l1_loss(q(o).gather(1, a), y)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if i % target_every == 0:
+            q_t.load_state_dict(q.state_dict())
+        return loss.item()
+
+    return loop_rate(step, steps)
+
+
+def mlp(d_in: int, d_out: int):
+    from torch import nn
+
+    return nn.Sequential(nn.Linear(d_in, 256), nn.ReLU(), nn.Linear(256, 256), nn.ReLU(), nn.Linear(256, d_out))
+
+
+def loop_rate(step, steps: int) -> float:
+    for i in range(min(100, steps // 5)):  # warm-up
+        step(i)
+    t = time.perf_counter()
+    for i in range(steps):
+        step(i)
+    return steps / (time.perf_counter() - t)
+
+
+class PeakRSS:
+    """Polls /proc for the bench's worker processes (multiprocessing spawn) and keeps their VmHWM, MiB."""
+
+    def __init__(self, interval: float = 0.25):
+        self.peak: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, args=(interval,), daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    def _poll(self, interval: float) -> None:
+        me = os.getpid()
+        while not self._stop.is_set():
+            for pid in _descendants(me):
+                try:
+                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+                    if b"spawn_main" not in cmd:
+                        continue
+                    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                        if line.startswith("VmHWM:"):
+                            self.peak[pid] = max(self.peak.get(pid, 0.0), int(line.split()[1]) / 1024)
+                except OSError:
+                    pass
+            self._stop.wait(interval)
+
+
+def _descendants(pid: int) -> list[int]:
+    children: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                ppid = int(Path(entry, "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry.name))
+    out, todo = [], [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out.append(c)
+            todo.append(c)
+    return out
+
+
+def run_study(cfg, out: Path, uri: str) -> tuple[float, dict[int, float]]:
+    """The real flow, as ``rlformulate run`` runs it (the local API is already up). Wall s, peak RSS by worker."""
+    from flows.state_space import run_state_space_study
+
+    t = time.perf_counter()
+    with PeakRSS() as rss:
+        state = run_state_space_study(cfg, out, uri, (out / "mlartifacts").as_uri())
+    wall = time.perf_counter() - t
+    result = state.result()
+    failed = [c["name"] for c in result["candidates"] if c["status"] != "finished"]
+    if failed:
+        sys.exit(f"study {cfg.name}: candidates failed: {failed}")
+    return wall, rss.peak
+
+
+def machine() -> dict:
+    import torch
+
+    model = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                  if ln.startswith("model name")), platform.processor())
+    return {"nproc": os.cpu_count(), "cpu": model, "torch": torch.__version__,
+            "torch_threads_default": torch.get_num_threads(), "loadavg_1m_at_start": round(os.getloadavg()[0], 2)}
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="small budgets: a smoke check in under 2 minutes")
+    p.add_argument("--no-study", action="store_true", help="skip the study-level (Prefect flow) measure")
+    args = p.parse_args()
+    mode = "quick" if args.quick else "full"
+    size = SIZES[mode]
+    began = time.perf_counter()
+    info = machine()
+
+    with tempfile.TemporaryDirectory(prefix="rlf-bench-") as tmp:
+        out = Path(tmp) / "outputs"
+        from rlformulate.cli import _configure_prefect
+
+        _configure_prefect(out)  # before Prefect is imported; a throwaway PREFECT_HOME
+
+        import torch
+
+        from rlformulate import sources
+        from rlformulate.config import load_config
+        from rlformulate.data import to_mdp_dataset
+        from rlformulate.fast import TransitionSampler
+        from rlformulate.policies import ProjectedPolicy
+        from rlformulate.study import plan_study
+        from rlformulate.spaces import offline_observations
+        from rlformulate.train import fit_cql, fit_fqe, quiet_d3rlpy_logs
+
+        quiet_d3rlpy_logs()
+        cfg = load_config(QUICK_CONFIG, overrides(size, 1, size["epoch"] * size["epochs"], "bench-throughput"))
+        path = sources.ensure_dataset(cfg.dataset, out / "datasets", show_progress=False)  # shared with the study
+        dataset = sources.open_dataset(cfg.dataset, path)
+        plan = plan_study(cfg, dataset)
+        obs = offline_observations(plan.spaces["S_orig"], dataset.frame, cfg.seed)  # (N, 8)
+        mdp = to_mdp_dataset(obs, dataset, plan.reward.relabel(dataset))
+        init = obs[dataset.initial_rows()]
+        e = size["epoch"]
+        n = e * size["epochs"]
+        cql_cfg = cfg.train.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
+        fqe_cfg = cfg.ope.fqe.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
+        rows: list[tuple[str, float, float]] = []  # what, steps/s, setup s
+
+        def cql(trainer: str, threads: int):
+            torch.set_num_threads(threads)
+            c = cql_cfg.model_copy(update={"trainer": trainer})
+            algo, rate, setup = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
+            rows.append((f"CQL  {'stock d3rlpy fit' if trainer == 'd3rlpy' else 'platform (fast)'}, "
+                         f"{threads} thread{'s' if threads > 1 else ''}", rate, setup))
+            return algo, rate
+
+        def fqe(policy, trainer: str, threads: int):
+            torch.set_num_threads(threads)
+            c = fqe_cfg.model_copy(update={"trainer": trainer})
+            _, rate, setup = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
+                                                         logger_adapter=clock), e)
+            rows.append((f"FQE  {'stock d3rlpy fit' if trainer == 'd3rlpy' else 'platform (fast)'}, "
+                         f"{threads} thread{'s' if threads > 1 else ''}", rate, setup))
+            return rate
+
+        tables = vars(TransitionSampler(mdp))
+        tables = {"obs": tables["observations"], "next": tables["next_observations"],
+                  "act": tables["actions"].long(), "rew": tables["rewards"], "term": tables["terminals"]}
+        torch.set_num_threads(1)
+        torch.manual_seed(0)
+        ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
+        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, 0.0))
+        ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
+        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, 0.0))
+
+        _, stock_cql = cql("d3rlpy", 1)
+        algo, fast_cql = cql("fast", 1)
+        policy = ProjectedPolicy(algo, np.arange(obs.shape[1]))  # the union is S_orig itself here
+        stock_fqe = fqe(policy, "d3rlpy", 1)
+        fast_fqe = fqe(policy, "fast", 1)
+        stock_cql_2t = fast_cql_2t = None
+        if mode == "full":
+            _, stock_cql_2t = cql("d3rlpy", 2)
+            _, fast_cql_2t = cql("fast", 2)
+        torch.set_num_threads(1)
+
+        study = {}
+        if not args.no_study:
+            from flows.runtime import local_api
+
+            k, steps = size["study_k"], size["study_steps"]
+            uri = f"sqlite:///{out / 'mlflow.db'}"
+            with local_api():
+                walls, peaks = {}, {}
+                for workers in (1, 2):
+                    scfg = load_config(QUICK_CONFIG, overrides(size, k, steps, f"bench-study-w{workers}")
+                                       + [f"runtime.max_workers={workers}"])
+                    walls[workers], peaks[workers] = run_study(scfg, out, uri)
+            study = {"study_candidates": k, "study_steps_per_candidate": {"cql": steps, "fqe": steps},
+                     "study_serial_s": round(walls[1], 2), "study_parallel_s": round(walls[2], 2),
+                     "study_speedup": round(walls[1] / walls[2], 3),
+                     "worker_peak_rss_mib": sorted(round(v, 1) for v in list(peaks[1].values()) + list(peaks[2].values()))}
+
+    r = lambda x: None if x is None else round(x, 1)  # noqa: E731
+    result = {
+        "mode": mode, **info, "n_transitions": mdp.transition_count, "batch_size": 128, "hidden_units": [256, 256],
+        "cql_steps_per_s": r(fast_cql), "fqe_steps_per_s": r(fast_fqe),
+        "cql_stock_steps_per_s": r(stock_cql), "fqe_stock_steps_per_s": r(stock_fqe),
+        "cql_stock_2threads_steps_per_s": r(stock_cql_2t), "cql_2threads_steps_per_s": r(fast_cql_2t),
+        "reference_cql_steps_per_s": r(ref_cql), "reference_fqe_steps_per_s": r(ref_fqe),
+        "cql_vs_stock": round(fast_cql / stock_cql, 3), "fqe_vs_stock": round(fast_fqe / stock_fqe, 3),
+        "cql_vs_reference": round(fast_cql / ref_cql, 3), "fqe_vs_reference": round(fast_fqe / ref_fqe, 3),
+        "fqe_vs_cql_reference": round(fast_fqe / ref_cql, 3),
+        **study,
+        "bench_peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "wall_s": round(time.perf_counter() - began, 1),
+    }
+    result["targets"] = {
+        "cql_2x_stock": result["cql_vs_stock"] >= 2, "fqe_2x_stock": result["fqe_vs_stock"] >= 2,
+        "cql_80pct_reference": result["cql_vs_reference"] >= 0.8,
+        "fqe_80pct_reference": result["fqe_vs_reference"] >= 0.8,
+        **({"study_speedup_1.8x": result["study_speedup"] >= 1.8} if study else {}),
+    }
+
+    print(f"\n{mode} mode on {info['nproc']} x {info['cpu']}, torch {info['torch']}, "
+          f"{mdp.transition_count} transitions, batch 128, 2x256 MLP (load avg at start {info['loadavg_1m_at_start']})")
+    print(f"{'what':66s} {'steps/s':>8s} {'setup s':>8s}")
+    for what, rate, setup in rows:
+        print(f"{what:66s} {rate:8.1f} {setup:8.2f}")
+    print(f"{'ratios':66s}")
+    for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference"):
+        print(f"  {key:64s} {result[key]:8.3f}")
+    if study:
+        print(f"study, {study['study_candidates']} candidates x ({steps} CQL + {steps} FQE steps): "
+              f"1 worker {study['study_serial_s']:.1f} s, 2 workers {study['study_parallel_s']:.1f} s, "
+              f"speedup {study['study_speedup']:.2f}x; worker peak RSS (MiB) {study['worker_peak_rss_mib']}")
+    print(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+# The paper's Lunar Lander reward study at paper scale (table "Reward function selection via
+# DM-FQE"): CQL agents on S_orig as the best and worst policies, FQE (DM) for both under each
+# reward f, f_r1, f_r2, f_r3, separation of their value distributions standardized together.
+# Same `dataset.collect` block as state_space.yaml, so a stored dataset is reused.
+name: lunarlander-reward
+kind: reward
+seed: 0
+gamma: 0.99
+
+dataset:
+  source: lunarlander
+  collect:
+    seed: 0
+    max_episode_steps: 1000
+    ddqn:                      # the paper: gamma 0.99, lr 5e-5, batch 128, 2x256 ReLU
+      n_steps: 300000               # about 1000 episodes, as in the paper
+      n_steps_per_epoch: 10000
+      learning_rate: 5.0e-5
+      batch_size: 128
+      gamma: 0.99
+      hidden_units: [256, 256]
+      target_update_interval: 500   # hard updates (d3rlpy); the paper used soft tau=0.01
+      buffer_size: 300000
+      update_start_step: 1000
+      explore_start: 1.0
+      explore_end: 0.05
+      explore_decay_steps: 100000
+      eval_interval_steps: 10000
+      eval_episodes: 5
+      avg_checkpoint_step: 30000    # the paper's "Avg." model came early in training (episode 100)
+    behavior:
+      - {policy: random, episodes: 100}
+      - {policy: ddqn_avg, epsilon: 0.1, episodes: 150}
+      - {policy: ddqn_best, epsilon: 0.1, episodes: 300}
+
+state:
+  name: S_orig
+  features: [x, y, vx, vy, angle, angular_velocity, left_leg, right_leg]
+
+rewards:                       # FACTS.md "Lunar Lander reward, decomposed"
+  - {name: f, weights: {state_shaping: 1.0, fuel: 1.0, terminal: 1.0}}    # the env's reward
+  - {name: f_r1, weights: {terminal: 1.0}}
+  - {name: f_r2, weights: {fuel: 1.0, terminal: 1.0}}
+  - {name: f_r3, weights: {state_shaping: 1.0, terminal: 1.0}}
+
+good: train:best               # CQL on S_orig, reward f, 80k steps on all data
+bad: train:worst               # CQL on S_orig, reward f, 2k steps on 10% of the episodes
+policies:
+  worst: {train: {n_steps: 2000, n_steps_per_epoch: 1000}, data_fraction: 0.1}
+
+train:
+  n_steps: 80000
+  n_steps_per_epoch: 5000
+  learning_rate: 5.0e-5
+  batch_size: 128
+  alpha: 1.0
+  target_update_interval: 2000
+
+ope:
+  fqe:
+    n_steps: 80000
+    n_steps_per_epoch: 5000
+    learning_rate: 1.0e-4
+    batch_size: 128
+    target_update_interval: 100
+  bootstrap:
+    n_resamples: 2000
+    confidence: 0.95
+
+separation:
+  estimator: histogram
+  n_bins: 20
+  smoothing: 0.5
+
+selection:
+  metric: mean_difference
+
+validation:
+  enabled: true
+
+ground_truth:
+  episodes: 50
+  n_envs: 10
+
+runtime:
+  max_workers: 2
+  torch_threads: 1

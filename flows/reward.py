@@ -1,0 +1,74 @@
+"""The reward-selection study (the paper's table "Reward function selection via DM-FQE").
+
+Read top to bottom, it is the paper's method: collect the logged data, get a good and a bad
+policy, then one task per candidate reward (relabel, FQE for both policies, separation of their
+standardized value distributions), fan in, select the most separating reward, record it.
+Finished candidates are persisted by their key, so a rerun computes only what is missing or failed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from prefect import flow, unmapped
+from prefect.futures import wait
+from prefect.runtime import flow_run
+
+from flows.runtime import task_runner
+from rlformulate import sources
+from rlformulate.config.reward import RewardStudyConfig
+from rlformulate.reward_results import build_reward_result
+from rlformulate.reward_study import plan_reward_study
+from rlformulate.session import attach_reused
+from rlformulate.study import CandidateFailed, failed_entry
+from tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
+from tasks.study import collect_dataset
+
+
+@flow(name="reward-study", log_prints=True)
+def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, artifact_root: str | None = None,
+                 parent_run_id: str | None = None) -> dict:
+    out = Path(output_dir)
+    study_dir = out / config.name
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
+    policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
+    session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
+                                parent_run_id)
+
+    names = [r.name for r in config.rewards]
+    evaluate = evaluate_reward.with_options(
+        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds
+    )
+    futures = evaluate.map(
+        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        unmapped(session), unmapped(policies), unmapped(str(study_dir)),
+    )
+    wait(futures)
+
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    plan = plan_reward_study(config, dataset)
+    entries = []
+    for name, future in zip(names, futures):
+        state = future.state
+        if state.is_completed():
+            entry = future.result()
+            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
+            continue
+        exc = state.result(raise_on_failure=False)
+        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
+        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
+        print(f"reward candidate {name} failed: {error}")
+        entries.append(failed_entry(name, error, run_id, plan.space))
+
+    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
+    result = build_reward_result(config, entries, dataset, info, str(flow_run.id), plan.space.columns, policies)
+    return record_reward_selection(result, str(study_dir))
+
+
+def run_reward_study(config: RewardStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
+                     parent_run_id: str | None = None):
+    """Run the flow with the configured task runner. Returns the flow's final state."""
+    return reward_study.with_options(task_runner=task_runner(config.runtime))(
+        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
+        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
+    )

@@ -1,0 +1,154 @@
+"""Fan-in of a reward study: rank by separation, record the selection, write ``result.json``, print the table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rich.console import Console
+from rich.table import Table
+
+from rlformulate import tracking
+from rlformulate.config.reward import RewardStudyConfig, SeparationConfig
+from rlformulate.data import LoggedDataset
+from rlformulate.results import write_json_atomic
+from rlformulate.separation import Separation, histogram_distributions, pooled_standardize
+
+
+def rank_by_separation(entries: list[dict], metric: str = "mean_difference") -> list[str]:
+    """Names of finished reward candidates, most separating first."""
+    done = [e for e in entries if e["status"] == "finished" and e.get("separation")]
+    return [e["name"] for e in sorted(done, key=lambda e: e["separation"][metric], reverse=True)]
+
+
+def validation_summary(entries: list[dict], selected: str | None) -> dict:
+    """Does the most separating reward also train the best policy (by the task's true return)?"""
+    done = [e for e in entries if e["status"] == "finished" and e.get("ground_truth")]
+    ranking = [e["name"] for e in sorted(done, key=lambda e: e["ground_truth"]["return_mean"], reverse=True)]
+    best = ranking[0] if ranking else None
+    return {"metric": "ground_truth.return_mean (the task's true return)", "ranking": ranking, "best": best,
+            "selected_yields_best_policy": (selected == best) if best and selected else None}
+
+
+def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: LoggedDataset, mlflow_info: dict,
+                        flow_run_id: str | None, state_features: list[str], policies: dict) -> dict:
+    metric = cfg.selection.metric
+    ranking = rank_by_separation(entries, metric)
+    selected = ranking[0] if ranking else None
+    return {
+        "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
+        "prefect": {"flow_run_id": flow_run_id}, "gamma": cfg.gamma,
+        "state": {"name": cfg.state.name, "features": state_features},
+        "policies": policies,
+        "candidates": entries, "ranking": ranking, "selected": selected,
+        "selection_rule": f"{cfg.selection.rule}:{metric}",
+        "validation": validation_summary(entries, selected) if cfg.validation.enabled else None,
+        "config": cfg.model_dump(mode="json", by_alias=True),
+    }
+
+
+def record_reward_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
+    """Tag the parent run with the winner, log the ranking, register the winner's validation policy, close."""
+    from rlformulate.session import update_record
+
+    uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
+    failed = [e["name"] for e in result["candidates"] if e["status"] == "failed"]
+    tags = {"rlformulate.selected": str(result["selected"]), "rlformulate.selection_rule": result["selection_rule"]}
+    if failed:
+        tags["rlformulate.failed_candidates"] = ",".join(failed)
+    tracking.set_tags(uri, parent, tags)
+    tracking.log_dict(uri, parent, {"ranking": result["ranking"], "validation": result["validation"],
+                                    "policies": result["policies"]}, "ranking.json")
+    val = result["validation"]
+    if val and val["selected_yields_best_policy"] is not None:
+        tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": float(val["selected_yields_best_policy"])})
+    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
+    if register and winner and winner.get("policy_dir") and (Path(winner["policy_dir"]) / "policy.d3").is_file():
+        name = f"{result['study']}-policy"
+        version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
+        result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
+    write_json_atomic(result, out_dir / "result.json")
+    tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
+    tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
+    update_record(out_dir, status="incomplete" if failed else "complete")
+    return result
+
+
+def plot_separation(good, bad, sep: Separation, cfg: SeparationConfig, title: str, path: Path) -> Path:
+    """The two pooled-standardized value distributions on shared bins, with their means."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    zg, zb, _, _ = pooled_standardize(good, bad)
+    edges = histogram_distributions(zg, zb, cfg.n_bins, cfg.smoothing)[2]
+    fig, ax = plt.subplots(figsize=(5.2, 3.4))
+    for z, label, mean, color in ((zg, "good (π+)", sep.mean_good, "tab:green"),
+                                  (zb, "bad (π−)", sep.mean_bad, "tab:red")):
+        ax.hist(z, bins=edges, density=True, alpha=0.45, color=color, label=f"{label}, mean {mean:.2f}")
+        ax.axvline(mean, color=color, linestyle="--")
+    ax.set_xlabel("FQE value of the initial states (standardized together)")
+    ax.set_ylabel("density")
+    ax.set_title(f"{title}\nΔ={sep.mean_difference:.3f}, JS={sep.js:.3g}, KL={sep.kl:.3g}", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+_ROWS = [  # (label, separation key, format)
+    ("mean worst (π−)", "mean_bad", "{:.3f}"),
+    ("mean best (π+)", "mean_good", "{:.3f}"),
+    ("mean difference", "mean_difference", "{:.3f}"),
+    ("  95% CI", None, None),
+    ("JS divergence", "js", "{:.3g}"),
+    ("KL divergence", "kl", "{:.3g}"),
+    ("Cohen's d", "cohens_d", "{:.3f}"),
+]
+
+
+def render_reward(result: dict, console: Console | None = None) -> None:
+    """The paper's table "Reward function selection via DM-FQE": one column per reward function."""
+    console = console or Console()
+    entries = result["candidates"]
+    table = Table(title=f"{result['study']}  (reward, selection {result['selection_rule']})")
+    table.add_column("")
+    for e in entries:
+        table.add_column(e["name"] + (" *" if e["name"] == result["selected"] else ""), justify="right")
+    for label, key, fmt in _ROWS:
+        cells = []
+        for e in entries:
+            sep = e.get("separation")
+            if not sep:
+                cells.append("-" if e["status"] == "finished" else "failed")
+            elif key is None:
+                cells.append(f"[{sep['mean_difference_ci_low']:.2f}, {sep['mean_difference_ci_high']:.2f}]")
+            else:
+                cells.append(fmt.format(sep[key]))
+        table.add_row(label, *cells)
+    ope_row = lambda role: [f"{e['ope'][f'fqe_{role}']['value']:.2f}" if e.get("ope") else "-" for e in entries]  # noqa: E731
+    table.add_row("FQE value π− (raw)", *ope_row("bad"))
+    table.add_row("FQE value π+ (raw)", *ope_row("good"))
+    if result.get("validation"):
+        table.add_row("validation: true return (sd)", *[
+            f"{e['ground_truth']['return_mean']:.1f} ({e['ground_truth']['return_std']:.1f})"
+            if e.get("ground_truth") else "-" for e in entries])
+    console.print(table)
+    for role in ("good", "bad"):
+        p = (result.get("policies") or {}).get(role)
+        if p:
+            gt = p.get("ground_truth")
+            truth = f", true return {gt['return_mean']:.1f} (sd {gt['return_std']:.1f})" if gt else ""
+            console.print(f"{role} policy: {p['handle']['reference']}{truth}")
+    for e in entries:
+        if e["status"] == "failed":
+            console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
+    console.print(f"selected: [bold]{result['selected']}[/bold]  ({result['selection_rule']}; "
+                  f"ranking {', '.join(result['ranking'])})")
+    val = result.get("validation")
+    if val and val.get("best"):
+        verdict = "also yields" if val["selected_yields_best_policy"] else "does NOT yield"
+        console.print(f"validation: the best policy by true return was trained with {val['best']}; "
+                      f"the most separating reward {verdict} the best policy")

@@ -1,0 +1,59 @@
+"""Thin Prefect tasks of the reward study. They pass handles (paths, ids, configs, dicts), never torch objects."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+
+from rlformulate import reward_study, sources
+from rlformulate.config.reward import RewardStudyConfig
+from rlformulate.study import TrackingHandle
+from rlformulate.train import quiet_d3rlpy_logs
+
+
+@task(name="prepare-policies", cache_policy=NO_CACHE)
+def prepare_policies(config: RewardStudyConfig, dataset_path: str, study_dir: str, tracking_uri: str) -> dict:
+    """Resolve or train pi+ and pi- once (trained policies are reused from disk)."""
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    quiet_d3rlpy_logs()
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    return reward_study.prepare_policies(config, dataset, Path(study_dir), tracking_uri)
+
+
+@task(name="open-reward-study", cache_policy=NO_CACHE)
+def open_reward_study(config: RewardStudyConfig, dataset_path: str, policies: dict, tracking_uri: str,
+                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+    """Start (or resume) the MLflow parent run."""
+    from prefect.runtime import flow_run
+
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    return reward_study.open_reward_session(config, dataset, policies, tracking_uri, artifact_root, Path(study_dir),
+                                            (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+
+
+def _reward_cache_key(context, parameters) -> str:
+    """Persisted by the candidate's key: dataset, reward, state, policies' weights, OPE config, seed, version."""
+    return f"reward-candidate-{parameters['name']}-{parameters['key']}"
+
+
+@task(name="evaluate-reward", task_run_name="evaluate-{name}", cache_key_fn=_reward_cache_key, persist_result=True)
+def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path: str, session_info: dict,
+                    policies: dict, work_dir: str) -> dict:
+    import torch
+
+    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    quiet_d3rlpy_logs()
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
+    return reward_study.evaluate_reward(config, name, dataset, policies, handle, Path(work_dir), key)
+
+
+@task(name="record-reward-selection", cache_policy=NO_CACHE)
+def record_reward_selection(result: dict, study_dir: str) -> dict:
+    from rlformulate.reward_results import record_reward_selection as record
+
+    return record(result, Path(study_dir))
