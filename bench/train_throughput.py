@@ -13,7 +13,8 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
    MLflow on SQLite), ``runtime.max_workers=1`` then ``2``; peak RSS (VmHWM) of every worker.
 
 Steps/s are steady-state: wall time between the end of the first epoch and the end of the last,
-so model building and the sampler's one-off tensor layout are excluded (and reported as setup).
+so model building and the sampler's one-off tensor layout are excluded (the layout time is
+reported on its own).
 Prints a table, then one JSON line.
 
     python bench/train_throughput.py [--quick]
@@ -42,7 +43,7 @@ sys.path.insert(0, str(ROOT))  # flows/ and tasks/ are importable from a source 
 QUICK_CONFIG = ROOT / "configs/lunarlander/state_space.quick.yaml"
 
 SIZES = {  # steps per epoch, epochs (the first is warm-up), behaviour episodes, study budget, candidates
-    "full": dict(epoch=1000, epochs=5, ref_steps=3000, episodes=(120, 40, 40), study_steps=6000, study_k=4),
+    "full": dict(epoch=1000, epochs=5, ref_steps=3000, episodes=(120, 40, 40), study_steps=10000, study_k=4),
     "quick": dict(epoch=200, epochs=3, ref_steps=500, episodes=(30, 10, 10), study_steps=600, study_k=2),
 }
 CANDIDATES = [
@@ -57,8 +58,8 @@ def overrides(size: dict, k: int, steps: int, name: str) -> list[str]:
     a, b, c = size["episodes"]
     return [
         f"name={name}",
-        "dataset.collect.behavior=[{policy: heuristic, epsilon: 0.1, episodes: %d}, "
-        "{policy: heuristic, epsilon: 0.5, episodes: %d}, {policy: random, episodes: %d}]" % (a, b, c),
+        f"dataset.collect.behavior=[{{policy: heuristic, epsilon: 0.1, episodes: {a}}}, "
+        f"{{policy: heuristic, epsilon: 0.5, episodes: {b}}}, {{policy: random, episodes: {c}}}]",
         f"candidates=[{', '.join(CANDIDATES[:k])}]",
         f"train.n_steps={steps}", f"train.n_steps_per_epoch={steps // 2}", "train.batch_size=128",
         f"ope.fqe.n_steps={steps}", f"ope.fqe.n_steps_per_epoch={steps // 2}", "ope.fqe.batch_size=128",
@@ -91,25 +92,27 @@ class EpochClock:
         return steps_per_epoch * (len(self.t) - 1) / (self.t[-1] - self.t[0])
 
 
-def timed(fn, steps_per_epoch: int) -> tuple[object, float, float]:
-    """Run ``fn(clock)``; returns (its result, steady steps/s, seconds before the first epoch's steps)."""
+def timed(fn, steps_per_epoch: int) -> tuple[object, float]:
+    """Run ``fn(clock)``; returns (its result, steady steps/s after the first epoch)."""
     clock = EpochClock()
-    start = time.perf_counter()
     out = fn(clock)
-    rate = clock.rate(steps_per_epoch)
-    setup = (clock.t[0] - start) - steps_per_epoch / rate
-    return out, rate, setup
+    return out, clock.rate(steps_per_epoch)
 
 
-def reference_cql(tables: dict, steps: int, gamma: float, alpha: float, target_every: int) -> float:
-    """Raw PyTorch double DQN + CQL update, batch 128, 2x256, tensors in memory; steps/s."""
+def reference_cql(tables: dict, steps: int, gamma: float, alpha: float, target_every: int,
+                  fused_adam: bool = False) -> float:
+    """Raw PyTorch double DQN + CQL update, batch 128, 2x256, tensors in memory; steps/s.
+
+    Plain ``torch.optim.Adam`` is the reference; ``fused_adam`` gives the same update with the
+    fused kernel the platform uses, to show what is left between the two.
+    """
     import torch
     import torch.nn.functional as F
 
     obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
     q = mlp(obs.shape[1], 4)
     q_t = copy.deepcopy(q)
-    opt = torch.optim.Adam(q.parameters(), lr=5e-5)
+    opt = torch.optim.Adam(q.parameters(), lr=5e-5, fused=fused_adam or None)
 
     def step(i: int) -> float:
         idx = torch.randint(0, len(obs), (128,))
@@ -237,6 +240,15 @@ def run_study(cfg, out: Path, uri: str) -> tuple[float, dict[int, float]]:
     return wall, rss.peak
 
 
+def drain_prefect() -> None:
+    """Flush Prefect's log and event workers; after the local API stops they would retry for a minute."""
+    from prefect.events.worker import EventsWorker
+    from prefect.logging.handlers import APILogWorker
+
+    APILogWorker.drain_all(timeout=10)
+    EventsWorker.drain_all(timeout=10)
+
+
 def machine() -> dict:
     import torch
 
@@ -269,8 +281,8 @@ def main() -> None:
         from rlformulate.data import to_mdp_dataset
         from rlformulate.fast import TransitionSampler
         from rlformulate.policies import ProjectedPolicy
-        from rlformulate.study import plan_study
         from rlformulate.spaces import offline_observations
+        from rlformulate.study import plan_study
         from rlformulate.train import fit_cql, fit_fqe, quiet_d3rlpy_logs
 
         quiet_d3rlpy_logs()
@@ -285,34 +297,40 @@ def main() -> None:
         n = e * size["epochs"]
         cql_cfg = cfg.train.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
         fqe_cfg = cfg.ope.fqe.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
-        rows: list[tuple[str, float, float]] = []  # what, steps/s, setup s
+        rows: list[tuple[str, float]] = []  # what, steps/s
+
+        def label(what: str, trainer: str, threads: int) -> str:
+            how = "stock d3rlpy fit" if trainer == "d3rlpy" else "platform (fast)"
+            return f"{what}  {how}, {threads} thread{'s' if threads > 1 else ''}"
 
         def cql(trainer: str, threads: int):
             torch.set_num_threads(threads)
             c = cql_cfg.model_copy(update={"trainer": trainer})
-            algo, rate, setup = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
-            rows.append((f"CQL  {'stock d3rlpy fit' if trainer == 'd3rlpy' else 'platform (fast)'}, "
-                         f"{threads} thread{'s' if threads > 1 else ''}", rate, setup))
+            algo, rate = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
+            rows.append((label("CQL", trainer, threads), rate))
             return algo, rate
 
         def fqe(policy, trainer: str, threads: int):
             torch.set_num_threads(threads)
             c = fqe_cfg.model_copy(update={"trainer": trainer})
-            _, rate, setup = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
-                                                         logger_adapter=clock), e)
-            rows.append((f"FQE  {'stock d3rlpy fit' if trainer == 'd3rlpy' else 'platform (fast)'}, "
-                         f"{threads} thread{'s' if threads > 1 else ''}", rate, setup))
+            _, rate = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init, logger_adapter=clock), e)
+            rows.append((label("FQE", trainer, threads), rate))
             return rate
 
+        t = time.perf_counter()
         tables = vars(TransitionSampler(mdp))
+        layout_s = time.perf_counter() - t
         tables = {"obs": tables["observations"], "next": tables["next_observations"],
                   "act": tables["actions"].long(), "rew": tables["rewards"], "term": tables["terminals"]}
         torch.set_num_threads(1)
         torch.manual_seed(0)
         ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, 0.0))
+        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql))
         ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, 0.0))
+        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe))
+        ref_cql_fused = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha,
+                                      cql_cfg.target_update_interval, fused_adam=True)
+        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused))
 
         _, stock_cql = cql("d3rlpy", 1)
         algo, fast_cql = cql("fast", 1)
@@ -337,21 +355,25 @@ def main() -> None:
                     scfg = load_config(QUICK_CONFIG, overrides(size, k, steps, f"bench-study-w{workers}")
                                        + [f"runtime.max_workers={workers}"])
                     walls[workers], peaks[workers] = run_study(scfg, out, uri)
+                drain_prefect()  # send queued logs and events while the API is still up
             study = {"study_candidates": k, "study_steps_per_candidate": {"cql": steps, "fqe": steps},
                      "study_serial_s": round(walls[1], 2), "study_parallel_s": round(walls[2], 2),
                      "study_speedup": round(walls[1] / walls[2], 3),
                      "worker_peak_rss_mib": sorted(round(v, 1) for v in list(peaks[1].values()) + list(peaks[2].values()))}
 
-    r = lambda x: None if x is None else round(x, 1)  # noqa: E731
+    r = lambda x: None if x is None else round(x, 1)
     result = {
         "mode": mode, **info, "n_transitions": mdp.transition_count, "batch_size": 128, "hidden_units": [256, 256],
+        "sampler_layout_s": round(layout_s, 3),
         "cql_steps_per_s": r(fast_cql), "fqe_steps_per_s": r(fast_fqe),
         "cql_stock_steps_per_s": r(stock_cql), "fqe_stock_steps_per_s": r(stock_fqe),
         "cql_stock_2threads_steps_per_s": r(stock_cql_2t), "cql_2threads_steps_per_s": r(fast_cql_2t),
         "reference_cql_steps_per_s": r(ref_cql), "reference_fqe_steps_per_s": r(ref_fqe),
+        "reference_cql_fused_adam_steps_per_s": r(ref_cql_fused),
         "cql_vs_stock": round(fast_cql / stock_cql, 3), "fqe_vs_stock": round(fast_fqe / stock_fqe, 3),
         "cql_vs_reference": round(fast_cql / ref_cql, 3), "fqe_vs_reference": round(fast_fqe / ref_fqe, 3),
         "fqe_vs_cql_reference": round(fast_fqe / ref_cql, 3),
+        "cql_vs_reference_fused_adam": round(fast_cql / ref_cql_fused, 3),
         **study,
         "bench_peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "wall_s": round(time.perf_counter() - began, 1),
@@ -365,11 +387,13 @@ def main() -> None:
 
     print(f"\n{mode} mode on {info['nproc']} x {info['cpu']}, torch {info['torch']}, "
           f"{mdp.transition_count} transitions, batch 128, 2x256 MLP (load avg at start {info['loadavg_1m_at_start']})")
-    print(f"{'what':66s} {'steps/s':>8s} {'setup s':>8s}")
-    for what, rate, setup in rows:
-        print(f"{what:66s} {rate:8.1f} {setup:8.2f}")
+    print(f"{'what':66s} {'steps/s':>8s}")
+    for what, rate in rows:
+        print(f"{what:66s} {rate:8.1f}")
+    print(f"(the fast sampler's one-off tensor layout of the table took {layout_s:.3f} s)")
     print(f"{'ratios':66s}")
-    for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference"):
+    for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",
+                "cql_vs_reference_fused_adam"):
         print(f"  {key:64s} {result[key]:8.3f}")
     if study:
         print(f"study, {study['study_candidates']} candidates x ({steps} CQL + {steps} FQE steps): "

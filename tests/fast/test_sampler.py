@@ -100,7 +100,7 @@ def test_draws_are_uniform_over_transitions():
 
 
 def test_unsupported_picker_is_refused_with_the_way_out():
-    from d3rlpy.dataset import FrameStackTransitionPicker, ReplayBuffer, InfiniteBuffer
+    from d3rlpy.dataset import FrameStackTransitionPicker, InfiniteBuffer, ReplayBuffer
 
     ds = make_dataset()
     other = ReplayBuffer(InfiniteBuffer(), episodes=ds.episodes, transition_picker=FrameStackTransitionPicker(2),

@@ -82,7 +82,7 @@ def train_cql(trainer, dataset, recorder=None):
     return fit_cql(dataset, CQLConfig(**CQL, trainer=trainer), 0.99, seed=3, logger_adapter=recorder)
 
 
-def test_fast_fitter_without_sharing_is_bit_identical_to_d3rlpys_fitter():
+def test_fast_fitter_with_sampling_only_is_bit_identical_to_d3rlpys_fitter():
     import d3rlpy
 
     from rlformulate.train import _encoder
@@ -95,7 +95,7 @@ def test_fast_fitter_without_sharing_is_bit_identical_to_d3rlpys_fitter():
                                               encoder_factory=_encoder([32, 32])).create(device="cpu:0")
         kw = dict(n_steps=200, n_steps_per_epoch=50, experiment_name="x", with_timestamp=False,
                   logger_adapter=d3rlpy.logging.NoopAdapterFactory(), show_progress=False, save_interval=10**9)
-        epochs = algo.fitter(ds, **kw) if kind == "stock" else fast_fitter(algo, ds, share_forward=False, **kw)
+        epochs = algo.fitter(ds, **kw) if kind == "stock" else fast_fitter(algo, ds, share_forward=False, fused_adam=False, **kw)
         metrics = [{k: v for k, v in m.items() if not k.startswith("time_")} for _, m in epochs]
         runs.append((metrics, [p.detach().clone() for p in algo.impl.q_function.parameters()], algo.grad_step))
     (m_stock, w_stock, g_stock), (m_fast, w_fast, g_fast) = runs
@@ -111,7 +111,7 @@ def test_fit_cql_fast_reaches_stock_losses_through_the_same_logger_calls():
     assert fast_log.shape() == stock_log.shape()  # same adapter calls, epochs, steps and metric names
     want, got = stock_log.losses(), fast_log.losses()
     assert set(got) == {(e, k) for e in (1, 2, 3) for k in ("loss", "td_loss", "conservative_loss")}
-    for key, value in want.items():  # the shared Q(s) forward only changes float rounding
+    for key, value in want.items():  # the shared Q(s) forward and fused Adam only change float rounding
         assert got[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
     obs = np.random.default_rng(1).normal(size=(200, D_UNION)).astype(np.float32)
     assert np.allclose(fast.predict_value(obs, fast.predict(obs)), stock.predict_value(obs, stock.predict(obs)),
@@ -131,10 +131,10 @@ def test_fit_fqe_fast_matches_stock_through_the_projected_policy():
                              initial_observations=init, logger_adapter=log)
         results[trainer] = (fqe, curve, log)
     (_, c_stock, l_stock), (fqe, c_fast, l_fast) = results["d3rlpy"], results["fast"]
-    assert len(c_fast) == 3 and c_fast == c_stock  # FQE computes Q(s) once: nothing to share, bit-identical
+    assert len(c_fast) == 3 and c_fast == pytest.approx(c_stock, rel=1e-4, abs=1e-6)  # fused Adam: rounding only
     assert l_fast.shape() == l_stock.shape()
     for key, value in l_stock.losses().items():
-        assert l_fast.losses()[key] == value, key
+        assert l_fast.losses()[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
     assert fqe.algo is policy  # FQE evaluated the projected policy
     assert all(p.requires_grad for p in algo.impl.q_function.parameters())  # the policy was unfrozen after
 
@@ -160,3 +160,23 @@ def test_shared_forward_serves_only_the_same_unchanged_input():
         assert not net(x).requires_grad  # grad mode is part of the key
     shared.remove()
     assert "forward" not in vars(net) and net(x) is not net(x)
+
+
+def test_fused_adam_is_used_while_training_and_hands_its_state_back():
+    import d3rlpy
+
+    from rlformulate.train import _encoder
+
+    d3rlpy.seed(0)
+    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, encoder_factory=_encoder([8])).create(device="cpu:0")
+    epochs = fast_fitter(algo, synthetic(n=400), n_steps=40, n_steps_per_epoch=20, show_progress=False)
+    next(epochs)
+    wrapper = algo.impl.modules.optim
+    assert wrapper.optim.param_groups[0]["fused"] is True and algo.impl.q_function[0].forward.__class__.__name__ == "_ForwardOnce"
+    fused = wrapper.optim
+    for _ in epochs:
+        pass
+    original = wrapper.optim
+    assert original is not fused and not original.param_groups[0]["fused"]
+    assert all(s["step"].item() == 40 for s in original.state.values())  # Adam's moments and step came back
+    assert all(torch.equal(original.state[p]["exp_avg"], fused.state[p]["exp_avg"]) for p in original.state)

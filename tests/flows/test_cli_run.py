@@ -29,6 +29,9 @@ def test_run_prints_ranked_table_and_report_reprints_it(tmp_path):
     assert (tmp_path / "outputs/mlflow.db").is_file()
     assert (tmp_path / "outputs/.prefect").is_dir()  # Prefect's home defaults under outputs/
     assert not (tmp_path / "d3rlpy_logs").exists()
+    # candidates ran in 2 worker processes that shared the CLI's one local Prefect API
+    assert "Starting temporary server" not in proc.stdout + proc.stderr
+    assert result["config"]["runtime"]["task_runner"] == "process"
 
     rep = run_cli("report", str(tmp_path / "outputs/cli-tiny"), cwd=tmp_path)
     assert rep.returncode == 0 and f"selected: {result['selected']}" in rep.stdout

@@ -6,7 +6,8 @@ import typing
 
 from pydantic import BaseModel
 
-from rlformulate.config.study import StudyConfig
+from rlformulate.config.kinds import STUDY_KINDS, config_model
+from rlformulate.config.study import StudyBase
 
 
 def _models_in(annotation) -> list[type[BaseModel]]:
@@ -30,14 +31,23 @@ def rows(model: type[BaseModel], prefix: str = "") -> list[tuple[str, str, str]]
             default = "(section)"
         out.append((key, default if len(default) < 40 else "(see configs)", (f.description or "").replace("|", "/")))
         for sub in nested:
-            list_prefix = "[]." if typing.get_origin(f.annotation) is list else "."
-            out += rows(sub, key + list_prefix)
+            origin = typing.get_origin(f.annotation)
+            out += rows(sub, key + {list: "[].", dict: ".<name>."}.get(origin, "."))
     return out
 
 
+def _table(keyed_rows: list[tuple[str, str, str]]) -> list[str]:
+    return ["| key | default | meaning |", "|---|---|---|"] + [f"| `{k}` | `{d}` | {m} |" for k, d, m in keyed_rows]
+
+
 def markdown() -> str:
-    lines = ["| key | default | meaning |", "|---|---|---|"]
-    lines += [f"| `{k}` | `{d}` | {m} |" for k, d, m in rows(StudyConfig)]
+    """The sections every kind shares, then one subsection per study kind with its own keys."""
+    shared = rows(StudyBase)
+    common = {k for k, _, _ in shared}
+    lines = ["#### Every study kind", ""] + _table(shared)
+    for kind in STUDY_KINDS:
+        own = [r for r in rows(config_model(kind)) if r[0] not in common]
+        lines += ["", f"#### `kind: {kind}`", ""] + _table(own)
     return "\n".join(lines)
 
 

@@ -69,7 +69,7 @@ class RewardStudyConfig(StudyBase):
     state: CandidateConfig = Field(
         default_factory=lambda: CandidateConfig(name="S_orig"),
         description="The state space FQE (and trained policies) see. No features, groups or derived "
-        "features: every base feature of the dataset (S_orig).",
+        "features: every base feature of the dataset (S_orig). Its `policy` and `train` keys do not apply.",
     )
     rewards: list[RewardConfig] = Field(
         min_length=1, description="Candidate rewards: named weighted sums of logged reward components."
@@ -111,6 +111,9 @@ class RewardStudyConfig(StudyBase):
             if r.name in seen:
                 raise ValueError(f"rewards[{i}].name: duplicate reward name {r.name!r}")
             seen.add(r.name)
+        for key in ("policy", "train"):
+            if key in self.state.model_fields_set:
+                raise ValueError(f"state.{key}: does not apply to a reward study (see `good`, `bad` and `policies`)")
         if self.good == self.bad:
             raise ValueError(f"good and bad are the same policy {self.good!r}; they must differ to separate")
         overrides = {f"policies.{n}.train": p.train for n, p in self.policies.items()}

@@ -12,14 +12,20 @@ per-epoch means, the same ``time_*`` metrics). What changes is how the work is d
   once in the logsumexp term; sharing the output gives the same losses and the same gradient (the
   two paths' gradients are summed at the output instead of at the weights, so they agree to float
   rounding, not bit for bit). At batch 128 and 2x256 the update is compute-bound, so this is the
-  largest single saving after sampling.
+  largest single saving after sampling;
+- Adam runs as PyTorch's fused CPU kernel (``FusedAdam``): the same optimizer with the same
+  hyperparameters and state, one kernel instead of about ten small ops per parameter tensor
+  (d3rlpy's default single-tensor Adam was a quarter of a step). Also equal up to float rounding.
+
+``share_forward=False, fused_adam=False`` leaves only the sampling change: from the same seed the
+losses and weights are then bit-identical to stock ``fit``'s (tests/fast/test_training.py).
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Iterator
 
 import numpy as np
 import torch
@@ -39,13 +45,13 @@ def fast_fitter(
     show_progress: bool = True,
     save_interval: int = 1,
     share_forward: bool = True,
+    fused_adam: bool = True,
 ) -> Iterator[tuple[int, dict[str, float]]]:
-    """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics).
-
-    ``share_forward=False`` runs d3rlpy's update exactly as stock ``fit`` does: from the same seed
-    the losses are then bit-identical to ``algo.fitter``'s.
-    """
-    from d3rlpy.algos.utility import assert_action_space_with_dataset, build_scalers_with_transition_picker
+    """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics)."""
+    from d3rlpy.algos.utility import (
+        assert_action_space_with_dataset,
+        build_scalers_with_transition_picker,
+    )
     from d3rlpy.base import save_config
     from d3rlpy.logging import D3RLPyLogger, NoopAdapterFactory
 
@@ -69,11 +75,13 @@ def fast_fitter(
     sampler = TransitionSampler.for_algo(algo, dataset)
     impl, batch_size = algo.impl, algo.config.batch_size
     shared = SharedForward(impl.modules.q_funcs if share_forward else [])
+    fused = FusedAdam(impl.modules if fused_adam else None)
     try:
         yield from _epochs(algo, impl, sampler, batch_size, logger, shared, n_steps, n_steps_per_epoch,
                            show_progress, save_interval)
     finally:
         shared.remove()
+        fused.remove()
     logger.close()
 
 
@@ -130,6 +138,48 @@ class SharedForward:
         self._wrapped = []
 
 
+class FusedAdam:
+    """Swaps the torch Adam inside every d3rlpy ``OptimizerWrapper`` of ``modules`` for ``fused=True``.
+
+    Same param groups, hyperparameters and state; ``remove()`` hands the state back to the
+    original optimizer object. Optimizers that are not plain Adam, or that have a learning-rate
+    scheduler (it holds the optimizer object), are left alone.
+    """
+
+    def __init__(self, modules):
+        from d3rlpy.optimizers import OptimizerWrapper
+
+        self._swapped = []
+        wrappers = [] if modules is None else [v for v in vars(modules).values() if isinstance(v, OptimizerWrapper)]
+        for wrapper in wrappers:
+            old = wrapper.optim
+            if type(old) is not torch.optim.Adam or wrapper._lr_scheduler is not None:
+                continue
+            if any(g.get("foreach") or g.get("capturable") or g.get("differentiable") or g.get("fused")
+                   for g in old.param_groups):
+                continue
+            new = torch.optim.Adam([{k: v for k, v in g.items() if k != "fused"} for g in old.param_groups],
+                                   fused=True)
+            new.load_state_dict(old.state_dict())
+            _set_fused(new, True)
+            wrapper._optim = new
+            self._swapped.append((wrapper, old))
+
+    def remove(self) -> None:
+        for wrapper, old in self._swapped:
+            flags = [g.get("fused") for g in old.param_groups]
+            old.load_state_dict(wrapper.optim.state_dict())
+            for g, flag in zip(old.param_groups, flags):
+                g["fused"] = flag
+            wrapper._optim = old
+        self._swapped = []
+
+
+def _set_fused(optim, flag: bool) -> None:
+    for g in optim.param_groups:
+        g["fused"] = flag
+
+
 class _ForwardOnce:
     def __init__(self, module, forward):
         self._module, self._forward = module, forward
@@ -157,8 +207,11 @@ def frozen_parameters(algo) -> Iterator[None]:
     FQE calls the evaluated policy's ``predict_best_action`` inside its update without
     ``torch.no_grad``, so autograd records the policy's forward pass on every step only to drop
     it (an argmax has no gradient). Freezing the policy skips that work; no value changes.
+    A policy without d3rlpy modules (a table, a heuristic) is left as it is.
     """
-    params = [p for m in algo.impl.modules.get_torch_modules().values() for p in m.parameters()]
+    modules = getattr(getattr(algo, "impl", None), "modules", None)
+    torch_modules = modules.get_torch_modules().values() if modules is not None else []
+    params = [p for m in torch_modules for p in m.parameters()]
     flags = [p.requires_grad for p in params]
     for p in params:
         p.requires_grad_(False)

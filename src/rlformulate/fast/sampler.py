@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from d3rlpy.dataset import BasicTransitionPicker, ReplayBufferBase
 from d3rlpy.torch_utility import TorchMiniBatch
 

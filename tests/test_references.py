@@ -1,0 +1,157 @@
+"""Policy references: the parser, and resolution of every form against real saved policies."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from rlformulate.config.load import ConfigError
+from rlformulate.config.study import CandidateConfig
+from rlformulate.policies import ProjectedPolicy, RandomPolicy
+from rlformulate.references import (
+    PolicyHandle,
+    load_policy,
+    parse_reference,
+    policy_index,
+    resolve_reference,
+)
+from rlformulate.spaces import build_space
+
+GROUPS = {"g1": ["a", "b"], "g2": ["c"]}  # the `dataset` fixture's feature groups
+
+
+def saved_algo(path, obs_dim=3, action_size=4):
+    """An untrained d3rlpy DiscreteCQL with built networks, saved as a .d3 file."""
+    import d3rlpy
+    from d3rlpy.models.encoders import VectorEncoderFactory
+
+    algo = d3rlpy.algos.DiscreteCQLConfig(encoder_factory=VectorEncoderFactory([8])).create(device="cpu:0")
+    algo.create_impl((obs_dim,), action_size)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    algo.save(str(path))
+    return algo
+
+
+def sha(path):
+    return "sha256:" + hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("text, kind, target, candidate", [
+    ("random", "random", "", ""),
+    ("checkpoint:ddqn_best", "checkpoint", "ddqn_best", ""),
+    ("train:worst", "train", "worst", ""),
+    ("models:/lunarlander-state-space-policy@champion", "models", "models:/lunarlander-state-space-policy@champion", ""),
+    ("models:/p/3", "models", "models:/p/3", ""),
+    ("study:outputs/lunarlander-state-space/S_orig", "study", "outputs/lunarlander-state-space", "S_orig"),
+    ("study:/abs/dir/S_less", "study", "/abs/dir", "S_less"),
+])
+def test_parse(text, kind, target, candidate):
+    ref = parse_reference(text)
+    assert (ref.kind, ref.target, ref.candidate, ref.text) == (kind, target, candidate, text)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("best", "unknown form"),
+    ("checkpoint:", "needs a name"),
+    ("train:a b", "needs a name"),
+    ("models:/p", "expected models:/<name>@<alias>"),
+    ("models:p@champion", "expected models:/<name>@<alias>"),
+    ("study:S_orig", "expected study:<study-dir>/<candidate>"),
+    ("study:dir/", "expected study:<study-dir>/<candidate>"),
+])
+def test_parse_rejects_with_the_reference_named(text, message):
+    with pytest.raises(ValueError, match=message) as err:
+        parse_reference(text)
+    assert repr(text) in str(err.value)
+
+
+def test_random(dataset):
+    handle = resolve_reference("random", dataset)
+    assert (handle.kind, handle.path, handle.features, handle.action_size) == ("random", None, (), 4)
+    space = build_space(CandidateConfig(name="S", groups=["g1", "g2"]), GROUPS, 0)
+    policy = ProjectedPolicy(load_policy(handle, seed=0), policy_index(handle, space))
+    assert isinstance(policy.algo, RandomPolicy)
+    actions = policy.predict(np.zeros((4000, 3), np.float32))
+    assert set(actions.tolist()) == {0, 1, 2, 3}
+    assert policy.impl.predict_best_action(torch.zeros(5, 3)).shape == (5,)
+
+
+def test_checkpoint_sees_the_dataset_features_and_projects(dataset):
+    path = dataset.path.parent / "policies" / "ddqn_best.d3"
+    algo = saved_algo(path)
+    handle = resolve_reference("checkpoint:ddqn_best", dataset)
+    assert handle.features == ("a", "b", "c") and handle.path == str(path.resolve())
+    assert handle.fingerprint == sha(path)
+    assert PolicyHandle.from_dict(json.loads(json.dumps(handle.to_dict()))) == handle  # survives a task boundary
+    # the study's space orders the columns differently: the policy still gets (a, b, c)
+    space = build_space(CandidateConfig(name="S", features=["c", "a", "b"]), GROUPS, 0)
+    index = policy_index(handle, space)
+    np.testing.assert_array_equal(index, [1, 2, 0])
+    x = np.random.default_rng(0).normal(size=(6, 3)).astype(np.float32)  # columns (c, a, b)
+    loaded = ProjectedPolicy(load_policy(handle), index)
+    np.testing.assert_array_equal(loaded.predict(x), algo.predict(x[:, [1, 2, 0]]))
+
+
+def test_checkpoint_errors(dataset):
+    saved_algo(dataset.path.parent / "policies" / "ddqn_avg.d3")
+    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_best': no checkpoint .*ddqn_best.d3.*\['ddqn_avg'\]"):
+        resolve_reference("checkpoint:ddqn_best", dataset)
+    saved_algo(dataset.path.parent / "policies" / "wide.d3", obs_dim=5)
+    with pytest.raises(ConfigError, match=r"'checkpoint:wide'.*shape \(5,\).*3 features"):
+        resolve_reference("checkpoint:wide", dataset)
+    handle = resolve_reference("checkpoint:ddqn_avg", dataset)
+    small = build_space(CandidateConfig(name="S_less", features=["a", "b"]), GROUPS, 0)
+    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_avg': it sees features \['c'\].*'S_less'"):
+        policy_index(handle, small)
+    with pytest.raises(ValueError, match="resolved by the reward study"):
+        resolve_reference("train:best", dataset)
+
+
+def _study(tmp_path, candidates):
+    study_dir = tmp_path / "outputs" / "ss"
+    study_dir.mkdir(parents=True)
+    (study_dir / "result.json").write_text(json.dumps({"study": "ss", "candidates": candidates}))
+    return study_dir
+
+
+def _policy_dir(path, features):
+    saved_algo(path / "policy.d3", obs_dim=len(features))
+    (path / "policy.json").write_text(json.dumps({"features": features, "derived": [], "action_size": 4}))
+    return path
+
+
+def test_study_candidate(dataset, tmp_path):
+    pdir = _policy_dir(tmp_path / "p" / "S_less", ["b", "c"])
+    study_dir = _study(tmp_path, [
+        {"name": "S_less", "status": "finished", "policy_dir": str(pdir)},
+        {"name": "S_more", "status": "failed", "policy_dir": None},
+    ])
+    handle = resolve_reference(f"study:{study_dir}/S_less", dataset)
+    assert handle.kind == "study" and handle.features == ("b", "c") and handle.fingerprint == sha(pdir / "policy.d3")
+    space = build_space(CandidateConfig(name="S", groups=["g1", "g2"]), GROUPS, 0)
+    np.testing.assert_array_equal(policy_index(handle, space), [1, 2])
+    with pytest.raises(ConfigError, match=r"has no candidate 'S_x'; it has \['S_less', 'S_more'\]"):
+        resolve_reference(f"study:{study_dir}/S_x", dataset)
+    with pytest.raises(ConfigError, match="'S_more' did not finish"):
+        resolve_reference(f"study:{study_dir}/S_more", dataset)
+    with pytest.raises(ConfigError, match="result.json does not exist; run that study first"):
+        resolve_reference(f"study:{tmp_path}/nothing/S_less", dataset)
+
+
+def test_registered_model(dataset, tmp_path):
+    from rlformulate import tracking
+
+    uri = f"sqlite:///{tmp_path / 'mlflow.db'}"
+    exp = tracking.get_or_create_experiment(uri, "ss", (tmp_path / "art").as_uri())
+    run = tracking.start_run(uri, exp, "ss/S_orig/0", tags={})
+    pdir = _policy_dir(tmp_path / "p" / "S_orig", ["a", "b", "c"])
+    tracking.register_policy(uri, run, pdir, "ss-policy")
+    handle = resolve_reference("models:/ss-policy@champion", dataset, uri, tmp_path / "downloads")
+    assert handle.kind == "models" and handle.features == ("a", "b", "c")
+    assert handle.fingerprint == sha(pdir / "policy.d3")  # the registered weights, byte for byte
+    assert handle.path.startswith(str(tmp_path / "downloads"))
+    assert resolve_reference("models:/ss-policy/1", dataset, uri, tmp_path / "d2").fingerprint == handle.fingerprint
+    with pytest.raises(ConfigError, match=r"'models:/ss-policy@prod': not in the model registry"):
+        resolve_reference("models:/ss-policy@prod", dataset, uri, tmp_path / "d3")
