@@ -267,6 +267,9 @@ def main() -> None:
     size = SIZES[mode]
     began = time.perf_counter()
     info = machine()
+    if info["loadavg_1m_at_start"] > 0.5:
+        print(f"warning: load average {info['loadavg_1m_at_start']} at start; other work on the machine skews "
+              f"every rate below", file=sys.stderr)
 
     with tempfile.TemporaryDirectory(prefix="rlf-bench-") as tmp:
         out = Path(tmp) / "outputs"

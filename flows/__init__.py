@@ -6,6 +6,7 @@ import importlib
 RUNNERS = {
     "state_space": "flows.state_space:run_state_space_study",
     "reward": "flows.reward:run_reward_study",
+    "ope_quality": "flows.ope_quality:run_ope_quality_study",
 }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 from contextlib import contextmanager
 from typing import Iterator
 
@@ -17,8 +18,13 @@ _SERVERS: list = []  # local API servers started by this process
 def task_runner(runtime: RuntimeConfig):
     """Candidates are CPU-bound: worker processes by default, threads on request."""
     if runtime.task_runner == "process":
-        return ProcessPoolTaskRunner(max_workers=runtime.workers())
+        return ProcessPoolTaskRunner(max_workers=runtime.workers(), initializer=_ignore_sigint)
     return ThreadPoolTaskRunner(max_workers=runtime.workers())
+
+
+def _ignore_sigint() -> None:
+    """Workers leave Ctrl-C to the CLI, which marks the runs KILLED and terminates them."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 @contextmanager
@@ -41,9 +47,19 @@ def local_api(needed: bool = True) -> Iterator[str | None]:
     try:
         yield server.api_url
     finally:
+        _flush_api_logs()  # otherwise the log handler retries against the stopped server at exit
         os.environ.pop("PREFECT_API_URL", None)
         server.stop()
         _SERVERS.remove(server)
+
+
+def _flush_api_logs() -> None:
+    try:
+        from prefect.logging.handlers import APILogWorker
+
+        APILogWorker.drain_all(timeout=10)
+    except Exception:  # noqa: BLE001 - best effort: logs are also on the console
+        pass
 
 
 def stop_workers() -> None:

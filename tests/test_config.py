@@ -32,7 +32,7 @@ def test_overrides_parse_yaml_values():
     [
         ("train.n_stepz=5", "train.n_stepz: unknown key"),
         ("train.n_steps_per_epoch=999999", "n_steps_per_epoch must be <= n_steps"),
-        ("kind=bandit", "kind: 'bandit' is not a study kind; expected one of ['state_space']"),
+        ("kind=bandit", "kind: 'bandit' is not a study kind; expected one of ["),
         ("candidates.1.name=S_orig", "duplicate candidate name 'S_orig'"),
         ("dataset.collect.behavior.0.episodes=0", "dataset.collect.lunarlander.behavior.0.episodes"),
     ],

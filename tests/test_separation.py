@@ -50,7 +50,7 @@ def test_discrete_kl_and_js_by_hand():
     p, q = [0.5, 0.5], [0.9, 0.1]
     kl = 0.5 * math.log(0.5 / 0.9) + 0.5 * math.log(0.5 / 0.1)  # 0.5108
     assert kl_divergence(p, q) == pytest.approx(kl)
-    m = [0.7, 0.3]
+    # m = (p + q) / 2 = [0.7, 0.3]
     js = 0.5 * (0.5 * math.log(0.5 / 0.7) + 0.5 * math.log(0.5 / 0.3)) \
         + 0.5 * (0.9 * math.log(0.9 / 0.7) + 0.1 * math.log(0.1 / 0.3))  # 0.1017
     assert js_divergence(p, q) == pytest.approx(js)
@@ -75,7 +75,7 @@ def test_gaussian_kl_closed_form():
     assert gaussian_kl(1, 2, 0, 1) == pytest.approx(math.log(0.5) + (4 + 1) / 2 - 0.5)  # 1.3069
     # the discrete KL of finely discretized densities converges to it
     grid = np.linspace(-12, 14, 20001)
-    pdf = lambda m, s: np.exp(-0.5 * ((grid - m) / s) ** 2) / s  # noqa: E731
+    pdf = lambda m, s: np.exp(-0.5 * ((grid - m) / s) ** 2) / s
     assert kl_divergence(pdf(0, 1), pdf(1, 1.5)) == pytest.approx(gaussian_kl(0, 1, 1, 1.5), rel=1e-6)
 
 
@@ -86,7 +86,7 @@ def test_estimators_recover_the_gaussian_kl_and_js(estimator, n):
     rng = np.random.default_rng(0)
     good, bad = rng.normal(0, 1, n), rng.normal(1, 1.5, n)
     grid = np.linspace(-12, 14, 20001)
-    pdf = lambda m, s: np.exp(-0.5 * ((grid - m) / s) ** 2) / s  # noqa: E731
+    pdf = lambda m, s: np.exp(-0.5 * ((grid - m) / s) ** 2) / s
     js_exact = js_divergence(pdf(0, 1), pdf(1, 1.5))  # 0.0993
     sep = separation(good, bad, estimator, n_bins=60, smoothing=0.5, n_resamples=100)
     assert sep.kl == pytest.approx(gaussian_kl(0, 1, 1, 1.5), rel=0.03)  # 0.3499

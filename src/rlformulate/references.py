@@ -1,12 +1,15 @@
 """Policy references: the good and bad policies of a reward study, named by a string.
 
-| reference | the policy |
-|---|---|
-| ``random`` | uniform over the actions; sees no features |
-| ``checkpoint:<name>`` | a data-collection checkpoint ``<dataset dir>/policies/<name>.d3``; it sees the dataset's base features in table order (or those in ``<name>.json``, if present) |
-| ``models:/<name>@<alias>``, ``models:/<name>/<version>`` | a policy registered in MLflow (``<study>-policy@champion``); its ``policy.json`` names its features |
-| ``study:<study-dir>/<candidate>`` | a finished candidate of a state-space study: the ``policy_dir`` in ``<study-dir>/result.json`` (``<study-dir>`` absolute or relative to the working directory) |
-| ``train:<name>`` | trained by the reward study itself (CQL on its state space; see ``rlformulate.reward_study``) |
+- ``random``: uniform over the actions; sees no features.
+- ``checkpoint:<name>``: a data-collection checkpoint ``<dataset dir>/policies/<name>.d3``; it sees
+  the dataset's base features in table order (or those listed in ``<name>.json``, if present).
+- ``models:/<name>@<alias>`` or ``models:/<name>/<version>``: a policy registered in MLflow
+  (``<study>-policy@champion``); its ``policy.json`` names its features.
+- ``study:<study-dir>/<candidate>``: a finished candidate of a state-space study, the
+  ``policy_dir`` in ``<study-dir>/result.json`` (``<study-dir>`` absolute or relative to the
+  working directory).
+- ``train:<name>``: trained by the reward study itself (CQL on its state space; see
+  ``rlformulate.reward_study``).
 
 A resolved reference is a :class:`PolicyHandle`: plain data (a ``.d3`` path and the features the
 policy sees), safe to pass between tasks. :func:`load_policy` turns it into an object with

@@ -20,6 +20,10 @@ def render(result: dict, console: Console | None = None) -> None:
         from rlformulate.reward_results import render_reward
 
         return render_reward(result, console)
+    if result["kind"] == "ope_quality":
+        from rlformulate.quality_results import render_ope_quality
+
+        return render_ope_quality(result, console)
     est = result["selection_rule"].split(":", 1)[-1]
     table = Table(title=f"{result['study']}  ({result['kind']}, selection {result['selection_rule']})")
     table.add_column("rank", justify="right")

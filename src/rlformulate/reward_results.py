@@ -60,7 +60,8 @@ def record_reward_selection(result: dict, out_dir: Path, register: bool = True) 
                                     "policies": result["policies"]}, "ranking.json")
     val = result["validation"]
     if val and val["selected_yields_best_policy"] is not None:
-        tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": float(val["selected_yields_best_policy"])})
+        hit = float(val["selected_yields_best_policy"])
+        tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": hit})
     winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
     if register and winner and winner.get("policy_dir") and (Path(winner["policy_dir"]) / "policy.d3").is_file():
         name = f"{result['study']}-policy"

@@ -29,7 +29,7 @@ from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_mean
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
 from rlformulate.references import (
-    PolicyHandle, checkpoint_path, handle_from_policy_dir, load_policy, parse_reference, policy_index,
+    PolicyHandle, handle_from_policy_dir, load_policy, parse_reference, policy_index,
     resolve_reference, study_candidate_dir,
 )  # fmt: skip
 from rlformulate.rewards import RewardFunction, build_reward

@@ -25,7 +25,7 @@ pytestmark = pytest.mark.slow
 
 def tiny_reward_config(*extra):
     """The quick reward config on the tiny state-space dataset and budgets (tests/flows/tiny.py)."""
-    return load_config(REWARD_QUICK, TINY + ["name=tiny-reward", "bad=checkpoint:ddqn_best", "validation.train={}",
+    return load_config(REWARD_QUICK, TINY + ["name=tiny-reward", "bad=random", "validation.train={}",
                                              "runtime.task_runner=thread", *extra])
 
 
@@ -64,12 +64,12 @@ def test_reward_flow_writes_separation_results_runs_and_winner(study):
         assert s["mean_difference"] == pytest.approx(raw / s["pooled_sd"])
         assert c["ground_truth"]["episodes"] == 3 and Path(c["plot"]).is_file()
 
-    # the policies: trained here (S_orig, reward f) and a collection checkpoint; both rolled out
+    # the policies: CQL trained here (S_orig, reward f) and the uniform random policy; both rolled out
     good, bad = result["policies"]["good"], result["policies"]["bad"]
     assert good["handle"]["kind"] == "train" and good["handle"]["source"]["reward"] == "f"
-    assert bad["handle"]["kind"] == "checkpoint" and bad["handle"]["path"].endswith("policies/ddqn_best.d3")
-    assert bad["handle"]["features"] == result["state"]["features"] == ["x", "y", "vx", "vy", "angle",
-                                                                       "angular_velocity", "left_leg", "right_leg"]
+    assert good["handle"]["features"] == result["state"]["features"] == ["x", "y", "vx", "vy", "angle",
+                                                                        "angular_velocity", "left_leg", "right_leg"]
+    assert bad["handle"]["kind"] == "random" and bad["handle"]["path"] is None
     assert good["ground_truth"]["episodes"] == bad["ground_truth"]["episodes"] == 3
     val = result["validation"]
     assert sorted(val["ranking"]) == NAMES

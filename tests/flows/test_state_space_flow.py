@@ -77,8 +77,12 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     import mlflow
     import pandas as pd
 
+    previous = mlflow.get_tracking_uri()
     mlflow.set_tracking_uri(uri)
-    model = mlflow.pyfunc.load_model(f"models:/{cfg.name}-policy@champion")
+    try:
+        model = mlflow.pyfunc.load_model(f"models:/{cfg.name}-policy@champion")
+    finally:
+        mlflow.set_tracking_uri(previous)  # do not leak this store into other tests
     frame = pd.read_parquet(result["dataset"]["path"]).head(5)
     if result["selected"] == "S_more":
         frame["noise_0"] = frame["noise_1"] = 0.0

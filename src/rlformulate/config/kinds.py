@@ -11,6 +11,7 @@ import importlib
 STUDY_KINDS: dict[str, tuple[str, str]] = {
     "state_space": ("rlformulate.config.study:StudyConfig", "rlformulate.validate:validate_study"),
     "reward": ("rlformulate.config.reward:RewardStudyConfig", "rlformulate.reward_study:validate_reward_study"),
+    "ope_quality": ("rlformulate.config.ope_quality:OPEQualityStudyConfig", "rlformulate.quality_study:validate_ope_quality"),
 }
 
 

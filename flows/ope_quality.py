@@ -1,0 +1,74 @@
+"""The OPE-quality study (the paper's table "Off-Policy Evaluation performance on Lunar Lander", redone).
+
+Read top to bottom: collect the logged data, get the behaviour policy's probabilities once, then
+one task per policy (resolve or train it, FQE for it, every estimator with bootstrap intervals,
+ground-truth rollouts), fan in, score each estimator against the discounted ground truth, record.
+Finished policies are persisted by their key, so a rerun computes only what is missing or failed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from prefect import flow, unmapped
+from prefect.futures import wait
+from prefect.runtime import flow_run
+
+from flows.runtime import task_runner
+from rlformulate import sources
+from rlformulate.config.ope_quality import OPEQualityStudyConfig
+from rlformulate.quality_results import build_quality_result
+from rlformulate.quality_study import plan_quality_study
+from rlformulate.session import attach_reused
+from rlformulate.study import CandidateFailed, failed_entry
+from tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
+from tasks.study import collect_dataset
+
+
+@flow(name="ope-quality-study", log_prints=True)
+def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_uri: str,
+                      artifact_root: str | None = None, parent_run_id: str | None = None) -> dict:
+    out = Path(output_dir)
+    study_dir = out / config.name
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
+    behavior = prepare_behavior(config, dataset_path, str(study_dir))
+    session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
+                                 parent_run_id)
+
+    names = [p.name for p in config.policies]
+    evaluate = evaluate_policy.with_options(
+        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds
+    )
+    futures = evaluate.map(
+        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        unmapped(session), unmapped(behavior), unmapped(str(study_dir)),
+    )
+    wait(futures)
+
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    entries = []
+    for name, future in zip(names, futures):
+        state = future.state
+        if state.is_completed():
+            entry = future.result()
+            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
+            continue
+        exc = state.result(raise_on_failure=False)
+        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
+        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
+        print(f"policy {name} failed: {error}")
+        entries.append(failed_entry(name, error, run_id, None))
+
+    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
+    space = plan_quality_study(config, dataset).space
+    result = build_quality_result(config, entries, dataset, info, str(flow_run.id), space.columns, behavior)
+    return record_quality(result, str(study_dir))
+
+
+def run_ope_quality_study(config: OPEQualityStudyConfig, output_dir: Path, tracking_uri: str,
+                          artifact_root: str | None, parent_run_id: str | None = None):
+    """Run the flow with the configured task runner. Returns the flow's final state."""
+    return ope_quality_study.with_options(task_runner=task_runner(config.runtime))(
+        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
+        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
+    )

@@ -1,0 +1,178 @@
+"""Pydantic model of an OPE-quality study (``kind: ope_quality``): every estimator against ground truth.
+
+A set of named policies (references to existing policies, or CQL agents the study trains on a
+fraction of the data) is valued by every registered OPE estimator with bootstrap intervals, and
+rolled out in the simulator. Each estimator is then scored against the *discounted* ground truth
+over the policies: rank correlation, regret@1 and errors (the paper's table "Off-Policy
+Evaluation performance on Lunar Lander", redone).
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from rlformulate.config.study import CandidateConfig, CQLConfig, OPEConfig, RewardConfig, StudyBase, _Strict
+
+
+def _all_estimators() -> list[str]:
+    from rlformulate.ope.estimators import estimator_names
+
+    return estimator_names()
+
+
+class PolicyTrainConfig(_Strict):
+    """CQL trained by the study on the state space, on a fraction of the logged episodes.
+
+    Every key besides ``data_fraction`` overrides the study's ``train`` (CQL) settings, e.g.
+    ``{data_fraction: 0.05, n_steps: 2000}``.
+    """
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    data_fraction: float = Field(
+        1.0, gt=0, le=1,
+        description="Fraction of the logged episodes it trains on (whole episodes, drawn with the study seed "
+        "and the policy's name). Other keys override the study's `train` settings.",
+    )
+
+    @property
+    def overrides(self) -> dict:
+        """The CQL overrides (every key but ``data_fraction``)."""
+        return dict(self.model_extra or {})
+
+
+class PolicySpecConfig(_Strict):
+    """One evaluated policy: a reference to an existing policy, or one the study trains."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Policy name (column of the table).")
+    reference: str | None = Field(
+        None,
+        description="An existing policy: 'random', 'checkpoint:<name>' (a collection checkpoint such as "
+        "checkpoint:ddqn_best), 'models:/<name>@<alias>' or 'study:<study-dir>/<candidate>'.",
+    )
+    train: PolicyTrainConfig | None = Field(
+        None, description="Train CQL here instead: {data_fraction, ...overrides of `train`}."
+    )
+
+    @model_validator(mode="after")
+    def _one_source(self) -> PolicySpecConfig:
+        if (self.reference is None) == (self.train is None):
+            raise ValueError(f"policy {self.name!r}: give exactly one of `reference` or `train`")
+        if self.reference is not None:
+            from rlformulate.references import parse_reference
+
+            if parse_reference(self.reference).kind == "train":
+                raise ValueError(f"policy {self.name!r}: reference {self.reference!r}: use `train:` "
+                                 "settings ({data_fraction: ...}) instead of a train: reference")
+        return self
+
+
+class BehaviorConfig(_Strict):
+    """Where the behaviour policy's probability mu(a_t | s_t) of each logged action comes from."""
+
+    source: Literal["auto", "logged", "model"] = Field(
+        "auto",
+        description="'logged': the table's propensity column; 'model': a fitted classifier (held-out "
+        "log-loss reported); 'auto': logged when the table has it, else the model.",
+    )
+    model: Literal["hgb", "logistic"] = Field(
+        "hgb", description="Classifier: 'hgb' gradient boosting, 'logistic' multinomial logistic regression."
+    )
+    held_out_fraction: float = Field(0.2, gt=0, lt=1, description="Episodes held out to measure the log-loss.")
+    calibrate: bool = Field(True, description="Temperature-scale the classifier on a quarter of the train episodes.")
+    min_prob: float = Field(1e-3, gt=0, lt=0.25, description="Floor of the model's probabilities (bounds pi/mu).")
+
+
+class QualityOPEConfig(OPEConfig):
+    """FQE, bootstrap and the estimator suite. Intervals resample whole episodes."""
+
+    estimators: list[str] = Field(
+        default_factory=_all_estimators, min_length=1,
+        description="Registered estimators: dm (= FQE's Q, the direct method), is, pdis, wis, wpdis, dr, wdr.",
+    )
+    epsilon: float = Field(
+        0.05, ge=0, le=1,
+        description="Target policies of the IS family are epsilon-soft: pi(a|s) = eps/A + (1-eps)[a = greedy]. "
+        "dm uses the greedy policy itself, as FQE and the rollouts do.",
+    )
+    clip: float | None = Field(None, gt=0, description="Truncate cumulative importance weights at this value.")
+    behavior: BehaviorConfig = Field(default_factory=BehaviorConfig, description="Behaviour-policy probabilities.")
+
+    @field_validator("estimators")
+    @classmethod
+    def _known(cls, names: list[str]) -> list[str]:
+        known = _all_estimators()
+        for i, name in enumerate(names):
+            if name not in known:
+                raise ValueError(f"estimators[{i}]: unknown estimator {name!r}; known: {known}")
+        if len(set(names)) != len(names):
+            raise ValueError("estimators: an estimator is listed twice")
+        return names
+
+
+class QualitySelectionConfig(_Strict):
+    rule: Literal["argmax", "lower_bound"] = Field(
+        "argmax", description="'argmax' of the estimate, or of its lower confidence bound."
+    )
+    estimator: str = Field("dm", description="Estimator the rule ranks the policies by (one of `ope.estimators`).")
+
+
+class QualityMetricsConfig(_Strict):
+    relative_error_floor: float = Field(
+        1.0, gt=0,
+        description="Mean relative error divides |estimate - truth| by max(|truth|, this floor), so a true value "
+        "near 0 cannot blow it up (in units of the discounted return).",
+    )
+
+
+class OPEQualityStudyConfig(StudyBase):
+    """An OPE-quality study (``kind: ope_quality``)."""
+
+    kind: Literal["ope_quality"] = Field(description="Study kind; see the README for the kinds.")
+    policies: list[PolicySpecConfig] = Field(min_length=1, description="The policies to evaluate, in table order.")
+    state: CandidateConfig = Field(
+        default_factory=lambda: CandidateConfig(name="S_orig"),
+        description="State space FQE, the behaviour model and trained policies see. No features, groups or "
+        "derived features: every base feature of the dataset (the 8 Lunar Lander features). `policy`/`train` do not apply.",
+    )
+    reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward estimated and trained on.")
+    train: CQLConfig = Field(default_factory=CQLConfig, description="CQL settings of the policies trained here.")
+    ope: QualityOPEConfig = Field(default_factory=QualityOPEConfig, description="Off-policy evaluation.")
+    selection: QualitySelectionConfig = Field(default_factory=QualitySelectionConfig, description="Selection rule.")
+    quality: QualityMetricsConfig = Field(default_factory=QualityMetricsConfig, description="Quality metrics.")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> OPEQualityStudyConfig:
+        seen: set[str] = set()
+        for i, p in enumerate(self.policies):
+            if p.name in seen:
+                raise ValueError(f"policies[{i}].name: duplicate policy name {p.name!r}")
+            seen.add(p.name)
+            if p.train is not None:
+                try:
+                    self.train_for(p.name)
+                except ValidationError as err:
+                    first = err.errors()[0]
+                    loc = "".join(f".{x}" for x in first["loc"])
+                    raise ValueError(f"policies[{i}].train{loc}: {first['msg'].removeprefix('Value error, ')}") from None
+        for key in ("policy", "train"):
+            if key in self.state.model_fields_set:
+                raise ValueError(f"state.{key}: does not apply to an ope_quality study (see `policies`)")
+        if self.selection.estimator not in self.ope.estimators:
+            raise ValueError(f"selection.estimator: {self.selection.estimator!r} is not in ope.estimators "
+                             f"{self.ope.estimators}")
+        return self
+
+    @property
+    def candidates(self) -> list[PolicySpecConfig]:
+        """The study's candidates are its policies."""
+        return self.policies
+
+    def policy(self, name: str) -> PolicySpecConfig:
+        return next(p for p in self.policies if p.name == name)
+
+    def train_for(self, name: str) -> CQLConfig:
+        """CQL settings of a trained policy: the study's ``train`` with the policy's overrides."""
+        return CQLConfig.model_validate({**self.train.model_dump(), **self.policy(name).train.overrides})

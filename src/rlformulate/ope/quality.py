@@ -1,0 +1,76 @@
+"""How good is an OPE estimator? Its estimates against the true values over a set of policies.
+
+Given, for n policies, an estimator's estimates v_hat (n,) and the true values v (n,) — for
+the estimators here, the *discounted* return of the greedy policy measured by rollouts:
+
+- ``spearman``: Spearman's rank correlation of v_hat and v (``scipy.stats.spearmanr``);
+- ``kendall``: Kendall's tau-b (``scipy.stats.kendalltau``, ties handled);
+  both are None for fewer than two policies or constant inputs;
+- ``regret_at_1``: v[best by truth] - v[argmax v_hat], 0 when the estimator's top pick is a
+  truly best policy (Paine et al. 2020, "Hyperparameter Selection for Offline RL"; Fu et al.
+  2021, "Benchmarks for Deep Off-Policy Evaluation", ICLR);
+- ``mean_abs_error``: mean |v_hat - v|;
+- ``mean_rel_error``: mean |v_hat - v| / max(|v|, floor). The floor (default 1 unit of return)
+  guards against a true value near 0, where the relative error is meaningless.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+METRICS = ("spearman", "kendall", "regret_at_1", "mean_abs_error", "mean_rel_error")
+
+
+@dataclass(frozen=True)
+class EstimatorQuality:
+    spearman: float | None
+    kendall: float | None
+    regret_at_1: float
+    mean_abs_error: float
+    mean_rel_error: float
+    n_policies: int
+    top_pick: str  # the policy the estimator ranks first
+    true_best: str  # the policy with the highest true value
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _correlation(fn, x: np.ndarray, y: np.ndarray) -> float | None:
+    if len(x) < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    value = float(fn(x, y)[0])
+    return value if math.isfinite(value) else None
+
+
+def estimator_quality(
+    estimates,  # (n,) the estimator's values of the policies
+    truths,  # (n,) their true values
+    names: list[str] | None = None,  # (n,) policy names; default "0", "1", ...
+    relative_error_floor: float = 1.0,
+) -> EstimatorQuality:
+    """The metrics of one estimator over n >= 1 policies (see the module docstring)."""
+    from scipy import stats
+
+    est = np.asarray(estimates, dtype=np.float64).reshape(-1)
+    gt = np.asarray(truths, dtype=np.float64).reshape(-1)
+    if len(est) != len(gt) or len(est) == 0:
+        raise ValueError(f"estimates and truths need the same positive length; got {len(est)} and {len(gt)}")
+    if not relative_error_floor > 0:
+        raise ValueError(f"relative_error_floor must be positive, got {relative_error_floor}")
+    names = list(names) if names is not None else [str(i) for i in range(len(est))]
+    pick, best = int(np.argmax(est)), int(np.argmax(gt))
+    err = np.abs(est - gt)
+    return EstimatorQuality(
+        spearman=_correlation(stats.spearmanr, est, gt),
+        kendall=_correlation(stats.kendalltau, est, gt),
+        regret_at_1=float(gt[best] - gt[pick]),
+        mean_abs_error=float(err.mean()),
+        mean_rel_error=float(np.mean(err / np.maximum(np.abs(gt), relative_error_floor))),
+        n_policies=len(est),
+        top_pick=names[pick],
+        true_best=names[best],
+    )

@@ -1,0 +1,58 @@
+"""Thin Prefect tasks of the OPE-quality study. They pass handles (paths, ids, configs, dicts), never torch objects."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+
+from rlformulate import quality_study, sources
+from rlformulate.config.ope_quality import OPEQualityStudyConfig
+from rlformulate.study import TrackingHandle
+from rlformulate.train import quiet_d3rlpy_logs
+
+
+@task(name="prepare-behavior", cache_policy=NO_CACHE)
+def prepare_behavior(config: OPEQualityStudyConfig, dataset_path: str, study_dir: str) -> dict:
+    """mu(a_t | s_t) of every logged row, once per study (logged, or a fitted model's; reused from disk)."""
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    return quality_study.prepare_behavior(config, dataset, Path(study_dir))
+
+
+@task(name="open-ope-quality-study", cache_policy=NO_CACHE)
+def open_quality_study(config: OPEQualityStudyConfig, dataset_path: str, behavior: dict, tracking_uri: str,
+                       artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+    """Start (or resume) the MLflow parent run."""
+    from prefect.runtime import flow_run
+
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    return quality_study.open_quality_session(config, dataset, behavior, tracking_uri, artifact_root, Path(study_dir),
+                                              (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+
+
+def _policy_cache_key(context, parameters) -> str:
+    """Persisted by the policy's key: dataset, policy spec, state, reward, OPE, ground truth, behaviour, seed, version."""
+    return f"ope-quality-{parameters['name']}-{parameters['key']}"
+
+
+@task(name="evaluate-policy", task_run_name="evaluate-{name}", cache_key_fn=_policy_cache_key, persist_result=True)
+def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_path: str, session_info: dict,
+                    behavior: dict, study_dir: str) -> dict:
+    import torch
+
+    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    quiet_d3rlpy_logs()
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
+    return quality_study.evaluate_policy(config, name, dataset, behavior, handle, Path(study_dir), key)
+
+
+@task(name="record-ope-quality", cache_policy=NO_CACHE)
+def record_quality(result: dict, study_dir: str) -> dict:
+    from rlformulate.quality_results import record_quality as record
+
+    return record(result, Path(study_dir))

@@ -1,0 +1,56 @@
+"""Quality metrics of an estimator, against hand-computed answers."""
+
+import math
+
+import pytest
+
+from rlformulate.ope.quality import estimator_quality
+
+NAMES = ["random", "avg", "best", "worst"]
+TRUTH = [-150.0, -100.0, 140.0, -200.0]
+
+
+def test_perfect_ranking_with_an_offset():
+    q = estimator_quality([-140.0, -90.0, 150.0, -190.0], TRUTH, NAMES)
+    assert q.spearman == pytest.approx(1.0) and q.kendall == pytest.approx(1.0)
+    assert q.regret_at_1 == 0.0 and q.top_pick == q.true_best == "best"
+    assert q.mean_abs_error == pytest.approx(10.0)
+    assert q.mean_rel_error == pytest.approx((10 / 150 + 10 / 100 + 10 / 140 + 10 / 200) / 4)
+    assert q.n_policies == 4
+
+
+def test_swapped_top_two():
+    # ranks of the estimates: worst < random < best < avg; truth: worst < random < avg < best
+    q = estimator_quality([-150.0, 200.0, 100.0, -200.0], TRUTH, NAMES)
+    # Spearman: d = (0, 1, -1, 0) on ranks -> 1 - 6 * 2 / (4 * 15) = 0.8
+    assert q.spearman == pytest.approx(0.8)
+    # Kendall: 6 pairs, 1 discordant (avg, best) -> (5 - 1) / 6
+    assert q.kendall == pytest.approx(4 / 6)
+    assert q.top_pick == "avg" and q.regret_at_1 == pytest.approx(240.0)
+    assert q.mean_abs_error == pytest.approx((0 + 300 + 40 + 0) / 4)
+    assert q.mean_rel_error == pytest.approx((300 / 100 + 40 / 140) / 4)
+
+
+def test_reversed_ranking():
+    q = estimator_quality([3.0, 2.0, 1.0], [1.0, 2.0, 3.0])
+    assert q.spearman == pytest.approx(-1.0) and q.kendall == pytest.approx(-1.0)
+    assert q.regret_at_1 == pytest.approx(2.0) and q.top_pick == "0" and q.true_best == "2"
+
+
+def test_relative_error_floor_guards_a_true_value_near_zero():
+    q = estimator_quality([1.0, 10.5], [0.001, 10.0], relative_error_floor=1.0)
+    assert q.mean_rel_error == pytest.approx((0.999 / 1.0 + 0.5 / 10.0) / 2)
+    q = estimator_quality([1.0, 10.5], [0.001, 10.0], relative_error_floor=0.5)
+    assert q.mean_rel_error == pytest.approx((0.999 / 0.5 + 0.5 / 10.0) / 2)
+
+
+def test_undefined_correlations_are_none():
+    one = estimator_quality([5.0], [3.0])
+    assert one.spearman is None and one.kendall is None
+    assert one.regret_at_1 == 0.0 and one.mean_abs_error == 2.0
+    flat = estimator_quality([7.0, 7.0, 7.0], [1.0, 2.0, 3.0])
+    assert flat.spearman is None and flat.kendall is None
+    assert flat.top_pick == "0" and flat.regret_at_1 == pytest.approx(2.0)  # ties: the first listed
+    with pytest.raises(ValueError, match="same positive length"):
+        estimator_quality([1.0], [1.0, 2.0])
+    assert not math.isnan(estimator_quality([1.0, 2.0], [2.0, 1.0]).spearman)
