@@ -187,18 +187,12 @@ def score_candidate(
     return entry
 
 
-def evaluate_candidate(
-    cfg: StudyConfig,
-    name: str,
-    dataset: LoggedDataset,
-    handle: TrackingHandle,
-    work_dir: Path,
-    key: str = "",
-) -> dict:
-    """``score_candidate`` inside its own MLflow child run of the study's parent run.
+def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work) -> dict:
+    """Run ``work(recorder)`` inside the candidate's own MLflow child run of the parent run.
 
     The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
-    KILLED (Ctrl-C). Raises CandidateFailed.
+    KILLED (Ctrl-C). Returns the candidate's entry with its run id; raises CandidateFailed.
+    Shared by every study kind.
     """
     uri = handle.tracking_uri
     run_id = tracking.start_run(
@@ -207,8 +201,7 @@ def evaluate_candidate(
         parent_run_id=handle.parent_run_id,
     )
     try:
-        policy_dir = work_dir / "policies" / (f"{name}-{key[:12]}" if key else name)
-        entry = score_candidate(cfg, name, dataset, policy_dir, tracking.MLflowRecorder(uri, run_id))
+        entry = work(tracking.MLflowRecorder(uri, run_id))
         entry["mlflow_run_id"] = run_id
         tracking.end_run(uri, run_id, "FINISHED")
         return entry
@@ -222,6 +215,19 @@ def evaluate_candidate(
             if interrupted:
                 raise
         raise CandidateFailed(name, message, run_id) from exc
+
+
+def evaluate_candidate(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    handle: TrackingHandle,
+    work_dir: Path,
+    key: str = "",
+) -> dict:
+    """``score_candidate`` inside its own MLflow child run of the study's parent run."""
+    policy_dir = work_dir / "policies" / (f"{name}-{key[:12]}" if key else name)
+    return in_child_run(cfg, name, handle, key, lambda rec: score_candidate(cfg, name, dataset, policy_dir, rec))
 
 
 def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:
