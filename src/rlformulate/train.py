@@ -140,7 +140,7 @@ def fit_fqe(
     logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
     curve: list[float] = []
     log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
-    epochs = _epochs(
+    for epoch, metrics in _epochs(
         fqe, dataset, cfg.trainer,
         n_steps=cfg.n_steps,
         n_steps_per_epoch=cfg.n_steps_per_epoch,
@@ -149,24 +149,11 @@ def fit_fqe(
         logger_adapter=logger_adapter,
         show_progress=show_progress,
         save_interval=10**9,
-    )
-    with _frozen_policy(policy, cfg.trainer == "fast"):
-        for epoch, metrics in epochs:
-            _check_finite("FQE", epoch, metrics)
-            curve.append(float(initial_state_values(fqe, initial_observations).mean()))
-            log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
+    ):
+        _check_finite("FQE", epoch, metrics)
+        curve.append(float(initial_state_values(fqe, initial_observations).mean()))
+        log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
     return fqe, curve
-
-
-def _frozen_policy(policy, enabled: bool):
-    """The evaluated policy's weights without autograd while FQE trains (fast path only)."""
-    from contextlib import nullcontext
-
-    if not enabled:
-        return nullcontext()
-    from rlformulate.fast import frozen_parameters
-
-    return frozen_parameters(getattr(policy, "algo", policy))  # ProjectedPolicy wraps the trained algo
 
 
 def initial_state_values(fqe, observations: np.ndarray) -> np.ndarray:

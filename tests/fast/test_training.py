@@ -135,8 +135,36 @@ def test_fit_fqe_fast_matches_stock_through_the_projected_policy():
     assert l_fast.shape() == l_stock.shape()
     for key, value in l_stock.losses().items():
         assert l_fast.losses()[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
-    assert fqe.algo is policy  # FQE evaluated the projected policy
-    assert all(p.requires_grad for p in algo.impl.q_function.parameters())  # the policy was unfrozen after
+    assert fqe.algo is policy and fqe.impl._algo is policy.impl  # FQE evaluated the projected policy, restored
+
+
+def test_precomputed_target_actions_are_the_policys_actions_on_each_batch():
+    from d3rlpy.ope import DiscreteFQE
+    from d3rlpy.ope import FQEConfig as D3FQEConfig
+
+    from rlformulate.fast import TransitionSampler
+    from rlformulate.fast.loop import TargetPolicyActions
+    from rlformulate.train import _encoder
+
+    union = synthetic(dim=D_UNION)
+    policy = ProjectedPolicy(train_cql("fast", synthetic(dim=len(SUBSET), seed=4)), SUBSET)
+    fqe = DiscreteFQE(algo=policy, config=D3FQEConfig(encoder_factory=_encoder([32, 32])), device="cpu:0")
+    fqe.create_impl((D_UNION,), ACTIONS)
+    sampler = TransitionSampler(union)
+    targets = TargetPolicyActions(fqe.impl, sampler, chunk=1000)
+    assert fqe.impl._algo is targets
+    np.random.seed(0)
+    for _ in range(20):
+        idx = sampler.draw_indices(64)
+        batch = sampler.batch(idx)
+        targets.prepare(idx, batch)
+        served = fqe.impl._algo.predict_best_action(batch.next_observations)
+        assert torch.equal(served, policy.impl.predict_best_action(batch.next_observations))
+        other = batch.next_observations.clone()  # any other input goes to the policy itself
+        assert torch.equal(fqe.impl._algo.predict_best_action(other), policy.impl.predict_best_action(other))
+    assert len(set(targets.actions.tolist())) > 1  # a policy that always says 0 would prove nothing
+    targets.remove()
+    assert fqe.impl._algo is policy.impl
 
 
 def test_fast_path_keeps_the_nan_guard():

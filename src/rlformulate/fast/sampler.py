@@ -2,8 +2,9 @@
 
 d3rlpy's ``ReplayBuffer.sample_transition_batch`` builds every batch one transition at a time in
 Python and then copies numpy arrays into torch (FACTS.md: about 1.2 ms of a 4–5 ms step). This
-module lays the dataset's transitions out once, as preallocated tensors in d3rlpy's own transition
-order, and gathers a batch with one ``index_select`` per field.
+module lays the dataset's transitions out once, as one preallocated tensor in d3rlpy's own
+transition order (a row = observation, next observation, action, next action, reward, terminal),
+and gathers a batch with a single ``index_select``; the batch's fields are column views of it.
 
 What a transition is, exactly as in d3rlpy 2.8.1 (``dataset/components.py``,
 ``dataset/transition_pickers.py``):
@@ -16,10 +17,11 @@ What a transition is, exactly as in d3rlpy 2.8.1 (``dataset/components.py``,
   ``terminal = 1``;
 - ``interval = 1``; ``returns_to_go`` is zeros (DiscreteCQL and DiscreteFQE do not use it).
 
-The index of a draw is ``np.random.randint(n_transitions, size=batch_size)`` on numpy's global
-generator, the same stream d3rlpy draws from one transition at a time (``d3rlpy.seed`` seeds it),
-and the transitions are numbered in the replay buffer's order. So, from the same seed, a batch
-here holds the very transitions stock ``fit`` would have sampled.
+Indices come from ``np.random.randint(n_transitions, size=...)`` on numpy's global generator, the
+stream d3rlpy draws from one transition at a time (``d3rlpy.seed`` seeds it; one call of shape
+``(steps, batch_size)`` yields the same numbers as ``steps * batch_size`` scalar calls), and the
+transitions are numbered in the replay buffer's order. So, from the same seed, a batch here holds
+the very transitions stock ``fit`` would have sampled.
 """
 
 from __future__ import annotations
@@ -35,10 +37,10 @@ class UnsupportedDataset(ValueError):
 
 
 class TransitionSampler:
-    """All transitions of a d3rlpy replay buffer as tensors; ``sample(batch_size)`` -> ``TorchMiniBatch``.
+    """All transitions of a d3rlpy replay buffer as one tensor; ``sample(batch_size)`` -> ``TorchMiniBatch``.
 
-    Memory: observations are stored twice (current and next), ``2 * N * D * 4`` bytes, plus
-    ``4 * N * 4`` bytes for actions, rewards, terminals and next actions.
+    Memory: ``N * (2 * D + 2 * A + 2) * 4`` bytes (observations are stored twice, current and next;
+    ``A`` is the action width, 1 for discrete actions).
     """
 
     def __init__(
@@ -76,35 +78,43 @@ class TransitionSampler:
                 f"{self.n_transitions}; train with trainer='d3rlpy'"
             )
         self.device = device
-
-        def tensor(parts: list[np.ndarray]) -> torch.Tensor:
-            return torch.from_numpy(np.ascontiguousarray(np.concatenate(parts))).to(device)
-
-        self.observations = tensor(obs)  # (N, D)
-        self.next_observations = tensor(next_obs)  # (N, D)
-        self.actions = tensor(act)  # (N, 1) float32, as d3rlpy's batches carry them
-        self.next_actions = tensor(next_act)  # (N, 1)
-        self.rewards = tensor(rew)  # (N, 1)
-        self.terminals = tensor(term)  # (N, 1)
+        columns = [np.concatenate(parts) for parts in (obs, next_obs, act, next_act, rew, term)]
+        widths = [c.shape[1] for c in columns]
+        self.table = torch.from_numpy(np.concatenate(columns, axis=1)).to(device)  # (N, 2D + 2A + 2)
+        self._slices = [slice(a, b) for a, b in zip(np.cumsum([0] + widths[:-1]), np.cumsum(widths))]
+        # the full-table views: (N, D), (N, D), (N, A) float32 as d3rlpy's batches carry actions, (N, A), (N, 1), (N, 1)
+        (self.observations, self.next_observations, self.actions, self.next_actions, self.rewards,
+         self.terminals) = self._fields(self.table)
         self._scalers = (observation_scaler, action_scaler, reward_scaler)
+        self._constants: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
 
     @classmethod
     def for_algo(cls, algo, dataset: ReplayBufferBase) -> TransitionSampler:
         """A sampler using the algorithm's device and its (built) scalers."""
         return cls(dataset, algo._device, algo.observation_scaler, algo.action_scaler, algo.reward_scaler)
 
-    def draw_indices(self, batch_size: int) -> np.ndarray:
-        """Uniform transition indices, shape (batch_size,), from numpy's global generator (d3rlpy's stream)."""
-        return np.random.randint(self.n_transitions, size=batch_size)
+    def scaled_next_observations(self) -> torch.Tensor:
+        """Every transition's next observation, (N, D), as the algorithm sees it (observation scaler applied)."""
+        scaler = self._scalers[0]
+        return scaler.transform(self.next_observations) if scaler else self.next_observations
+
+    def _fields(self, rows: torch.Tensor) -> list[torch.Tensor]:
+        return [rows[:, s] for s in self._slices]
+
+    def draw_indices(self, *shape: int) -> torch.Tensor:
+        """Uniform transition indices of the given shape, from numpy's global generator (d3rlpy's stream).
+
+        ``draw_indices(steps, batch_size)`` draws a whole epoch at once: row ``i`` is step ``i``'s batch.
+        """
+        return torch.from_numpy(np.random.randint(self.n_transitions, size=shape)).to(self.device)
 
     def batch(self, indices: np.ndarray | torch.Tensor) -> TorchMiniBatch:
         """The transitions at ``indices`` as a ``TorchMiniBatch``, as ``TorchMiniBatch.from_batch`` builds it."""
         idx = torch.as_tensor(indices, dtype=torch.long, device=self.device)
-        obs = self.observations.index_select(0, idx)
-        next_obs = self.next_observations.index_select(0, idx)
-        actions = self.actions.index_select(0, idx)
-        next_actions = self.next_actions.index_select(0, idx)
-        rewards = self.rewards.index_select(0, idx)
+        obs, next_obs, actions, next_actions, rewards, terminals = self._fields(self.table.index_select(0, idx))
+        if len(idx) not in self._constants:  # read-only: no d3rlpy update writes into a batch
+            self._constants[len(idx)] = (torch.zeros_like(rewards), torch.ones_like(rewards))
+        zeros, ones = self._constants[len(idx)]
         obs_scaler, act_scaler, rew_scaler = self._scalers
         if obs_scaler:
             obs, next_obs = obs_scaler.transform(obs), obs_scaler.transform(next_obs)
@@ -118,9 +128,9 @@ class TransitionSampler:
             rewards=rewards,
             next_observations=next_obs,
             next_actions=next_actions,
-            returns_to_go=torch.zeros_like(rewards),
-            terminals=self.terminals.index_select(0, idx),
-            intervals=torch.ones_like(rewards),
+            returns_to_go=zeros,
+            terminals=terminals,
+            intervals=ones,
             device=self.device,
         )
 
