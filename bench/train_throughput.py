@@ -12,9 +12,9 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
 4. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
    MLflow on SQLite), ``runtime.max_workers=1`` then ``2``; peak RSS (VmHWM) of every worker.
 
-Steps/s are steady-state: wall time between the end of the first epoch and the end of the last,
-so model building and the sampler's one-off tensor layout are excluded (the layout time is
-reported on its own).
+Steps/s are steady-state: wall time between the end of the first epoch and the end of the last.
+The "incl. setup" column divides all steps by the whole call's wall time instead (model building,
+the sampler's tensor layout, FQE's one-off target actions and the per-epoch V(s0) included).
 Prints a table, then one JSON line.
 
     python bench/train_throughput.py [--quick]
@@ -92,11 +92,13 @@ class EpochClock:
         return steps_per_epoch * (len(self.t) - 1) / (self.t[-1] - self.t[0])
 
 
-def timed(fn, steps_per_epoch: int) -> tuple[object, float]:
-    """Run ``fn(clock)``; returns (its result, steady steps/s after the first epoch)."""
+def timed(fn, steps_per_epoch: int) -> tuple[object, float, float]:
+    """Run ``fn(clock)``; returns (its result, steady steps/s after the first epoch, steps/s over the whole call)."""
     clock = EpochClock()
+    start = time.perf_counter()
     out = fn(clock)
-    return out, clock.rate(steps_per_epoch)
+    whole = steps_per_epoch * len(clock.t) / (time.perf_counter() - start)
+    return out, clock.rate(steps_per_epoch), whole
 
 
 def reference_cql(tables: dict, steps: int, gamma: float, alpha: float, target_every: int,
@@ -300,7 +302,7 @@ def main() -> None:
         n = e * size["epochs"]
         cql_cfg = cfg.train.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
         fqe_cfg = cfg.ope.fqe.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
-        rows: list[tuple[str, float]] = []  # what, steps/s
+        rows: list[tuple[str, float, float | None]] = []  # what, steady steps/s, steps/s incl. setup
 
         def label(what: str, trainer: str, threads: int) -> str:
             how = "stock d3rlpy fit" if trainer == "d3rlpy" else "platform (fast)"
@@ -309,15 +311,16 @@ def main() -> None:
         def cql(trainer: str, threads: int):
             torch.set_num_threads(threads)
             c = cql_cfg.model_copy(update={"trainer": trainer})
-            algo, rate = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
-            rows.append((label("CQL", trainer, threads), rate))
+            algo, rate, whole = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
+            rows.append((label("CQL", trainer, threads), rate, whole))
             return algo, rate
 
         def fqe(policy, trainer: str, threads: int):
             torch.set_num_threads(threads)
             c = fqe_cfg.model_copy(update={"trainer": trainer})
-            _, rate = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init, logger_adapter=clock), e)
-            rows.append((label("FQE", trainer, threads), rate))
+            _, rate, whole = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
+                                                         logger_adapter=clock), e)
+            rows.append((label("FQE", trainer, threads), rate, whole))
             return rate
 
         t = time.perf_counter()
@@ -328,12 +331,12 @@ def main() -> None:
         torch.set_num_threads(1)
         torch.manual_seed(0)
         ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql))
+        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, None))
         ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe))
+        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, None))
         ref_cql_fused = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha,
                                       cql_cfg.target_update_interval, fused_adam=True)
-        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused))
+        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused, None))
 
         _, stock_cql = cql("d3rlpy", 1)
         algo, fast_cql = cql("fast", 1)
@@ -373,6 +376,7 @@ def main() -> None:
         "cql_stock_2threads_steps_per_s": r(stock_cql_2t), "cql_2threads_steps_per_s": r(fast_cql_2t),
         "reference_cql_steps_per_s": r(ref_cql), "reference_fqe_steps_per_s": r(ref_fqe),
         "reference_cql_fused_adam_steps_per_s": r(ref_cql_fused),
+        "incl_setup_steps_per_s": {what: r(whole) for what, _, whole in rows if whole is not None},
         "cql_vs_stock": round(fast_cql / stock_cql, 3), "fqe_vs_stock": round(fast_fqe / stock_fqe, 3),
         "cql_vs_reference": round(fast_cql / ref_cql, 3), "fqe_vs_reference": round(fast_fqe / ref_fqe, 3),
         "fqe_vs_cql_reference": round(fast_fqe / ref_cql, 3),
@@ -390,9 +394,9 @@ def main() -> None:
 
     print(f"\n{mode} mode on {info['nproc']} x {info['cpu']}, torch {info['torch']}, "
           f"{mdp.transition_count} transitions, batch 128, 2x256 MLP (load avg at start {info['loadavg_1m_at_start']})")
-    print(f"{'what':66s} {'steps/s':>8s}")
-    for what, rate in rows:
-        print(f"{what:66s} {rate:8.1f}")
+    print(f"{'what':66s} {'steps/s':>8s} {'incl. setup':>12s}")
+    for what, rate, whole in rows:
+        print(f"{what:66s} {rate:8.1f} {'' if whole is None else f'{whole:.1f}':>12s}")
     print(f"(the fast sampler's one-off tensor layout of the table took {layout_s:.3f} s)")
     print(f"{'ratios':66s}")
     for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",

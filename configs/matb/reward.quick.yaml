@@ -1,0 +1,60 @@
+# The paper's MATB-II reward study (table "Reward function selection via DM-FQE ... NASA-MATB-II"):
+# r1 (penalties, the paper's a-g), r2 (rewards, h-m) and r3 = p*r1 + q*r2 with p = q = 1, all weighted
+# sums of the simulator's logged reward components (weights: rlformulate.envs.matb.R1_WEIGHTS / R2_WEIGHTS).
+# As in the paper, the good policy is a CQL agent on S_task+physio+wl and the bad one is random.
+name: matb-reward-quick
+kind: reward
+seed: 0
+gamma: 0.99
+
+dataset:                       # the same block as configs/matb/state_space.quick.yaml: the stored data is reused
+  source: matb
+  collect:
+    env: rlformulate/MATB-v0
+    seed: 0
+    participants: 9
+    sessions_per_participant: 1
+    epsilon: 0.2
+
+state:
+  name: S_task+physio+wl
+  groups: [task, physio, wl]
+
+rewards:
+  - {name: r1, weights: {sysmon_gauges_out: 1.0, sysmon_lights_out: 1.0, track_error: 0.02, resman_out_of_range: 0.002, comm_timeout: 0.1, human_idle: 0.5, automation_on: 0.2}}
+  - {name: r2, weights: {sysmon_fixes: 2.0, track_bonus: 0.02, resman_in_range: 0.5, comm_ok: 0.5, human_active: 0.25, no_automation: 0.2}}
+  - {name: r3, weights: {sysmon_gauges_out: 1.0, sysmon_lights_out: 1.0, track_error: 0.02, resman_out_of_range: 0.002, comm_timeout: 0.1, human_idle: 0.5, automation_on: 0.2, sysmon_fixes: 2.0, track_bonus: 0.02, resman_in_range: 0.5, comm_ok: 0.5, human_active: 0.25, no_automation: 0.2}}
+
+good: train:best               # CQL on S_task+physio+wl with reward r3, the `train` budget
+bad: random
+
+train:
+  n_steps: 2000
+  n_steps_per_epoch: 1000
+  learning_rate: 5.0e-5
+  batch_size: 128
+  target_update_interval: 1000
+
+ope:
+  fqe:
+    n_steps: 2000
+    n_steps_per_epoch: 1000
+    learning_rate: 1.0e-4
+    batch_size: 128
+    target_update_interval: 100
+
+separation:
+  estimator: histogram
+  n_bins: 5
+  smoothing: 0.5
+
+selection:
+  metric: mean_difference
+
+ground_truth:
+  env: rlformulate/MATB-v0
+  episodes: 6
+  n_envs: 6
+
+runtime:
+  torch_threads: 1
