@@ -15,7 +15,8 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
 Steps/s are steady-state: wall time between the end of the first epoch and the end of the last.
 The "incl. setup" column divides all steps by the whole call's wall time instead (model building,
 the sampler's tensor layout, FQE's one-off target actions and the per-epoch V(s0) included).
-Prints a table, then one JSON line.
+Every row also says how much CPU other processes on the machine used meanwhile (in cores): a
+measurement is only valid where that is about 0. Prints a table, then one JSON line.
 
     python bench/train_throughput.py [--quick]
 
@@ -178,6 +179,42 @@ def loop_rate(step, steps: int) -> float:
     return steps / (time.perf_counter() - t)
 
 
+class OthersCPU:
+    """CPU used by processes outside this bench's process tree while the block runs, in cores.
+
+    ~0 on a quiet machine; 1.0 means another job took a whole core. Reported with every row so a
+    contaminated measurement is visible as such.
+    """
+
+    hz = os.sysconf("SC_CLK_TCK")
+
+    def __enter__(self):
+        self._busy, self._own, self._t = _busy_jiffies(), _own_jiffies(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        elapsed = time.perf_counter() - self._t
+        others = (_busy_jiffies() - self._busy) - (_own_jiffies() - self._own)
+        self.cores = max(0.0, others / self.hz / elapsed)
+
+
+def _busy_jiffies() -> int:
+    user, nice, system, _idle, _iowait, irq, softirq, steal = map(int, Path("/proc/stat").read_text().split()[1:9])
+    return user + nice + system + irq + softirq + steal
+
+
+def _own_jiffies() -> float:
+    t = os.times()
+    own = (t.user + t.system + t.children_user + t.children_system) * OthersCPU.hz  # self and reaped children
+    for pid in _descendants(os.getpid()):
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            own += sum(int(f) for f in fields[11:15])  # utime, stime, cutime, cstime of a live descendant
+        except (OSError, IndexError, ValueError):
+            pass
+    return own
+
+
 class PeakRSS:
     """Polls /proc for the bench's worker processes (multiprocessing spawn) and keeps their VmHWM, MiB."""
 
@@ -302,25 +339,27 @@ def main() -> None:
         n = e * size["epochs"]
         cql_cfg = cfg.train.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
         fqe_cfg = cfg.ope.fqe.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
-        rows: list[tuple[str, float, float | None]] = []  # what, steady steps/s, steps/s incl. setup
+        rows: list[tuple[str, float, float | None, float]] = []  # what, steps/s, incl. setup, others' CPU
 
         def label(what: str, trainer: str, threads: int) -> str:
             how = "stock d3rlpy fit" if trainer == "d3rlpy" else "platform (fast)"
             return f"{what}  {how}, {threads} thread{'s' if threads > 1 else ''}"
 
-        def cql(trainer: str, threads: int):
+        def cql(trainer: str, threads: int, epochs: int = size["epochs"]):
             torch.set_num_threads(threads)
-            c = cql_cfg.model_copy(update={"trainer": trainer})
-            algo, rate, whole = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
-            rows.append((label("CQL", trainer, threads), rate, whole))
+            c = cql_cfg.model_copy(update={"trainer": trainer, "n_steps": e * epochs})
+            with OthersCPU() as others:
+                algo, rate, whole = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
+            rows.append((label("CQL", trainer, threads), rate, whole, others.cores))
             return algo, rate
 
         def fqe(policy, trainer: str, threads: int):
             torch.set_num_threads(threads)
             c = fqe_cfg.model_copy(update={"trainer": trainer})
-            _, rate, whole = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
-                                                         logger_adapter=clock), e)
-            rows.append((label("FQE", trainer, threads), rate, whole))
+            with OthersCPU() as others:
+                _, rate, whole = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
+                                                             logger_adapter=clock), e)
+            rows.append((label("FQE", trainer, threads), rate, whole, others.cores))
             return rate
 
         t = time.perf_counter()
@@ -330,13 +369,16 @@ def main() -> None:
                   "act": tables["actions"].long(), "rew": tables["rewards"], "term": tables["terminals"]}
         torch.set_num_threads(1)
         torch.manual_seed(0)
-        ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, None))
-        ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, None))
-        ref_cql_fused = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha,
-                                      cql_cfg.target_update_interval, fused_adam=True)
-        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused, None))
+        with OthersCPU() as others:
+            ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
+        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, None, others.cores))
+        with OthersCPU() as others:
+            ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
+        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, None, others.cores))
+        with OthersCPU() as others:
+            ref_cql_fused = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha,
+                                          cql_cfg.target_update_interval, fused_adam=True)
+        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused, None, others.cores))
 
         _, stock_cql = cql("d3rlpy", 1)
         algo, fast_cql = cql("fast", 1)
@@ -345,8 +387,8 @@ def main() -> None:
         fast_fqe = fqe(policy, "fast", 1)
         stock_cql_2t = fast_cql_2t = None
         if mode == "full":
-            _, stock_cql_2t = cql("d3rlpy", 2)
-            _, fast_cql_2t = cql("fast", 2)
+            _, stock_cql_2t = cql("d3rlpy", 2, epochs=3)  # for FACTS.md's 2-thread numbers; shorter
+            _, fast_cql_2t = cql("fast", 2, epochs=3)
         torch.set_num_threads(1)
 
         study = {}
@@ -356,15 +398,18 @@ def main() -> None:
             k, steps = size["study_k"], size["study_steps"]
             uri = f"sqlite:///{out / 'mlflow.db'}"
             with local_api():
-                walls, peaks = {}, {}
+                walls, peaks, study_others = {}, {}, {}
                 for workers in (1, 2):
                     scfg = load_config(QUICK_CONFIG, overrides(size, k, steps, f"bench-study-w{workers}")
                                        + [f"runtime.max_workers={workers}"])
-                    walls[workers], peaks[workers] = run_study(scfg, out, uri)
+                    with OthersCPU() as others:
+                        walls[workers], peaks[workers] = run_study(scfg, out, uri)
+                    study_others[workers] = others.cores
                 drain_prefect()  # send queued logs and events while the API is still up
             study = {"study_candidates": k, "study_steps_per_candidate": {"cql": steps, "fqe": steps},
                      "study_serial_s": round(walls[1], 2), "study_parallel_s": round(walls[2], 2),
                      "study_speedup": round(walls[1] / walls[2], 3),
+                     "study_others_cpu_cores": {"serial": round(study_others[1], 2), "parallel": round(study_others[2], 2)},
                      "worker_peak_rss_mib": sorted(round(v, 1) for v in list(peaks[1].values()) + list(peaks[2].values()))}
 
     r = lambda x: None if x is None else round(x, 1)
@@ -376,7 +421,8 @@ def main() -> None:
         "cql_stock_2threads_steps_per_s": r(stock_cql_2t), "cql_2threads_steps_per_s": r(fast_cql_2t),
         "reference_cql_steps_per_s": r(ref_cql), "reference_fqe_steps_per_s": r(ref_fqe),
         "reference_cql_fused_adam_steps_per_s": r(ref_cql_fused),
-        "incl_setup_steps_per_s": {what: r(whole) for what, _, whole in rows if whole is not None},
+        "incl_setup_steps_per_s": {what: r(whole) for what, _, whole, _ in rows if whole is not None},
+        "others_cpu_cores": {what: round(o, 2) for what, _, _, o in rows},
         "cql_vs_stock": round(fast_cql / stock_cql, 3), "fqe_vs_stock": round(fast_fqe / stock_fqe, 3),
         "cql_vs_reference": round(fast_cql / ref_cql, 3), "fqe_vs_reference": round(fast_fqe / ref_fqe, 3),
         "fqe_vs_cql_reference": round(fast_fqe / ref_cql, 3),
@@ -394,9 +440,9 @@ def main() -> None:
 
     print(f"\n{mode} mode on {info['nproc']} x {info['cpu']}, torch {info['torch']}, "
           f"{mdp.transition_count} transitions, batch 128, 2x256 MLP (load avg at start {info['loadavg_1m_at_start']})")
-    print(f"{'what':66s} {'steps/s':>8s} {'incl. setup':>12s}")
-    for what, rate, whole in rows:
-        print(f"{what:66s} {rate:8.1f} {'' if whole is None else f'{whole:.1f}':>12s}")
+    print(f"{'what':66s} {'steps/s':>8s} {'incl. setup':>12s} {'others CPU':>11s}")
+    for what, rate, whole, others in rows:
+        print(f"{what:66s} {rate:8.1f} {'' if whole is None else f'{whole:.1f}':>12s} {others:11.2f}")
     print(f"(the fast sampler's one-off tensor layout of the table took {layout_s:.3f} s)")
     print(f"{'ratios':66s}")
     for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",
@@ -405,7 +451,8 @@ def main() -> None:
     if study:
         print(f"study, {study['study_candidates']} candidates x ({steps} CQL + {steps} FQE steps): "
               f"1 worker {study['study_serial_s']:.1f} s, 2 workers {study['study_parallel_s']:.1f} s, "
-              f"speedup {study['study_speedup']:.2f}x; worker peak RSS (MiB) {study['worker_peak_rss_mib']}")
+              f"speedup {study['study_speedup']:.2f}x; worker peak RSS (MiB) {study['worker_peak_rss_mib']}; "
+              f"others' CPU {study['study_others_cpu_cores']} cores")
     print(json.dumps(result))
 
 

@@ -77,12 +77,8 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     import mlflow
     import pandas as pd
 
-    previous = mlflow.get_tracking_uri()
-    mlflow.set_tracking_uri(uri)
-    try:
-        model = mlflow.pyfunc.load_model(f"models:/{cfg.name}-policy@champion")
-    finally:
-        mlflow.set_tracking_uri(previous)  # do not leak this store into other tests
+    # resolved through the client: no process-global tracking URI leaks into other tests
+    model = mlflow.pyfunc.load_model(client.get_model_version_download_uri(f"{cfg.name}-policy", champion.version))
     frame = pd.read_parquet(result["dataset"]["path"]).head(5)
     if result["selected"] == "S_more":
         frame["noise_0"] = frame["noise_1"] = 0.0
