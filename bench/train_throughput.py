@@ -12,7 +12,10 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
 4. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
    MLflow on SQLite), ``runtime.max_workers=1`` then ``2``; peak RSS (VmHWM) of every worker.
 
-Steps/s are steady-state: wall time between the end of the first epoch and the end of the last.
+The single-process measures run in interleaved rounds (3 in full mode), so a slow drift of the
+machine hits every method alike; a row is the median over rounds, a ratio the median of the
+rounds' paired ratios. Steps/s are steady-state: wall time between the end of a fit's first epoch
+and the end of its last.
 The "incl. setup" column divides all steps by the whole call's wall time instead (model building,
 the sampler's tensor layout, FQE's one-off target actions and the per-epoch V(s0) included).
 Every row also says how much CPU other processes on the machine used meanwhile (in cores): a
@@ -43,9 +46,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # flows/ and tasks/ are importable from a source checkout
 QUICK_CONFIG = ROOT / "configs/lunarlander/state_space.quick.yaml"
 
-SIZES = {  # steps per epoch, epochs (the first is warm-up), behaviour episodes, study budget, candidates
-    "full": dict(epoch=1000, epochs=5, ref_steps=3000, episodes=(120, 40, 40), study_steps=10000, study_k=4),
-    "quick": dict(epoch=200, epochs=3, ref_steps=500, episodes=(30, 10, 10), study_steps=600, study_k=2),
+SIZES = {  # steps per epoch, epochs per fit (the first is warm-up), interleaved rounds, data, study budget and size
+    "full": dict(epoch=1000, epochs=3, rounds=3, ref_steps=2000, episodes=(120, 40, 40), study_steps=10000, study_k=4),
+    "quick": dict(epoch=200, epochs=3, rounds=1, ref_steps=500, episodes=(30, 10, 10), study_steps=600, study_k=2),
 }
 CANDIDATES = [
     "{name: S_orig, features: [x, y, vx, vy, angle, angular_velocity, left_leg, right_leg]}",
@@ -337,58 +340,53 @@ def main() -> None:
         init = obs[dataset.initial_rows()]
         e = size["epoch"]
         n = e * size["epochs"]
-        cql_cfg = cfg.train.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
-        fqe_cfg = cfg.ope.fqe.model_copy(update=dict(n_steps=n, n_steps_per_epoch=e))
-        rows: list[tuple[str, float, float | None, float]] = []  # what, steps/s, incl. setup, others' CPU
+        cql_cfg = cfg.train.model_copy(update={"n_steps": n, "n_steps_per_epoch": e})
+        fqe_cfg = cfg.ope.fqe.model_copy(update={"n_steps": n, "n_steps_per_epoch": e})
+        runs: dict[str, list[tuple[float, float | None, float]]] = {}  # key -> per round (steps/s, incl. setup, others)
 
-        def label(what: str, trainer: str, threads: int) -> str:
-            how = "stock d3rlpy fit" if trainer == "d3rlpy" else "platform (fast)"
-            return f"{what}  {how}, {threads} thread{'s' if threads > 1 else ''}"
+        def measure(key: str, fn) -> object:
+            with OthersCPU() as others:
+                out, rate, whole = fn()
+            runs.setdefault(key, []).append((rate, whole, others.cores))
+            return out
 
         def cql(trainer: str, threads: int, epochs: int = size["epochs"]):
             torch.set_num_threads(threads)
             c = cql_cfg.model_copy(update={"trainer": trainer, "n_steps": e * epochs})
-            with OthersCPU() as others:
-                algo, rate, whole = timed(lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e)
-            rows.append((label("CQL", trainer, threads), rate, whole, others.cores))
-            return algo, rate
+            return measure(f"cql_{trainer}_{threads}t", lambda: timed(
+                lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e))
 
-        def fqe(policy, trainer: str, threads: int):
-            torch.set_num_threads(threads)
+        def fqe(policy, trainer: str):
+            torch.set_num_threads(1)
             c = fqe_cfg.model_copy(update={"trainer": trainer})
-            with OthersCPU() as others:
-                _, rate, whole = timed(lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init,
-                                                             logger_adapter=clock), e)
-            rows.append((label("FQE", trainer, threads), rate, whole, others.cores))
-            return rate
+            measure(f"fqe_{trainer}_1t", lambda: timed(
+                lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init, logger_adapter=clock), e))
+
+        def reference(key: str, fn) -> None:
+            torch.set_num_threads(1)
+            measure(key, lambda: (None, fn(), None))
 
         t = time.perf_counter()
         tables = vars(TransitionSampler(mdp))
         layout_s = time.perf_counter() - t
         tables = {"obs": tables["observations"], "next": tables["next_observations"],
                   "act": tables["actions"].long(), "rew": tables["rewards"], "term": tables["terminals"]}
-        torch.set_num_threads(1)
         torch.manual_seed(0)
-        with OthersCPU() as others:
-            ref_cql = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha, cql_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread", ref_cql, None, others.cores))
-        with OthersCPU() as others:
-            ref_fqe = reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_cfg.target_update_interval)
-        rows.append(("raw PyTorch reference, FQE, 1 thread", ref_fqe, None, others.cores))
-        with OthersCPU() as others:
-            ref_cql_fused = reference_cql(tables, size["ref_steps"], cfg.gamma, cql_cfg.alpha,
-                                          cql_cfg.target_update_interval, fused_adam=True)
-        rows.append(("raw PyTorch reference, CQL, fused Adam, 1 thread", ref_cql_fused, None, others.cores))
-
-        _, stock_cql = cql("d3rlpy", 1)
-        algo, fast_cql = cql("fast", 1)
-        policy = ProjectedPolicy(algo, np.arange(obs.shape[1]))  # the union is S_orig itself here
-        stock_fqe = fqe(policy, "d3rlpy", 1)
-        fast_fqe = fqe(policy, "fast", 1)
-        stock_cql_2t = fast_cql_2t = None
+        alpha, cql_sync, fqe_sync = cql_cfg.alpha, cql_cfg.target_update_interval, fqe_cfg.target_update_interval
+        policy = None
+        for _ in range(size["rounds"]):  # interleaved rounds: slow drifts of the machine hit every method alike
+            reference("ref_cql", lambda: reference_cql(tables, size["ref_steps"], cfg.gamma, alpha, cql_sync))
+            reference("ref_fqe", lambda: reference_fqe(tables, size["ref_steps"], cfg.gamma, fqe_sync))
+            reference("ref_cql_fused", lambda: reference_cql(tables, size["ref_steps"], cfg.gamma, alpha, cql_sync,
+                                                             fused_adam=True))
+            cql("d3rlpy", 1)
+            algo = cql("fast", 1)
+            policy = policy or ProjectedPolicy(algo, np.arange(obs.shape[1]))  # the union is S_orig itself here
+            fqe(policy, "d3rlpy")
+            fqe(policy, "fast")
         if mode == "full":
-            _, stock_cql_2t = cql("d3rlpy", 2, epochs=3)  # for FACTS.md's 2-thread numbers; shorter
-            _, fast_cql_2t = cql("fast", 2, epochs=3)
+            cql("d3rlpy", 2)  # for FACTS.md's 2-thread numbers; one round
+            cql("fast", 2)
         torch.set_num_threads(1)
 
         study = {}
@@ -412,21 +410,31 @@ def main() -> None:
                      "study_others_cpu_cores": {"serial": round(study_others[1], 2), "parallel": round(study_others[2], 2)},
                      "worker_peak_rss_mib": sorted(round(v, 1) for v in list(peaks[1].values()) + list(peaks[2].values()))}
 
-    r = lambda x: None if x is None else round(x, 1)
+    def med(key: str, i: int = 0) -> float | None:
+        values = [run[i] for run in runs.get(key, []) if run[i] is not None]
+        return float(np.median(values)) if values else None
+
+    def ratio(a: str, b: str) -> float:  # median over rounds of the paired ratio
+        return round(float(np.median([x[0] / y[0] for x, y in zip(runs[a], runs[b])])), 3)
+
+    def r(x):
+        return None if x is None else round(x, 1)
+
     result = {
         "mode": mode, **info, "n_transitions": mdp.transition_count, "batch_size": 128, "hidden_units": [256, 256],
-        "sampler_layout_s": round(layout_s, 3),
-        "cql_steps_per_s": r(fast_cql), "fqe_steps_per_s": r(fast_fqe),
-        "cql_stock_steps_per_s": r(stock_cql), "fqe_stock_steps_per_s": r(stock_fqe),
-        "cql_stock_2threads_steps_per_s": r(stock_cql_2t), "cql_2threads_steps_per_s": r(fast_cql_2t),
-        "reference_cql_steps_per_s": r(ref_cql), "reference_fqe_steps_per_s": r(ref_fqe),
-        "reference_cql_fused_adam_steps_per_s": r(ref_cql_fused),
-        "incl_setup_steps_per_s": {what: r(whole) for what, _, whole, _ in rows if whole is not None},
-        "others_cpu_cores": {what: round(o, 2) for what, _, _, o in rows},
-        "cql_vs_stock": round(fast_cql / stock_cql, 3), "fqe_vs_stock": round(fast_fqe / stock_fqe, 3),
-        "cql_vs_reference": round(fast_cql / ref_cql, 3), "fqe_vs_reference": round(fast_fqe / ref_fqe, 3),
-        "fqe_vs_cql_reference": round(fast_fqe / ref_cql, 3),
-        "cql_vs_reference_fused_adam": round(fast_cql / ref_cql_fused, 3),
+        "rounds": size["rounds"], "sampler_layout_s": round(layout_s, 3),
+        "cql_steps_per_s": r(med("cql_fast_1t")), "fqe_steps_per_s": r(med("fqe_fast_1t")),
+        "cql_stock_steps_per_s": r(med("cql_d3rlpy_1t")), "fqe_stock_steps_per_s": r(med("fqe_d3rlpy_1t")),
+        "cql_stock_2threads_steps_per_s": r(med("cql_d3rlpy_2t")), "cql_2threads_steps_per_s": r(med("cql_fast_2t")),
+        "reference_cql_steps_per_s": r(med("ref_cql")), "reference_fqe_steps_per_s": r(med("ref_fqe")),
+        "reference_cql_fused_adam_steps_per_s": r(med("ref_cql_fused")),
+        "cql_vs_stock": ratio("cql_fast_1t", "cql_d3rlpy_1t"), "fqe_vs_stock": ratio("fqe_fast_1t", "fqe_d3rlpy_1t"),
+        "cql_vs_reference": ratio("cql_fast_1t", "ref_cql"), "fqe_vs_reference": ratio("fqe_fast_1t", "ref_fqe"),
+        "fqe_vs_cql_reference": ratio("fqe_fast_1t", "ref_cql"),
+        "cql_vs_reference_fused_adam": ratio("cql_fast_1t", "ref_cql_fused"),
+        "incl_setup_steps_per_s": {k: r(med(k, 1)) for k in runs if not k.startswith("ref")},
+        "others_cpu_cores_max": {k: round(max(run[2] for run in v), 2) for k, v in runs.items()},
+        "per_round_steps_per_s": {k: [r(run[0]) for run in v] for k, v in runs.items()},
         **study,
         "bench_peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "wall_s": round(time.perf_counter() - began, 1),
@@ -440,9 +448,21 @@ def main() -> None:
 
     print(f"\n{mode} mode on {info['nproc']} x {info['cpu']}, torch {info['torch']}, "
           f"{mdp.transition_count} transitions, batch 128, 2x256 MLP (load avg at start {info['loadavg_1m_at_start']})")
-    print(f"{'what':66s} {'steps/s':>8s} {'incl. setup':>12s} {'others CPU':>11s}")
-    for what, rate, whole, others in rows:
-        print(f"{what:66s} {rate:8.1f} {'' if whole is None else f'{whole:.1f}':>12s} {others:11.2f}")
+    labels = {
+        "ref_cql": "raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread",
+        "ref_fqe": "raw PyTorch reference, FQE, 1 thread",
+        "ref_cql_fused": "raw PyTorch reference, CQL, fused Adam, 1 thread",
+        "cql_d3rlpy_1t": "CQL  stock d3rlpy fit, 1 thread", "cql_fast_1t": "CQL  platform (fast), 1 thread",
+        "fqe_d3rlpy_1t": "FQE  stock d3rlpy fit, 1 thread", "fqe_fast_1t": "FQE  platform (fast), 1 thread",
+        "cql_d3rlpy_2t": "CQL  stock d3rlpy fit, 2 threads", "cql_fast_2t": "CQL  platform (fast), 2 threads",
+    }
+    print(f"{'what (median over rounds)':60s} {'steps/s':>8s} {'range':>13s} {'incl. setup':>11s} {'others CPU':>10s}")
+    for key, label in labels.items():
+        if key in runs:
+            rates = [run[0] for run in runs[key]]
+            whole = med(key, 1)
+            print(f"{label:60s} {med(key):8.1f} {min(rates):6.0f}-{max(rates):<6.0f} "
+                  f"{'' if whole is None else f'{whole:.1f}':>11s} {result['others_cpu_cores_max'][key]:10.2f}")
     print(f"(the fast sampler's one-off tensor layout of the table took {layout_s:.3f} s)")
     print(f"{'ratios':66s}")
     for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",
