@@ -53,7 +53,7 @@ from rlformulate.reward_study import episode_subset
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.spaces import StateSpace, build_space, offline_observations
-from rlformulate.study import CandidateFailed, NullRecorder, TrackingHandle, save_policy
+from rlformulate.study import NullRecorder, TrackingHandle, in_child_run, save_policy
 from rlformulate.train import fit_cql, fit_fqe
 
 LOG = logging.getLogger("rlformulate")
@@ -375,24 +375,5 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
 def evaluate_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, behavior: dict,
                     handle: TrackingHandle, study_dir: Path, key: str = "") -> dict:
     """``score_policy`` inside its own MLflow child run (FINISHED, FAILED or KILLED). Raises CandidateFailed."""
-    uri = handle.tracking_uri
-    run_id = tracking.start_run(
-        uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
-        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key},
-        parent_run_id=handle.parent_run_id,
-    )
-    try:
-        entry = score_policy(cfg, name, dataset, behavior, study_dir, uri, tracking.MLflowRecorder(uri, run_id))
-        entry["mlflow_run_id"] = run_id
-        tracking.end_run(uri, run_id, "FINISHED")
-        return entry
-    except BaseException as exc:
-        message = f"{type(exc).__name__}: {exc}"
-        interrupted = isinstance(exc, (KeyboardInterrupt, SystemExit))
-        try:
-            tracking.set_tags(uri, run_id, {"rlformulate.error": message[:5000]})
-            tracking.end_run(uri, run_id, "KILLED" if interrupted else "FAILED")
-        finally:
-            if interrupted:
-                raise
-        raise CandidateFailed(name, message, run_id) from exc
+    return in_child_run(cfg, name, handle, key, lambda rec: score_policy(
+        cfg, name, dataset, behavior, study_dir, handle.tracking_uri, rec))
