@@ -435,6 +435,7 @@ def main() -> None:
         "incl_setup_steps_per_s": {k: r(med(k, 1)) for k in runs if not k.startswith("ref")},
         "others_cpu_cores_max": {k: round(max(run[2] for run in v), 2) for k, v in runs.items()},
         "per_round_steps_per_s": {k: [r(run[0]) for run in v] for k, v in runs.items()},
+        "per_round_others_cpu_cores": {k: [round(run[2], 2) for run in v] for k, v in runs.items()},
         **study,
         "bench_peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
         "wall_s": round(time.perf_counter() - began, 1),
