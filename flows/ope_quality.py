@@ -14,14 +14,17 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import task_runner
+from flows.runtime import gather, run_study_flow
 from rlformulate import sources
 from rlformulate.config.ope_quality import OPEQualityStudyConfig
 from rlformulate.quality_results import build_quality_result
 from rlformulate.quality_study import plan_quality_study
-from rlformulate.session import attach_reused
-from rlformulate.study import CandidateFailed, failed_entry
-from tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
+from tasks.ope_quality import (
+    evaluate_policy,
+    open_quality_study,
+    prepare_behavior,
+    record_quality,
+)
 from tasks.study import collect_dataset
 
 
@@ -46,18 +49,7 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
     wait(futures)
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    entries = []
-    for name, future in zip(names, futures):
-        state = future.state
-        if state.is_completed():
-            entry = future.result()
-            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
-            continue
-        exc = state.result(raise_on_failure=False)
-        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
-        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
-        print(f"policy {name} failed: {error}")
-        entries.append(failed_entry(name, error, run_id, None))
+    entries = gather(names, futures, session, config, "policy")
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     space = plan_quality_study(config, dataset).space
@@ -65,10 +57,7 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
     return record_quality(result, str(study_dir))
 
 
-def run_ope_quality_study(config: OPEQualityStudyConfig, output_dir: Path, tracking_uri: str,
-                          artifact_root: str | None, parent_run_id: str | None = None):
+def run_ope_quality_study(config: OPEQualityStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
+                          parent_run_id: str | None = None):
     """Run the flow with the configured task runner. Returns the flow's final state."""
-    return ope_quality_study.with_options(task_runner=task_runner(config.runtime))(
-        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
-        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
-    )
+    return run_study_flow(ope_quality_study, config, output_dir, tracking_uri, artifact_root, parent_run_id)

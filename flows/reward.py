@@ -14,14 +14,17 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import task_runner
+from flows.runtime import gather, run_study_flow
 from rlformulate import sources
 from rlformulate.config.reward import RewardStudyConfig
 from rlformulate.reward_results import build_reward_result
 from rlformulate.reward_study import plan_reward_study
-from rlformulate.session import attach_reused
-from rlformulate.study import CandidateFailed, failed_entry
-from tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
+from tasks.reward import (
+    evaluate_reward,
+    open_reward_study,
+    prepare_policies,
+    record_reward_selection,
+)
 from tasks.study import collect_dataset
 
 
@@ -47,18 +50,7 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     plan = plan_reward_study(config, dataset)
-    entries = []
-    for name, future in zip(names, futures):
-        state = future.state
-        if state.is_completed():
-            entry = future.result()
-            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
-            continue
-        exc = state.result(raise_on_failure=False)
-        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
-        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
-        print(f"reward candidate {name} failed: {error}")
-        entries.append(failed_entry(name, error, run_id, plan.space))
+    entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     result = build_reward_result(config, entries, dataset, info, str(flow_run.id), plan.space.columns, policies)
@@ -68,7 +60,4 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
 def run_reward_study(config: RewardStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
                      parent_run_id: str | None = None):
     """Run the flow with the configured task runner. Returns the flow's final state."""
-    return reward_study.with_options(task_runner=task_runner(config.runtime))(
-        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
-        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
-    )
+    return run_study_flow(reward_study, config, output_dir, tracking_uri, artifact_root, parent_run_id)

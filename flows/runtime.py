@@ -5,12 +5,15 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Iterator
+from pathlib import Path
 
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rlformulate.config.study import RuntimeConfig
+from rlformulate.session import attach_reused
+from rlformulate.study import CandidateFailed, failed_entry
 
 _SERVERS: list = []  # local API servers started by this process
 
@@ -20,6 +23,37 @@ def task_runner(runtime: RuntimeConfig):
     if runtime.task_runner == "process":
         return ProcessPoolTaskRunner(max_workers=runtime.workers(), initializer=_ignore_sigint)
     return ThreadPoolTaskRunner(max_workers=runtime.workers())
+
+
+def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, artifact_root: str | None,
+                   parent_run_id: str | None = None):
+    """Run a study flow with the task runner its config asks for. Returns the flow's final state."""
+    return study_flow.with_options(task_runner=task_runner(config.runtime))(
+        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
+        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
+    )
+
+
+def gather(names: list[str], futures, session: dict, config, what: str,
+           space_of: Callable[[str], object] = lambda name: None) -> list[dict]:
+    """Fan in, in the order of ``names``: each finished task's entry, and a failed entry for each failure.
+
+    An entry reused from an earlier execution (a ``Cached`` state) is attached to this one. A
+    failure never raises here: its error, and the MLflow run it left behind, go into its entry.
+    """
+    entries = []
+    for name, future in zip(names, futures):
+        state = future.state
+        if state.is_completed():
+            entry = future.result()
+            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
+            continue
+        exc = state.result(raise_on_failure=False)
+        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
+        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
+        print(f"{what} {name} failed: {error}")
+        entries.append(failed_entry(name, error, run_id, space_of(name)))
+    return entries
 
 
 def _ignore_sigint() -> None:

@@ -14,13 +14,17 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import task_runner
+from flows.runtime import gather, run_study_flow
 from rlformulate import sources
 from rlformulate.config.study import StudyConfig
 from rlformulate.results import build_result
-from rlformulate.session import attach_reused
-from rlformulate.study import CandidateFailed, failed_entry, plan_study
-from tasks.study import collect_dataset, evaluate_candidate, open_study, record_selection
+from rlformulate.study import plan_study
+from tasks.study import (
+    collect_dataset,
+    evaluate_candidate,
+    open_study,
+    record_selection,
+)
 
 
 @flow(name="state-space-study", log_prints=True)
@@ -43,18 +47,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     plan = plan_study(config, dataset)
-    entries = []
-    for name, future in zip(names, futures):
-        state = future.state
-        if state.is_completed():
-            entry = future.result()
-            entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
-            continue
-        exc = state.result(raise_on_failure=False)
-        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
-        error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
-        print(f"candidate {name} failed: {error}")
-        entries.append(failed_entry(name, error, run_id, plan.spaces[name]))
+    entries = gather(names, futures, session, config, "candidate", space_of=lambda name: plan.spaces[name])
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     result = build_result(config, entries, dataset, info, str(flow_run.id), plan.union.columns)
@@ -64,7 +57,4 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
 def run_state_space_study(config: StudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
                           parent_run_id: str | None = None):
     """Run the flow with the configured task runner. Returns the flow's final state."""
-    return state_space_study.with_options(task_runner=task_runner(config.runtime))(
-        config=config, output_dir=str(output_dir), tracking_uri=tracking_uri,
-        artifact_root=artifact_root, parent_run_id=parent_run_id, return_state=True,
-    )
+    return run_study_flow(state_space_study, config, output_dir, tracking_uri, artifact_root, parent_run_id)

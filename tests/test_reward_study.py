@@ -7,7 +7,8 @@ import pytest
 
 from rlformulate.config import ConfigError, load_config
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
-from rlformulate.reward_study import episode_subset, plan_reward_study, policy_values, validate_reward_study
+from rlformulate.reward_study import plan_reward_study, policy_values, validate_reward_study
+from rlformulate.trained_policy import episode_subset
 
 QUICK = Path(__file__).resolve().parents[1] / "configs/lunarlander/reward.quick.yaml"
 

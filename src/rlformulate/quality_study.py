@@ -14,14 +14,11 @@ most logged actions. The random policy is uniform for all of them.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
 import os
-import shutil
 import time
-import zlib
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -49,12 +46,12 @@ from rlformulate.references import (
     resolve_reference,
     study_candidate_dir,
 )  # fmt: skip
-from rlformulate.reward_study import episode_subset
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.spaces import StateSpace, build_space, offline_observations
-from rlformulate.study import NullRecorder, TrackingHandle, in_child_run, save_policy
-from rlformulate.train import fit_cql, fit_fqe
+from rlformulate.study import NullRecorder, TrackingHandle, in_child_run
+from rlformulate.train import fit_fqe
+from rlformulate.trained_policy import train_cql_policy
 
 LOG = logging.getLogger("rlformulate")
 
@@ -179,26 +176,8 @@ def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_d
 def train_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, plan: QualityPlan,
                  study_dir: Path) -> PolicyHandle:
     """CQL on the study's state space and reward, on ``data_fraction`` of the episodes; reused when saved."""
-    spec, train_cfg = cfg.policy(name).train, cfg.train_for(name)
-    key = _digest({"dataset": dataset.fingerprint, "state": plan.space.columns, "state_spec": cfg.state.model_dump(),
-                   "reward": plan.reward.weights, "train": train_cfg.model_dump(), "fraction": spec.data_fraction,
-                   "gamma": cfg.gamma, "seed": cfg.seed, "version": __version__}, 12)
-    out = Path(study_dir) / "policies" / f"train-{name}-{key}"
-    mask = episode_subset(dataset, spec.data_fraction, [cfg.seed, zlib.crc32(name.encode())])
-    source = {"train": train_cfg.model_dump(), "data_fraction": spec.data_fraction,
-              "episodes": int(dataset.frame.loc[mask, dataset.schema.episode].nunique()), "reward": plan.reward.name}
-    if not (out / "policy.d3").is_file():
-        sub = dataclasses.replace(dataset, frame=dataset.frame[mask].reset_index(drop=True))
-        obs = offline_observations(plan.space, dataset.frame, cfg.seed)[mask]
-        LOG.info("policy %s: CQL %d steps on %d episodes (%.0f%% of the data)", name, train_cfg.n_steps,
-                 source["episodes"], 100 * spec.data_fraction)
-        algo = fit_cql(to_mdp_dataset(obs, sub, plan.reward.relabel(sub)), train_cfg, cfg.gamma, cfg.seed,
-                       label=f"{name} CQL")
-        tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-        save_policy(algo, plan.space, dataset.schema.action_size, tmp)
-        shutil.rmtree(out, ignore_errors=True)
-        os.replace(tmp, out)
-    return handle_from_policy_dir(f"train:{name}", "train", out, dataset.schema.action_size, source)
+    return train_cql_policy(name, dataset, plan.space, cfg.state, plan.reward, cfg.train_for(name),
+                            cfg.policy(name).train.data_fraction, cfg.gamma, cfg.seed, study_dir, label=name)
 
 
 def resolve_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, plan: QualityPlan,

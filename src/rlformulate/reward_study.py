@@ -8,14 +8,10 @@ values are (``rlformulate.separation``). The flow in ``flows/reward.py`` calls t
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
-import os
-import shutil
 import time
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +34,7 @@ from rlformulate.separation import separation
 from rlformulate.spaces import StateSpace, build_space, offline_observations
 from rlformulate.study import NullRecorder, TrackingHandle, in_child_run, save_policy
 from rlformulate.train import fit_cql, fit_fqe, initial_state_values
+from rlformulate.trained_policy import train_cql_policy
 
 LOG = logging.getLogger("rlformulate")
 ROLES = ("good", "bad")
@@ -106,39 +103,12 @@ def _digest(payload: dict, n: int = 24) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:n]
 
 
-def episode_subset(dataset: LoggedDataset, fraction: float, seed: list[int]) -> np.ndarray:
-    """Row mask of a random ``fraction`` of whole episodes (at least one), shape (N,) bool."""
-    episodes = dataset.frame[dataset.schema.episode].to_numpy()
-    ids = np.unique(episodes)
-    k = max(1, int(round(fraction * len(ids))))
-    chosen = np.random.default_rng(seed).choice(ids, size=k, replace=False)
-    return np.isin(episodes, chosen)
-
-
 def train_policy(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, plan: RewardPlan,
                  study_dir: Path) -> PolicyHandle:
     """``train:<name>``: CQL on the study's state space with ``policy_reward``; reused when already saved."""
     spec = cfg.trained_policy(name)
-    train_cfg = cfg.train_for(spec.train)
-    key = _digest({"dataset": dataset.fingerprint, "state": plan.space.columns, "state_spec": cfg.state.model_dump(),
-                   "reward": plan.policy_reward.weights, "train": train_cfg.model_dump(), "fraction": spec.data_fraction,
-                   "gamma": cfg.gamma, "seed": cfg.seed, "version": __version__}, 12)
-    out = Path(study_dir) / "policies" / f"train-{name}-{key}"
-    mask = episode_subset(dataset, spec.data_fraction, [cfg.seed, zlib.crc32(name.encode())])
-    source = {"train": train_cfg.model_dump(), "data_fraction": spec.data_fraction,
-              "episodes": int(dataset.frame.loc[mask, dataset.schema.episode].nunique()), "reward": plan.policy_reward.name}
-    if not (out / "policy.d3").is_file():
-        sub = dataclasses.replace(dataset, frame=dataset.frame[mask].reset_index(drop=True))
-        obs = offline_observations(plan.space, dataset.frame, cfg.seed)[mask]
-        LOG.info("policy train:%s: CQL %d steps on %d episodes (%.0f%% of the data)", name, train_cfg.n_steps,
-                 source["episodes"], 100 * spec.data_fraction)
-        algo = fit_cql(to_mdp_dataset(obs, sub, plan.policy_reward.relabel(sub)), train_cfg, cfg.gamma, cfg.seed,
-                       label=f"train:{name} CQL")
-        tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-        save_policy(algo, plan.space, dataset.schema.action_size, tmp)
-        shutil.rmtree(out, ignore_errors=True)
-        os.replace(tmp, out)
-    return handle_from_policy_dir(f"train:{name}", "train", out, dataset.schema.action_size, source)
+    return train_cql_policy(name, dataset, plan.space, cfg.state, plan.policy_reward, cfg.train_for(spec.train),
+                            spec.data_fraction, cfg.gamma, cfg.seed, study_dir, label=f"train:{name}")
 
 
 def prepare_policies(cfg: RewardStudyConfig, dataset: LoggedDataset, study_dir: Path,
