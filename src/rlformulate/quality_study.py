@@ -37,15 +37,7 @@ from rlformulate.ope.intervals import bootstrap_estimator
 from rlformulate.ope.policies import EpsilonSoftGreedy
 from rlformulate.ope.terms import ImportanceWeightOverflow, effective_sample_size, per_decision_weights
 from rlformulate.policies import ProjectedPolicy
-from rlformulate.references import (
-    PolicyHandle,
-    handle_from_policy_dir,
-    load_policy,
-    parse_reference,
-    policy_index,
-    resolve_reference,
-    study_candidate_dir,
-)  # fmt: skip
+from rlformulate.references import PolicyHandle, load_policy, policy_index, resolve_reference
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.spaces import StateSpace, build_space, offline_observations
@@ -88,30 +80,14 @@ def _behavior_source(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> s
 
 def validate_ope_quality(cfg: OPEQualityStudyConfig) -> str:
     """Check the config against its dataset (or collector) and the references that can be checked now."""
-    from rlformulate.collect.ddqn import POLICY_FILES
-    from rlformulate.sources import open_dataset
-    from rlformulate.validate import collector_schema
+    from rlformulate.validate import check_reference, dataset_schema
 
-    if cfg.dataset.source == "file":
-        dataset = open_dataset(cfg.dataset, cfg.dataset.path)
-        schema, where = dataset.schema, f"{dataset.n_transitions} rows, {dataset.n_episodes} episodes"
-    else:
-        schema, where = collector_schema(cfg.dataset.source), f"collected by '{cfg.dataset.source}'"
+    schema, where = dataset_schema(cfg.dataset)
     plan = _plan(cfg, schema)
     source = _behavior_source(cfg, schema)
     for i, p in enumerate(cfg.policies):
-        ref = parse_reference(p.reference) if p.reference else None
-        if ref and ref.kind == "checkpoint" and cfg.dataset.source == "lunarlander":
-            saved = sorted(POLICY_FILES) if cfg.dataset.collect.needs_ddqn else []
-            if ref.target not in saved:
-                raise ConfigError(f"policies[{i}].reference: {ref.text!r}: the collector saves checkpoints {saved}"
-                                  + ("" if saved else " (add a ddqn_* behaviour to dataset.collect.behavior)"))
-        elif ref and ref.kind == "study":
-            try:
-                policy_index(handle_from_policy_dir(ref.text, "study", study_candidate_dir(ref), schema.action_size),
-                             plan.space)
-            except ConfigError as exc:
-                raise ConfigError(f"policies[{i}].reference: {exc}") from None
+        if p.reference:
+            check_reference(f"policies[{i}].reference", p.reference, cfg.dataset, schema, plan.space)
     return (f"dataset {where}; state {plan.space.name} {plan.space.columns}; {len(cfg.policies)} policies "
             f"{[p.name for p in cfg.policies]}; estimators {cfg.ope.estimators}; behaviour probabilities {source}")
 

@@ -24,10 +24,7 @@ from rlformulate.config.study import CandidateConfig, TableSchemaConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_mean
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
-from rlformulate.references import (
-    PolicyHandle, handle_from_policy_dir, load_policy, parse_reference, policy_index,
-    resolve_reference, study_candidate_dir,
-)  # fmt: skip
+from rlformulate.references import PolicyHandle, load_policy, parse_reference, policy_index, resolve_reference
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.separation import separation
@@ -69,29 +66,12 @@ def plan_reward_study(cfg: RewardStudyConfig, dataset: LoggedDataset) -> RewardP
 
 def validate_reward_study(cfg: RewardStudyConfig) -> str:
     """Check the config against its dataset (or collector) and the references that can be checked now."""
-    from rlformulate.collect.ddqn import POLICY_FILES
-    from rlformulate.sources import open_dataset
-    from rlformulate.validate import collector_schema
+    from rlformulate.validate import check_reference, dataset_schema
 
-    if cfg.dataset.source == "file":
-        dataset = open_dataset(cfg.dataset, cfg.dataset.path)
-        schema, where = dataset.schema, f"{dataset.n_transitions} rows, {dataset.n_episodes} episodes"
-    else:
-        schema, where = collector_schema(cfg.dataset.source), f"collected by '{cfg.dataset.source}'"
+    schema, where = dataset_schema(cfg.dataset)
     plan = _plan(cfg, schema)
     for role in ROLES:
-        ref = parse_reference(getattr(cfg, role))
-        if ref.kind == "checkpoint" and cfg.dataset.source == "lunarlander":
-            saved = sorted(POLICY_FILES) if cfg.dataset.collect.needs_ddqn else []
-            if ref.target not in saved:
-                raise ConfigError(f"{role}: policy reference {ref.text!r}: the collector saves checkpoints {saved}"
-                                  + ("" if saved else " (add a ddqn_* behaviour to dataset.collect.behavior)"))
-        elif ref.kind == "study":
-            try:
-                handle = handle_from_policy_dir(ref.text, "study", study_candidate_dir(ref), schema.action_size)
-                policy_index(handle, plan.space)
-            except ConfigError as exc:
-                raise ConfigError(f"{role}: {exc}") from None
+        check_reference(role, getattr(cfg, role), cfg.dataset, schema, plan.space)
     return (f"dataset {where}; state {plan.space.name} {plan.space.columns}; {len(plan.rewards)} reward "
             f"candidates {list(plan.rewards)}; good {cfg.good}, bad {cfg.bad}")
 

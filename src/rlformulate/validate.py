@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from rlformulate.config.study import StudyConfig, TableSchemaConfig
-from rlformulate.data import LoggedDataset
-from rlformulate.spaces import build_space, union_space
+from rlformulate.config.load import ConfigError
+from rlformulate.config.study import DatasetConfig, StudyConfig, TableSchemaConfig
 from rlformulate.rewards import build_reward
 from rlformulate.sources import open_dataset
+from rlformulate.spaces import build_space, union_space
 
 
 def collector_schema(source: str) -> TableSchemaConfig:
@@ -22,15 +22,47 @@ def collector_schema(source: str) -> TableSchemaConfig:
     raise ValueError(f"unknown collector {source!r}")
 
 
+def dataset_schema(dataset: DatasetConfig) -> tuple[TableSchemaConfig, str]:
+    """The schema a study's dataset will have, and where it comes from in words, without collecting.
+
+    A ``file`` dataset is opened (and validated: DatasetError names the column or row); a built-in
+    collector's schema is known in advance.
+    """
+    if dataset.source == "file":
+        table = open_dataset(dataset, dataset.path)
+        return table.schema, f"{table.n_transitions} rows, {table.n_episodes} episodes"
+    return collector_schema(dataset.source), f"collected by '{dataset.source}'"
+
+
 def validate_study(cfg: StudyConfig) -> str:
     """Raise ConfigError / DatasetError naming the problem; return a one-line summary."""
-    if cfg.dataset.source == "file":
-        dataset: LoggedDataset = open_dataset(cfg.dataset, cfg.dataset.path)
-        schema, where = dataset.schema, f"{dataset.n_transitions} rows, {dataset.n_episodes} episodes"
-    else:
-        schema, where = collector_schema(cfg.dataset.source), f"collected by '{cfg.dataset.source}'"
+    schema, where = dataset_schema(cfg.dataset)
     order = [c for cols in schema.features.values() for c in cols]
     spaces = [build_space(c, schema.features, i) for i, c in enumerate(cfg.candidates)]
     union = union_space(spaces, order)
     build_reward(cfg.reward, schema.reward_components)
     return f"dataset {where}; {len(spaces)} candidates; union space {union.columns}"
+
+
+def check_reference(field: str, text: str, dataset: DatasetConfig, schema: TableSchemaConfig, space) -> None:
+    """Reject a policy reference that can already be seen to fail: raises ConfigError naming ``field``.
+
+    A collector checkpoint must be one the collector saves; a study candidate must exist and see
+    only features of ``space``. Other references (``models:/``, ``random``, ``train:``) are
+    resolved when the study runs.
+    """
+    from rlformulate.collect.ddqn import POLICY_FILES
+    from rlformulate.references import (handle_from_policy_dir, parse_reference, policy_index,
+                                        study_candidate_dir)
+
+    ref = parse_reference(text)
+    if ref.kind == "checkpoint" and dataset.source == "lunarlander":
+        saved = sorted(POLICY_FILES) if dataset.collect.needs_ddqn else []
+        if ref.target not in saved:
+            raise ConfigError(f"{field}: policy reference {ref.text!r}: the collector saves checkpoints {saved}"
+                              + ("" if saved else " (add a ddqn_* behaviour to dataset.collect.behavior)"))
+    elif ref.kind == "study":
+        try:
+            policy_index(handle_from_policy_dir(ref.text, "study", study_candidate_dir(ref), schema.action_size), space)
+        except ConfigError as exc:
+            raise ConfigError(f"{field}: {exc}") from None
