@@ -19,7 +19,7 @@ from rlformulate import tracking
 from rlformulate.config.ope_quality import OPEQualityStudyConfig
 from rlformulate.data import LoggedDataset
 from rlformulate.ope.quality import METRICS, estimator_quality
-from rlformulate.results import write_json_atomic
+from rlformulate.results import close_record, open_record
 from rlformulate.selection import rank, rank_by_ground_truth, selection_rule
 
 TRUTH = "discounted_mean"  # the estimators estimate the discounted return from the initial states
@@ -85,14 +85,7 @@ def write_ope_table(result: dict, path: Path) -> Path:
 
 def record_quality(result: dict, out_dir: Path) -> dict:
     """Tag the parent run, log the quality metrics and tables, write ``result.json``, close the parent run."""
-    from rlformulate.session import update_record
-
-    uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
-    failed = [e["name"] for e in result["candidates"] if e["status"] == "failed"]
-    tags = {"rlformulate.selected": str(result["selected"]), "rlformulate.selection_rule": result["selection_rule"]}
-    if failed:
-        tags["rlformulate.failed_candidates"] = ",".join(failed)
-    tracking.set_tags(uri, parent, tags)
+    uri, parent, failed = open_record(result)
     metrics = {f"quality.{est}.{m}": q[m] for est, q in result["quality"].items()
                for m in (*METRICS, "regret_at_1_lower_bound") if q.get(m) is not None}
     if result["selection_matches_ground_truth"] is not None:
@@ -105,11 +98,7 @@ def record_quality(result: dict, out_dir: Path) -> dict:
     render_ope_quality(result, console)
     (out_dir / "ope_quality.txt").write_text(console.export_text())
     tracking.log_artifact(uri, parent, str(out_dir / "ope_quality.txt"))
-    write_json_atomic(result, out_dir / "result.json")
-    tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
-    tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
-    update_record(out_dir, status="incomplete" if failed else "complete")
-    return result
+    return close_record(result, out_dir, failed)
 
 
 def _cell(est: dict | None, status: str) -> str:

@@ -28,7 +28,7 @@ import numpy as np
 from rlformulate import __version__, tracking
 from rlformulate.config.load import ConfigError
 from rlformulate.config.ope_quality import OPEQualityStudyConfig
-from rlformulate.config.study import CandidateConfig, TableSchemaConfig
+from rlformulate.config.study import TableSchemaConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.behavior import behavior_probs
 from rlformulate.ope.episodes import EpisodeBatch
@@ -40,7 +40,7 @@ from rlformulate.policies import ProjectedPolicy
 from rlformulate.references import PolicyHandle, load_policy, policy_index, resolve_reference
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
-from rlformulate.spaces import StateSpace, build_space, offline_observations
+from rlformulate.spaces import StateSpace, offline_observations, study_space
 from rlformulate.study import NullRecorder, TrackingHandle, in_child_run
 from rlformulate.train import fit_fqe
 from rlformulate.trained_policy import train_cql_policy
@@ -55,13 +55,7 @@ class QualityPlan:
 
 
 def _plan(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> QualityPlan:
-    state = cfg.state
-    if not (state.features or state.groups or state.derived):  # S_orig: every base feature
-        state = CandidateConfig(name=state.name, groups=list(schema.features))
-    try:
-        space = build_space(state, schema.features, 0)
-    except ConfigError as exc:
-        raise ConfigError(str(exc).replace("candidates[0]", "state", 1).replace("candidate ", "state ", 1)) from None
+    space = study_space(cfg.state, schema.features)
     return QualityPlan(space, build_reward(cfg.reward, schema.reward_components))
 
 

@@ -56,15 +56,44 @@ def build_result(
     }
 
 
-def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
-    """Tag the parent run, log ranking and plot, register the champion, close the parent run."""
-    uri = result["mlflow"]["tracking_uri"]
-    parent = result["mlflow"]["parent_run_id"]
+def open_record(result: dict) -> tuple[str, str, list[str]]:
+    """Tag the parent run with the selection (and any failed candidates); returns (uri, parent run, failed)."""
+    uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
     failed = [e["name"] for e in result["candidates"] if e["status"] == "failed"]
     tags = {"rlformulate.selected": str(result["selected"]), "rlformulate.selection_rule": result["selection_rule"]}
     if failed:
         tags["rlformulate.failed_candidates"] = ",".join(failed)
     tracking.set_tags(uri, parent, tags)
+    return uri, parent, failed
+
+
+def register_champion(result: dict) -> None:
+    """Register the selected candidate's policy as ``<study>-policy@champion``, if it has one.
+
+    A winning random baseline (or a candidate without a saved policy) registers nothing.
+    """
+    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
+    if winner and winner.get("policy_dir") and (Path(winner["policy_dir"]) / "policy.d3").is_file():
+        uri, name = result["mlflow"]["tracking_uri"], f"{result['study']}-policy"
+        version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
+        result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
+
+
+def close_record(result: dict, out_dir: Path, failed: list[str]) -> dict:
+    """Write ``result.json`` (and log it), end the parent run, mark the execution record complete."""
+    from rlformulate.session import update_record
+
+    uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
+    write_json_atomic(result, out_dir / "result.json")
+    tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
+    tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
+    update_record(out_dir, status="incomplete" if failed else "complete")
+    return result
+
+
+def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
+    """Tag the parent run, log ranking and plot, register the champion, close the parent run."""
+    uri, parent, failed = open_record(result)
     tracking.log_dict(
         uri, parent,
         {"ranking": result["ranking"], "ground_truth_ranking": result["ground_truth_ranking"]},
@@ -75,15 +104,6 @@ def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict
         tracking.log_artifact(uri, parent, str(plot))
     if result["selection_matches_ground_truth"] is not None:
         tracking.log_metrics(uri, parent, {"selection_matches_ground_truth": float(result["selection_matches_ground_truth"])})
-    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
-    if register and winner and (Path(winner["policy_dir"]) / "policy.d3").is_file():
-        name = f"{result['study']}-policy"  # a winning random baseline has no model to register
-        version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
-        result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
-    write_json_atomic(result, out_dir / "result.json")
-    tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
-    tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
-    from rlformulate.session import update_record
-
-    update_record(out_dir, status="incomplete" if failed else "complete")
-    return result
+    if register:
+        register_champion(result)
+    return close_record(result, out_dir, failed)

@@ -10,7 +10,7 @@ from rich.table import Table
 from rlformulate import tracking
 from rlformulate.config.reward import RewardStudyConfig, SeparationConfig
 from rlformulate.data import LoggedDataset
-from rlformulate.results import write_json_atomic
+from rlformulate.results import close_record, open_record, register_champion
 from rlformulate.separation import Separation, histogram_distributions, pooled_standardize
 
 
@@ -48,30 +48,16 @@ def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: Lo
 
 def record_reward_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
     """Tag the parent run with the winner, log the ranking, register the winner's validation policy, close."""
-    from rlformulate.session import update_record
-
-    uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
-    failed = [e["name"] for e in result["candidates"] if e["status"] == "failed"]
-    tags = {"rlformulate.selected": str(result["selected"]), "rlformulate.selection_rule": result["selection_rule"]}
-    if failed:
-        tags["rlformulate.failed_candidates"] = ",".join(failed)
-    tracking.set_tags(uri, parent, tags)
+    uri, parent, failed = open_record(result)
     tracking.log_dict(uri, parent, {"ranking": result["ranking"], "validation": result["validation"],
                                     "policies": result["policies"]}, "ranking.json")
     val = result["validation"]
     if val and val["selected_yields_best_policy"] is not None:
         hit = float(val["selected_yields_best_policy"])
         tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": hit})
-    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
-    if register and winner and winner.get("policy_dir") and (Path(winner["policy_dir"]) / "policy.d3").is_file():
-        name = f"{result['study']}-policy"
-        version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
-        result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
-    write_json_atomic(result, out_dir / "result.json")
-    tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
-    tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
-    update_record(out_dir, status="incomplete" if failed else "complete")
-    return result
+    if register:
+        register_champion(result)
+    return close_record(result, out_dir, failed)
 
 
 def plot_separation(good, bad, sep: Separation, cfg: SeparationConfig, title: str, path: Path) -> Path:

@@ -18,9 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from rlformulate import __version__, tracking
-from rlformulate.config.load import ConfigError
 from rlformulate.config.reward import RewardStudyConfig
-from rlformulate.config.study import CandidateConfig, TableSchemaConfig
+from rlformulate.config.study import TableSchemaConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_mean
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
@@ -28,7 +27,7 @@ from rlformulate.references import PolicyHandle, load_policy, parse_reference, p
 from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
 from rlformulate.separation import separation
-from rlformulate.spaces import StateSpace, build_space, offline_observations
+from rlformulate.spaces import StateSpace, offline_observations, study_space
 from rlformulate.study import NullRecorder, TrackingHandle, in_child_run, save_policy
 from rlformulate.train import fit_cql, fit_fqe, initial_state_values
 from rlformulate.trained_policy import train_cql_policy
@@ -47,13 +46,7 @@ class RewardPlan:
 
 
 def _plan(cfg: RewardStudyConfig, schema: TableSchemaConfig) -> RewardPlan:
-    state = cfg.state
-    if not (state.features or state.groups or state.derived):  # S_orig: every base feature
-        state = CandidateConfig(name=state.name, groups=list(schema.features))
-    try:
-        space = build_space(state, schema.features, 0)
-    except ConfigError as exc:
-        raise ConfigError(str(exc).replace("candidates[0]", "state", 1).replace("candidate ", "state ", 1)) from None
+    space = study_space(cfg.state, schema.features)
     comps = schema.reward_components
     rewards = {r.name: build_reward(r, comps, f"rewards[{i}]") for i, r in enumerate(cfg.rewards)}
     return RewardPlan(space, rewards, build_reward(cfg.policy_reward, comps, "policy_reward"))

@@ -80,6 +80,19 @@ def build_space(cand: CandidateConfig, groups: dict[str, list[str]], index: int)
     return StateSpace(cand.name, tuple(base), tuple(derived))
 
 
+def study_space(state: CandidateConfig, groups: dict[str, list[str]]) -> StateSpace:
+    """The one state space of a reward or OPE-quality study (its ``state``). Raises ConfigError.
+
+    A ``state`` that names nothing means every base feature (S_orig); errors name ``state``.
+    """
+    if not (state.features or state.groups or state.derived):
+        state = CandidateConfig(name=state.name, groups=list(groups))
+    try:
+        return build_space(state, groups, 0)
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("candidates[0]", "state", 1).replace("candidate ", "state ", 1)) from None
+
+
 def union_space(spaces: list[StateSpace], feature_order: list[str]) -> StateSpace:
     """Union of the candidates: base features in table order, then derived in first-seen order.
 
