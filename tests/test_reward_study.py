@@ -92,3 +92,15 @@ def test_policy_values_average_q_over_actions_for_the_random_policy():
     greedy.impl = greedy
     policy = ProjectedPolicy(greedy, np.arange(2))
     np.testing.assert_allclose(policy_values(FakeFQE(policy), policy, obs), [20.0, 25.0])
+
+
+def test_policy_order_warning_only_when_the_good_policy_is_not_better():
+    from rlformulate.reward_results import policy_order_warning
+
+    def policies(good, bad):
+        return {"good": {"ground_truth": {"return_mean": good}}, "bad": {"ground_truth": {"return_mean": bad}}}
+
+    assert policy_order_warning(policies(10.0, -5.0)) is None
+    assert "not better than the bad one" in policy_order_warning(policies(-5.0, 10.0))
+    assert policy_order_warning(policies(3.0, 3.0)) is not None
+    assert policy_order_warning({"good": {"ground_truth": None}, "bad": {}}) is None  # no rollouts: nothing to say

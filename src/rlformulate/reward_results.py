@@ -96,6 +96,20 @@ _ROWS = [  # (label, separation key, format)
 ]
 
 
+def policy_order_warning(policies: dict) -> str | None:
+    """Say so when the ground truth has the "good" policy no better than the "bad" one.
+
+    The separation measures assume pi+ is truly better than pi-; when rollouts say otherwise,
+    a reward that separates them well says nothing about the reward's quality.
+    """
+    good, bad = ((policies.get(role) or {}).get("ground_truth") for role in ("good", "bad"))
+    if not good or not bad or good["return_mean"] > bad["return_mean"]:
+        return None
+    return (f"by ground truth the good policy ({good['return_mean']:.1f}) is not better than the bad one "
+            f"({bad['return_mean']:.1f}); the separation ranks rewards by how they tell these two apart, "
+            "not by reward quality — choose policies whose order is known")
+
+
 def render_reward(result: dict, console: Console | None = None) -> None:
     """The paper's table "Reward function selection via DM-FQE": one column per reward function."""
     console = console or Console()
@@ -129,6 +143,9 @@ def render_reward(result: dict, console: Console | None = None) -> None:
             gt = p.get("ground_truth")
             truth = f", true return {gt['return_mean']:.1f} (sd {gt['return_std']:.1f})" if gt else ""
             console.print(f"{role} policy: {p['handle']['reference']}{truth}")
+    warning = policy_order_warning(result.get("policies") or {})
+    if warning:
+        console.print(f"[yellow]warning:[/yellow] {warning}")
     for e in entries:
         if e["status"] == "failed":
             console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
