@@ -26,6 +26,7 @@ rewards:
   - {name: r3, weights: {sysmon_gauges_out: 1.0, sysmon_lights_out: 1.0, track_error: 0.02, resman_out_of_range: 0.002, comm_timeout: 0.1, human_idle: 0.5, automation_on: 0.2, sysmon_fixes: 2.0, track_bonus: 0.02, resman_in_range: 0.5, comm_ok: 0.5, human_active: 0.25, no_automation: 0.2}}
 
 good: train:best               # CQL on S_task+physio+wl with reward r3, the `train` budget
+policy_reward: {name: r3, weights: {sysmon_gauges_out: 1.0, sysmon_lights_out: 1.0, track_error: 0.02, resman_out_of_range: 0.002, comm_timeout: 0.1, human_idle: 0.5, automation_on: 0.2, sysmon_fixes: 2.0, track_bonus: 0.02, resman_in_range: 0.5, comm_ok: 0.5, human_active: 0.25, no_automation: 0.2}}   # what train:best learns from (the default, every component at weight 1, is not r3)
 bad: random
 
 train:
