@@ -19,12 +19,7 @@ from rlformulate import sources
 from rlformulate.config.ope_quality import OPEQualityStudyConfig
 from rlformulate.quality_results import build_quality_result
 from rlformulate.quality_study import plan_quality_study
-from tasks.ope_quality import (
-    evaluate_policy,
-    open_quality_study,
-    prepare_behavior,
-    record_quality,
-)
+from tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
 from tasks.study import collect_dataset
 
 

@@ -19,12 +19,7 @@ from rlformulate import sources
 from rlformulate.config.reward import RewardStudyConfig
 from rlformulate.reward_results import build_reward_result
 from rlformulate.reward_study import plan_reward_study
-from tasks.reward import (
-    evaluate_reward,
-    open_reward_study,
-    prepare_policies,
-    record_reward_selection,
-)
+from tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
 from tasks.study import collect_dataset
 
 

@@ -19,12 +19,7 @@ from rlformulate import sources
 from rlformulate.config.study import StudyConfig
 from rlformulate.results import build_result
 from rlformulate.study import plan_study
-from tasks.study import (
-    collect_dataset,
-    evaluate_candidate,
-    open_study,
-    record_selection,
-)
+from tasks.study import collect_dataset, evaluate_candidate, open_study, record_selection
 
 
 @flow(name="state-space-study", log_prints=True)
