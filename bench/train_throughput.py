@@ -31,16 +31,16 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-import os
-import platform
 import resource
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/procstat.py
+from procstat import OthersCPU, PeakRSS, machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # flows/ and tasks/ are importable from a source checkout
@@ -115,27 +115,14 @@ def reference_cql(tables: dict, steps: int, gamma: float, alpha: float, target_e
     import torch
     import torch.nn.functional as F
 
-    obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
-    q = mlp(obs.shape[1], 4)
-    q_t = copy.deepcopy(q)
-    opt = torch.optim.Adam(q.parameters(), lr=5e-5, fused=fused_adam or None)
-
-    def step(i: int) -> float:
-        idx = torch.randint(0, len(obs), (128,))
-        o, n, a, r, d = obs[idx], nxt[idx], act[idx], rew[idx], term[idx]
+    def loss(q, q_t, o, n, a, r, d):
         with torch.no_grad():
             y = r + gamma * (1 - d) * q_t(n).gather(1, q(n).argmax(1, keepdim=True))
         values = q(o)
         q_a = values.gather(1, a)
-        loss = F.smooth_l1_loss(q_a, y) + alpha * (torch.logsumexp(values, 1, keepdim=True) - q_a).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if i % target_every == 0:
-            q_t.load_state_dict(q.state_dict())
-        return loss.item()
+        return F.smooth_l1_loss(q_a, y) + alpha * (torch.logsumexp(values, 1, keepdim=True) - q_a).mean()
 
-    return loop_rate(step, steps)
+    return reference_rate(tables, steps, 5e-5, target_every, loss, fused_adam)
 
 
 def reference_fqe(tables: dict, steps: int, gamma: float, target_every: int) -> float:
@@ -143,20 +130,30 @@ def reference_fqe(tables: dict, steps: int, gamma: float, target_every: int) -> 
     import torch
     import torch.nn.functional as F
 
-    obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
-    index = torch.arange(obs.shape[1])
-    policy = mlp(obs.shape[1], 4).requires_grad_(False)
-    q = mlp(obs.shape[1], 4)
-    q_t = copy.deepcopy(q)
-    opt = torch.optim.Adam(q.parameters(), lr=1e-4)
+    index = torch.arange(tables["obs"].shape[1])
+    policy = mlp(tables["obs"].shape[1], 4).requires_grad_(False)
 
-    def step(i: int) -> float:
-        idx = torch.randint(0, len(obs), (128,))
-        o, n, a, r, d = obs[idx], nxt[idx], act[idx], rew[idx], term[idx]
+    def loss(q, q_t, o, n, a, r, d):
         with torch.no_grad():
             a_next = policy(n.index_select(1, index)).argmax(1, keepdim=True)
             y = r + gamma * (1 - d) * q_t(n).gather(1, a_next)
-        loss = F.smooth_l1_loss(q(o).gather(1, a), y)
+        return F.smooth_l1_loss(q(o).gather(1, a), y)
+
+    return reference_rate(tables, steps, 1e-4, target_every, loss)
+
+
+def reference_rate(tables: dict, steps: int, lr: float, target_every: int, loss_fn, fused_adam: bool = False) -> float:
+    """Steps/s of a raw update: a uniform batch of 128 from the tensors, ``loss_fn``, Adam, hard target sync."""
+    import torch
+
+    obs, nxt, act, rew, term = (tables[k] for k in ("obs", "next", "act", "rew", "term"))
+    q = mlp(obs.shape[1], 4)
+    q_t = copy.deepcopy(q)
+    opt = torch.optim.Adam(q.parameters(), lr=lr, fused=fused_adam or None)
+
+    def step(i: int) -> float:
+        idx = torch.randint(0, len(obs), (128,))
+        loss = loss_fn(q, q_t, obs[idx], nxt[idx], act[idx], rew[idx], term[idx])
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -182,91 +179,6 @@ def loop_rate(step, steps: int) -> float:
     return steps / (time.perf_counter() - t)
 
 
-class OthersCPU:
-    """CPU used by processes outside this bench's process tree while the block runs, in cores.
-
-    ~0 on a quiet machine; 1.0 means another job took a whole core. Reported with every row so a
-    contaminated measurement is visible as such.
-    """
-
-    hz = os.sysconf("SC_CLK_TCK")
-
-    def __enter__(self):
-        self._busy, self._own, self._t = _busy_jiffies(), _own_jiffies(), time.perf_counter()
-        return self
-
-    def __exit__(self, *exc):
-        elapsed = time.perf_counter() - self._t
-        others = (_busy_jiffies() - self._busy) - (_own_jiffies() - self._own)
-        self.cores = max(0.0, others / self.hz / elapsed)
-
-
-def _busy_jiffies() -> int:
-    user, nice, system, _idle, _iowait, irq, softirq, steal = map(int, Path("/proc/stat").read_text().split()[1:9])
-    return user + nice + system + irq + softirq + steal
-
-
-def _own_jiffies() -> float:
-    t = os.times()
-    own = (t.user + t.system + t.children_user + t.children_system) * OthersCPU.hz  # self and reaped children
-    for pid in _descendants(os.getpid()):
-        try:
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-            own += sum(int(f) for f in fields[11:15])  # utime, stime, cutime, cstime of a live descendant
-        except (OSError, IndexError, ValueError):
-            pass
-    return own
-
-
-class PeakRSS:
-    """Polls /proc for the bench's worker processes (multiprocessing spawn) and keeps their VmHWM, MiB."""
-
-    def __init__(self, interval: float = 0.25):
-        self.peak: dict[int, float] = {}
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._poll, args=(interval,), daemon=True)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-
-    def _poll(self, interval: float) -> None:
-        me = os.getpid()
-        while not self._stop.is_set():
-            for pid in _descendants(me):
-                try:
-                    cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
-                    if b"spawn_main" not in cmd:
-                        continue
-                    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                        if line.startswith("VmHWM:"):
-                            self.peak[pid] = max(self.peak.get(pid, 0.0), int(line.split()[1]) / 1024)
-                except OSError:
-                    pass
-            self._stop.wait(interval)
-
-
-def _descendants(pid: int) -> list[int]:
-    children: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                ppid = int(Path(entry, "stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for c in children.get(todo.pop(), []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
 def run_study(cfg, out: Path, uri: str) -> tuple[float, dict[int, float]]:
     """The real flow, as ``rlformulate run`` runs it (the local API is already up). Wall s, peak RSS by worker."""
     from flows.state_space import run_state_space_study
@@ -289,15 +201,6 @@ def drain_prefect() -> None:
 
     APILogWorker.drain_all(timeout=10)
     EventsWorker.drain_all(timeout=10)
-
-
-def machine() -> dict:
-    import torch
-
-    model = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
-                  if ln.startswith("model name")), platform.processor())
-    return {"nproc": os.cpu_count(), "cpu": model, "torch": torch.__version__,
-            "torch_threads_default": torch.get_num_threads(), "loadavg_1m_at_start": round(os.getloadavg()[0], 2)}
 
 
 def main() -> None:
