@@ -72,12 +72,28 @@ def _render_utilization(rows: list[dict], console: Console) -> None:
     console.print(table)
 
 
-def plot_estimates(result: dict, path: Path) -> Path:
-    """OPE estimate with its interval next to the discounted ground truth, per candidate."""
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (workers have no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: Path) -> Path:
+    """Lay out, write (PNG, 110 dpi, parent directories created) and close ``fig``."""
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)
+    return path
+
+
+def plot_estimates(result: dict, path: Path) -> Path:
+    """OPE estimate with its interval next to the discounted ground truth, per candidate."""
+    plt = pyplot()
 
     est = result["selection_rule"].split(":", 1)[-1]
     done = [e for e in result["candidates"] if e["status"] == "finished"]
@@ -93,19 +109,12 @@ def plot_estimates(result: dict, path: Path) -> Path:
     ax.set_ylabel("discounted return")
     ax.set_title(result["study"])
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_utilization(su: dict, title: str):
     """Bar chart of per-feature state utilization, coloured by modality. Returns the figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     feats = list(su["features"])
     fig, ax = plt.subplots(figsize=(max(4.0, 0.25 * len(feats) + 2), 3.2))

@@ -10,6 +10,7 @@ from rich.table import Table
 from rlformulate import tracking
 from rlformulate.config.reward import RewardStudyConfig, SeparationConfig
 from rlformulate.data import LoggedDataset
+from rlformulate.report import pyplot, save_figure
 from rlformulate.results import close_record, open_record, register_champion
 from rlformulate.separation import Separation, histogram_distributions, pooled_standardize
 
@@ -62,10 +63,7 @@ def record_reward_selection(result: dict, out_dir: Path, register: bool = True) 
 
 def plot_separation(good, bad, sep: Separation, cfg: SeparationConfig, title: str, path: Path) -> Path:
     """The two pooled-standardized value distributions on shared bins, with their means."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     zg, zb, _, _ = pooled_standardize(good, bad)
     edges = histogram_distributions(zg, zb, cfg.n_bins, cfg.smoothing)[2]
@@ -78,11 +76,7 @@ def plot_separation(good, bad, sep: Separation, cfg: SeparationConfig, title: st
     ax.set_ylabel("density")
     ax.set_title(f"{title}\nΔ={sep.mean_difference:.3f}, JS={sep.js:.3g}, KL={sep.kl:.3g}", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 _ROWS = [  # (label, separation key, format)
