@@ -56,12 +56,13 @@ def _check_finite(what: str, epoch: int, metrics: dict[str, float]) -> None:
         )
 
 
-def _epochs(algo, dataset, trainer: str, **fitter_kwargs):
+def _epochs(algo, dataset, cfg: CQLConfig | FQEConfig, **fitter_kwargs):
     """Epoch iterator of d3rlpy's ``fitter`` (``trainer='d3rlpy'``) or of the fast path (``'fast'``)."""
-    if trainer == "fast":
+    fitter_kwargs.update(n_steps=cfg.n_steps, n_steps_per_epoch=cfg.n_steps_per_epoch)
+    if cfg.trainer == "fast":
         from rlformulate.fast import fast_fitter
 
-        return fast_fitter(algo, dataset, **fitter_kwargs)
+        return fast_fitter(algo, dataset, compile=cfg.compiled, **fitter_kwargs)
     return algo.fitter(dataset, **fitter_kwargs)
 
 
@@ -95,9 +96,7 @@ def fit_cql(
     logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
     log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
     for epoch, metrics in _epochs(
-        algo, dataset, cfg.trainer,
-        n_steps=cfg.n_steps,
-        n_steps_per_epoch=cfg.n_steps_per_epoch,
+        algo, dataset, cfg,
         experiment_name="cql",
         with_timestamp=False,
         logger_adapter=logger_adapter,
@@ -141,9 +140,7 @@ def fit_fqe(
     curve: list[float] = []
     log = _EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
     for epoch, metrics in _epochs(
-        fqe, dataset, cfg.trainer,
-        n_steps=cfg.n_steps,
-        n_steps_per_epoch=cfg.n_steps_per_epoch,
+        fqe, dataset, cfg,
         experiment_name="fqe",
         with_timestamp=False,
         logger_adapter=logger_adapter,

@@ -173,21 +173,43 @@ def test_fast_path_keeps_the_nan_guard():
         train_cql("fast", ds)
 
 
-def test_shared_forward_serves_only_the_same_unchanged_input():
+class _Impl:
+    """The two attributes SharedForward uses of a d3rlpy impl: ``modules.q_funcs`` and ``compute_loss``."""
+
+    def __init__(self, net):
+        self.modules = type("Modules", (), {"q_funcs": [net]})()
+
+    def compute_loss(self, x, y):
+        net = self.modules.q_funcs[0]
+        return net(x), net(x), net(y)
+
+
+def test_shared_forward_serves_the_same_input_within_one_compute_loss_call():
     net = torch.nn.Linear(3, 2)
-    shared = SharedForward([net])
+    impl = _Impl(net)
+    shared = SharedForward(impl)
     x = torch.randn(4, 3)
-    first = net(x)
-    assert net(x) is first  # same tensor object, same weights: the first output
-    assert net(x.clone()) is not first  # equal values, other tensor: computed
-    again = net(x)
+    first, again, other = impl.compute_loss(x, x.clone())
+    assert again is first  # same tensor object within the call: the first output
+    assert other is not first and torch.equal(other, first)  # equal values, other tensor: computed
+    assert impl.compute_loss(x, x)[0] is not first  # the next call computes afresh (weights may have moved)
+    assert net(x) is not net(x)  # outside compute_loss nothing is cached
     with torch.no_grad():
-        net.weight.add_(1.0)  # any in-place change of a parameter (an optimizer step) invalidates
-    assert net(x) is not again
-    with torch.no_grad():
-        assert not net(x).requires_grad  # grad mode is part of the key
+        net.weight.add_(1.0)
+        assert not impl.compute_loss(x, x)[0].requires_grad
+    out = impl.compute_loss(x, x)[0]
+    assert out.requires_grad and not torch.equal(out, first)  # grad mode is part of the key; new weights used
     shared.remove()
-    assert "forward" not in vars(net) and net(x) is not net(x)
+    assert "forward" not in vars(net) and "compute_loss" not in vars(impl)
+    a, b, _ = impl.compute_loss(x, x)
+    assert a is not b
+
+
+def test_shared_forward_is_a_no_op_when_disabled():
+    net = torch.nn.Linear(3, 2)
+    impl = _Impl(net)
+    SharedForward(impl, enabled=False)
+    assert "forward" not in vars(net) and "compute_loss" not in vars(impl)
 
 
 def test_fused_adam_is_used_while_training_and_hands_its_state_back():

@@ -105,7 +105,35 @@ class RewardConfig(_Strict):
     )
 
 
-class CQLConfig(_Strict):
+COMPILE_AUTO_MIN_STEPS = 30_000
+"""``compile: auto`` compiles fits of at least this many steps (break-even of a cold compile)."""
+
+CompileOption = Annotated[bool | Literal["auto"], Field(
+    description="torch.compile of d3rlpy's loss code (trainer 'fast' only): true, false, or 'auto' = "
+                f"when n_steps >= {COMPILE_AUTO_MIN_STEPS:,} (a cold compile costs about 15 s; docs/performance.md)."
+)]
+
+
+class _FitSettings(_Strict):
+    """Checks shared by the CQL and FQE settings."""
+
+    @model_validator(mode="after")
+    def _epochs(self):
+        if self.n_steps_per_epoch > self.n_steps:
+            raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
+        if self.compile is True and self.trainer != "fast":
+            raise ValueError("compile: true needs trainer: fast (stock d3rlpy compiles on CUDA only)")
+        return self
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the fit runs compiled (``compile`` resolved against ``n_steps``)."""
+        if self.trainer != "fast":
+            return False
+        return self.n_steps >= COMPILE_AUTO_MIN_STEPS if self.compile == "auto" else self.compile
+
+
+class CQLConfig(_FitSettings):
     """d3rlpy DiscreteCQL settings for the per-candidate offline agent."""
 
     n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
@@ -118,15 +146,11 @@ class CQLConfig(_Strict):
     trainer: Literal["fast", "d3rlpy"] = Field(
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
-
-    @model_validator(mode="after")
-    def _epochs(self) -> CQLConfig:
-        if self.n_steps_per_epoch > self.n_steps:
-            raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
-        return self
+    compile: CompileOption = "auto"
 
 
-class FQEConfig(_Strict):
+
+class FQEConfig(_FitSettings):
     """d3rlpy DiscreteFQE settings, fitted on the union state space over the full dataset."""
 
     n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
@@ -138,12 +162,8 @@ class FQEConfig(_Strict):
     trainer: Literal["fast", "d3rlpy"] = Field(
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
+    compile: CompileOption = "auto"
 
-    @model_validator(mode="after")
-    def _epochs(self) -> FQEConfig:
-        if self.n_steps_per_epoch > self.n_steps:
-            raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
-        return self
 
 
 class BootstrapConfig(_Strict):

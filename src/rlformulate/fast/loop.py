@@ -8,14 +8,18 @@ per-epoch means, the same ``time_*`` metrics). What changes is how the work is d
 - the batch comes from one preallocated tensor (``TransitionSampler``) instead of being built
   transition by transition and copied from numpy on every step;
 - ``SharedForward``: a repeated forward pass of the online Q-network on the same batch within one
-  update is computed once. DiscreteCQL's loss evaluates ``Q(s)`` twice, in the TD error and in
+  ``compute_loss`` call is computed once. DiscreteCQL's loss evaluates ``Q(s)`` twice, in the TD error and in
   the logsumexp term; sharing the output gives the same losses and gradient (the two paths'
   gradients are summed at the output instead of at the weights: equal up to float rounding);
 - ``FusedAdam``: Adam runs as PyTorch's fused CPU kernel, the same optimizer with the same
   hyperparameters and state (d3rlpy's default single-tensor Adam was a quarter of a step);
 - ``TargetPolicyActions`` (FQE): the evaluated policy is fixed while FQE trains, so its greedy
   action on every transition's next observation is computed once, through the same policy
-  object (``ProjectedPolicy``), instead of on every step.
+  object (``ProjectedPolicy``), instead of on every step;
+- ``CompiledLosses`` (``compile=True``): the impl's own ``compute_target`` and ``compute_loss``
+  run through ``torch.compile``, as d3rlpy's ``compile_graph`` does on CUDA. The traced code is
+  d3rlpy's; the compiled kernels round differently. It costs a one-off compile (about 15 s cold,
+  3 s from inductor's on-disk cache), so it pays off on long fits only (docs/performance.md).
 
 ``share_forward=False, fused_adam=False`` leaves only the sampling change: from the same seed the
 losses and weights are then bit-identical to stock ``fit``'s (tests/fast/test_training.py).
@@ -23,6 +27,7 @@ losses and weights are then bit-identical to stock ``fit``'s (tests/fast/test_tr
 
 from __future__ import annotations
 
+import logging
 from collections import defaultdict
 from collections.abc import Iterator
 
@@ -31,6 +36,8 @@ import torch
 from tqdm.auto import tqdm
 
 from rlformulate.fast.sampler import TransitionSampler, UnsupportedDataset
+
+LOG = logging.getLogger("rlformulate")
 
 
 def fast_fitter(
@@ -46,6 +53,7 @@ def fast_fitter(
     share_forward: bool = True,
     fused_adam: bool = True,
     precompute_target_actions: bool = True,
+    compile: bool = False,
 ) -> Iterator[tuple[int, dict[str, float]]]:
     """Like ``algo.fitter(dataset, ...)`` with ``LoggingStrategy.EPOCH``: yields (epoch, epoch-mean metrics)."""
     from d3rlpy.algos.utility import assert_action_space_with_dataset, build_scalers_with_transition_picker
@@ -71,7 +79,8 @@ def fast_fitter(
     save_config(algo, logger)
     sampler = TransitionSampler.for_algo(algo, dataset)
     impl = algo.impl
-    shared = SharedForward(impl.modules.q_funcs if share_forward else [])
+    compiled = CompiledLosses(impl, compile)  # first, so that the shared forward is traced into the graph
+    shared = SharedForward(impl, share_forward)
     fused = FusedAdam(impl.modules if fused_adam else None)
     targets = TargetPolicyActions(impl if precompute_target_actions else None, sampler)
     try:
@@ -90,7 +99,6 @@ def fast_fitter(
                         # QLearningAlgoBase.update without the numpy -> torch conversion
                         loss = impl.update(batch, algo.grad_step)
                         algo.set_grad_step(algo.grad_step + 1)
-                        shared.clear()
                     for name, val in loss.items():
                         logger.add_metric(name, val)
                         epoch_loss[name].append(val)
@@ -103,53 +111,128 @@ def fast_fitter(
             yield epoch, metrics
     finally:  # also when the caller stops early (TrainingDiverged)
         shared.remove()
+        compiled.remove()
         fused.remove()
         targets.remove()
     logger.close()
 
 
-class SharedForward:
-    """Within one update, a module called again on the same input returns its first output.
+class _Attribute:
+    """Sets an instance attribute of an object for the duration of training; ``restore()`` undoes it."""
 
-    Installed on the online Q-functions for the duration of training (``remove()`` restores their
-    ``forward``). A call is served from the cache only if the input is the very same tensor object,
-    unmodified, with the same grad mode, train/eval mode and parameter versions (any optimizer
-    step or target sync bumps those); the loop also clears the cache after every update.
+    def __init__(self, obj, name: str, value):
+        self._obj, self._name = obj, name
+        self._saved = vars(obj).get(name, _MISSING)  # an earlier installer's value, if any
+        setattr(obj, name, value)
+
+    def restore(self) -> None:
+        if self._saved is _MISSING:
+            delattr(self._obj, self._name)  # the class's attribute shows through again
+        else:
+            setattr(self._obj, self._name, self._saved)
+
+
+_MISSING = object()
+
+
+class CompiledLosses:
+    """The impl's own ``compute_target`` and ``compute_loss``, compiled with ``torch.compile``.
+
+    This is what d3rlpy's ``compile_graph`` does on CUDA (``torch.compile`` of the impl's
+    ``compute_grad``), minus the CUDA graph. The graph break at ``optim.zero_grad()`` and
+    ``loss.backward()`` inside ``compute_grad`` is why the two methods are compiled instead:
+    each becomes one graph (forward and AOT-compiled backward), and d3rlpy's ``inner_update``
+    runs as written around them. If compiling fails (for example no C++ compiler), a warning
+    says so and training goes on uncompiled.
     """
 
-    def __init__(self, modules):
-        self._wrapped = []
-        for module in modules:
-            module.forward = _ForwardOnce(module, module.forward)
-            self._wrapped.append(module)
-
-    def clear(self) -> None:
-        for module in self._wrapped:
-            module.forward.clear()
+    def __init__(self, impl, enabled: bool):
+        self._installed = []
+        for name in ("compute_target", "compute_loss") if enabled else ():
+            if callable(getattr(impl, name, None)):
+                self._installed.append(_Attribute(impl, name, _Compiled(getattr(impl, name), name)))
 
     def remove(self) -> None:
-        for module in self._wrapped:
-            del module.forward  # the instance attribute; the class's forward shows through again
-        self._wrapped = []
+        for attribute in reversed(self._installed):
+            attribute.restore()
+        self._installed = []
+
+
+class _Compiled:
+    def __init__(self, fn, name: str):
+        self._eager, self._name = fn, name
+        self._fn = torch.compile(fn)
+
+    def __call__(self, *args, **kwargs):
+        try:
+            return self._fn(*args, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - any compiler failure; the eager call re-raises real errors
+            if self._fn is self._eager:
+                raise
+            LOG.warning("torch.compile of %s failed (%s: %s); training continues uncompiled",
+                        self._name, type(exc).__name__, str(exc).splitlines()[0] if str(exc) else "")
+            self._fn = self._eager
+            return self._eager(*args, **kwargs)
+
+
+class SharedForward:
+    """Within one ``compute_loss`` call, a Q-function called again on the same tensor returns its first output.
+
+    Installed on the online Q-functions for the duration of training (``remove()`` restores their
+    ``forward`` and the impl's ``compute_loss``). The scope is one call of d3rlpy's
+    ``compute_loss``: it reads the batch and the weights and changes neither, so within it an
+    input is unchanged; outside it nothing is cached, and the cache is cleared when it returns. A call is served from the
+    cache only for the very same tensor object in the same grad and train/eval mode. The checks
+    are plain Python, so ``torch.compile`` traces them (``CompiledLosses``): the compiled loss then
+    has one forward pass and one backward pass for ``Q(s)`` as well.
+    """
+
+    def __init__(self, impl, enabled: bool = True):
+        self._installed, self._memos = [], []
+        if not enabled or not callable(getattr(impl, "compute_loss", None)):
+            return
+        for module in impl.modules.q_funcs:
+            memo = _ForwardOnce(module, module.forward)
+            self._memos.append(memo)
+            self._installed.append(_Attribute(module, "forward", memo))
+        inner = impl.compute_loss
+
+        def compute_loss(*args, **kwargs):
+            for memo in self._memos:
+                memo.active = True
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.clear()
+
+        self._installed.append(_Attribute(impl, "compute_loss", compute_loss))
+
+    def clear(self) -> None:
+        for memo in self._memos:
+            memo.clear()
+
+    def remove(self) -> None:
+        for attribute in reversed(self._installed):
+            attribute.restore()
+        self._installed, self._memos = [], []
 
 
 class _ForwardOnce:
     def __init__(self, module, forward):
         self._module, self._forward = module, forward
-        self._params = list(module.parameters())
-        self._input = self._state = self._output = None
+        self.clear()
 
     def clear(self) -> None:
-        self._input = self._state = self._output = None
+        self.active = False  # only within a compute_loss call
+        self._input = self._output = self._grad = self._training = None
 
     def __call__(self, x, *args, **kwargs):
-        if args or kwargs or not isinstance(x, torch.Tensor):
+        if not self.active or args or kwargs or not isinstance(x, torch.Tensor):
             return self._forward(x, *args, **kwargs)
-        state = (x._version, torch.is_grad_enabled(), self._module.training, [p._version for p in self._params])
-        if x is self._input and state == self._state:
+        if x is self._input and self._grad == torch.is_grad_enabled() and self._training == self._module.training:
             return self._output
         self._output = self._forward(x)
-        self._input, self._state = x, state
+        self._input, self._grad, self._training = x, torch.is_grad_enabled(), self._module.training
         return self._output
 
 
