@@ -5,8 +5,11 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
 
 1. stock d3rlpy ``fitter`` for DiscreteCQL and DiscreteFQE (``trainer: d3rlpy``), on 1 thread, and
    CQL on 2 threads;
-2. the platform path (``trainer: fast``) through the same ``fit_cql`` / ``fit_fqe`` the study uses;
-   FQE evaluates the CQL policy through ``ProjectedPolicy``;
+2. the platform path (``trainer: fast``) through the same ``fit_cql`` / ``fit_fqe`` the study uses,
+   eager (``compile: false``; fits under 30k steps) and compiled (``compile: true``; what
+   ``compile: auto`` picks for longer fits, e.g. every paper-scale config); FQE evaluates the CQL
+   policy through ``ProjectedPolicy``. ``cql_steps_per_s`` / ``fqe_steps_per_s`` and the ratios
+   without ``eager`` in their name are the compiled path's;
 3. raw PyTorch reference updates on 1 thread, tensors in memory: double DQN + CQL logsumexp term
    (the issue's reference) and, for FQE, the same network with the FQE target;
 4. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
@@ -253,15 +256,18 @@ def main() -> None:
             runs.setdefault(key, []).append((rate, whole, others.cores))
             return out
 
+        def settings(trainer: str) -> dict:  # trainer: d3rlpy (stock), fast (eager), compiled (fast + compile)
+            return {"trainer": "d3rlpy" if trainer == "d3rlpy" else "fast", "compile": trainer == "compiled"}
+
         def cql(trainer: str, threads: int, epochs: int = size["epochs"]):
             torch.set_num_threads(threads)
-            c = cql_cfg.model_copy(update={"trainer": trainer, "n_steps": e * epochs})
+            c = cql_cfg.model_copy(update={**settings(trainer), "n_steps": e * epochs})
             return measure(f"cql_{trainer}_{threads}t", lambda: timed(
                 lambda clock: fit_cql(mdp, c, cfg.gamma, cfg.seed, logger_adapter=clock), e))
 
         def fqe(policy, trainer: str):
             torch.set_num_threads(1)
-            c = fqe_cfg.model_copy(update={"trainer": trainer})
+            c = fqe_cfg.model_copy(update=settings(trainer))
             measure(f"fqe_{trainer}_1t", lambda: timed(
                 lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init, logger_adapter=clock), e))
 
@@ -284,12 +290,15 @@ def main() -> None:
                                                              fused_adam=True))
             cql("d3rlpy", 1)
             algo = cql("fast", 1)
+            cql("compiled", 1)
             policy = policy or ProjectedPolicy(algo, np.arange(obs.shape[1]))  # the union is S_orig itself here
             fqe(policy, "d3rlpy")
             fqe(policy, "fast")
+            fqe(policy, "compiled")
         if mode == "full":
             cql("d3rlpy", 2)  # for FACTS.md's 2-thread numbers; one round
             cql("fast", 2)
+            cql("compiled", 2)
         torch.set_num_threads(1)
 
         study = {}
@@ -326,15 +335,19 @@ def main() -> None:
     result = {
         "mode": mode, **info, "n_transitions": mdp.transition_count, "batch_size": 128, "hidden_units": [256, 256],
         "rounds": size["rounds"], "sampler_layout_s": round(layout_s, 3),
-        "cql_steps_per_s": r(med("cql_fast_1t")), "fqe_steps_per_s": r(med("fqe_fast_1t")),
+        "cql_steps_per_s": r(med("cql_compiled_1t")), "fqe_steps_per_s": r(med("fqe_compiled_1t")),
+        "cql_eager_steps_per_s": r(med("cql_fast_1t")), "fqe_eager_steps_per_s": r(med("fqe_fast_1t")),
         "cql_stock_steps_per_s": r(med("cql_d3rlpy_1t")), "fqe_stock_steps_per_s": r(med("fqe_d3rlpy_1t")),
-        "cql_stock_2threads_steps_per_s": r(med("cql_d3rlpy_2t")), "cql_2threads_steps_per_s": r(med("cql_fast_2t")),
+        "cql_stock_2threads_steps_per_s": r(med("cql_d3rlpy_2t")), "cql_2threads_steps_per_s": r(med("cql_compiled_2t")),
+        "cql_eager_2threads_steps_per_s": r(med("cql_fast_2t")),
         "reference_cql_steps_per_s": r(med("ref_cql")), "reference_fqe_steps_per_s": r(med("ref_fqe")),
         "reference_cql_fused_adam_steps_per_s": r(med("ref_cql_fused")),
-        "cql_vs_stock": ratio("cql_fast_1t", "cql_d3rlpy_1t"), "fqe_vs_stock": ratio("fqe_fast_1t", "fqe_d3rlpy_1t"),
-        "cql_vs_reference": ratio("cql_fast_1t", "ref_cql"), "fqe_vs_reference": ratio("fqe_fast_1t", "ref_fqe"),
-        "fqe_vs_cql_reference": ratio("fqe_fast_1t", "ref_cql"),
-        "cql_vs_reference_fused_adam": ratio("cql_fast_1t", "ref_cql_fused"),
+        "cql_vs_stock": ratio("cql_compiled_1t", "cql_d3rlpy_1t"), "fqe_vs_stock": ratio("fqe_compiled_1t", "fqe_d3rlpy_1t"),
+        "cql_vs_reference": ratio("cql_compiled_1t", "ref_cql"), "fqe_vs_reference": ratio("fqe_compiled_1t", "ref_fqe"),
+        "fqe_vs_cql_reference": ratio("fqe_compiled_1t", "ref_cql"),
+        "cql_vs_reference_fused_adam": ratio("cql_compiled_1t", "ref_cql_fused"),
+        "cql_eager_vs_stock": ratio("cql_fast_1t", "cql_d3rlpy_1t"), "fqe_eager_vs_stock": ratio("fqe_fast_1t", "fqe_d3rlpy_1t"),
+        "cql_eager_vs_reference": ratio("cql_fast_1t", "ref_cql"), "fqe_eager_vs_reference": ratio("fqe_fast_1t", "ref_fqe"),
         "incl_setup_steps_per_s": {k: r(med(k, 1)) for k in runs if not k.startswith("ref")},
         "others_cpu_cores_max": {k: round(max(run[2] for run in v), 2) for k, v in runs.items()},
         "per_round_steps_per_s": {k: [r(run[0]) for run in v] for k, v in runs.items()},
@@ -347,6 +360,7 @@ def main() -> None:
         "cql_2x_stock": result["cql_vs_stock"] >= 2, "fqe_2x_stock": result["fqe_vs_stock"] >= 2,
         "cql_80pct_reference": result["cql_vs_reference"] >= 0.8,
         "fqe_80pct_reference": result["fqe_vs_reference"] >= 0.8,
+        "eager_cql_2x_stock": result["cql_eager_vs_stock"] >= 2, "eager_fqe_2x_stock": result["fqe_eager_vs_stock"] >= 2,
         **({"study_speedup_1.8x": result["study_speedup"] >= 1.8} if study else {}),
     }
 
@@ -356,9 +370,12 @@ def main() -> None:
         "ref_cql": "raw PyTorch reference, CQL (double DQN + logsumexp), 1 thread",
         "ref_fqe": "raw PyTorch reference, FQE, 1 thread",
         "ref_cql_fused": "raw PyTorch reference, CQL, fused Adam, 1 thread",
-        "cql_d3rlpy_1t": "CQL  stock d3rlpy fit, 1 thread", "cql_fast_1t": "CQL  platform (fast), 1 thread",
-        "fqe_d3rlpy_1t": "FQE  stock d3rlpy fit, 1 thread", "fqe_fast_1t": "FQE  platform (fast), 1 thread",
-        "cql_d3rlpy_2t": "CQL  stock d3rlpy fit, 2 threads", "cql_fast_2t": "CQL  platform (fast), 2 threads",
+        "cql_d3rlpy_1t": "CQL  stock d3rlpy fit, 1 thread", "cql_fast_1t": "CQL  platform, eager, 1 thread",
+        "cql_compiled_1t": "CQL  platform, compiled, 1 thread",
+        "fqe_d3rlpy_1t": "FQE  stock d3rlpy fit, 1 thread", "fqe_fast_1t": "FQE  platform, eager, 1 thread",
+        "fqe_compiled_1t": "FQE  platform, compiled, 1 thread",
+        "cql_d3rlpy_2t": "CQL  stock d3rlpy fit, 2 threads", "cql_fast_2t": "CQL  platform, eager, 2 threads",
+        "cql_compiled_2t": "CQL  platform, compiled, 2 threads",
     }
     print(f"{'what (median over rounds)':60s} {'steps/s':>8s} {'range':>13s} {'incl. setup':>11s} {'others CPU':>10s}")
     for key, label in labels.items():
@@ -370,7 +387,8 @@ def main() -> None:
     print(f"(the fast sampler's one-off tensor layout of the table took {layout_s:.3f} s)")
     print(f"{'ratios':66s}")
     for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",
-                "cql_vs_reference_fused_adam"):
+                "cql_vs_reference_fused_adam", "cql_eager_vs_stock", "fqe_eager_vs_stock", "cql_eager_vs_reference",
+                "fqe_eager_vs_reference"):
         print(f"  {key:64s} {result[key]:8.3f}")
     if study:
         print(f"study, {study['study_candidates']} candidates x ({steps} CQL + {steps} FQE steps): "
