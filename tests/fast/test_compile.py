@@ -108,3 +108,16 @@ def test_compile_true_needs_the_fast_trainer():
         CQLConfig(compile=True, trainer="d3rlpy")
     assert CQLConfig(n_steps=30_000).compiled and not CQLConfig(n_steps=29_999).compiled
     assert not FQEConfig(n_steps=10**6, trainer="d3rlpy").compiled and FQEConfig(compile=True).compiled
+
+
+def test_every_fit_in_a_long_lived_worker_is_compiled():
+    # Dynamo's cache is keyed on the (shared) code object, with a recompile limit of 8: without the
+    # reset after each fit, the 9th fit of a worker process would silently run uncompiled.
+    from torch._dynamo.utils import counters
+
+    ds = synthetic(n=600)
+    cfg = CQLConfig(**{**CQL, "n_steps": 20, "n_steps_per_epoch": 20}, compile=True)
+    for seed in range(10):
+        before = counters["stats"]["unique_graphs"]
+        fit_cql(ds, cfg, 0.99, seed=seed)
+        assert counters["stats"]["unique_graphs"] - before == 2, seed  # compute_target, compute_loss

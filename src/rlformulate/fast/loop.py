@@ -155,6 +155,12 @@ class CompiledLosses:
     def remove(self) -> None:
         for attribute in reversed(self._installed):
             attribute.restore()
+        if self._installed:
+            # Dynamo keys its in-memory cache on the code object, which every impl of a class shares,
+            # and guards on the impl's objects: each fit adds entries, and after 8 (its recompile
+            # limit) later fits in the same process would silently run uncompiled. Clearing it here
+            # keeps every fit compiled; the next one compiles from inductor's on-disk cache.
+            torch.compiler.reset()
         self._installed = []
 
 
