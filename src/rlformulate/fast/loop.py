@@ -8,9 +8,10 @@ per-epoch means, the same ``time_*`` metrics). What changes is how the work is d
 - the batch comes from one preallocated tensor (``TransitionSampler``) instead of being built
   transition by transition and copied from numpy on every step;
 - ``SharedForward``: a repeated forward pass of the online Q-network on the same batch within one
-  ``compute_loss`` call is computed once. DiscreteCQL's loss evaluates ``Q(s)`` twice, in the TD error and in
-  the logsumexp term; sharing the output gives the same losses and gradient (the two paths'
-  gradients are summed at the output instead of at the weights: equal up to float rounding);
+  ``compute_loss`` call is computed once. DiscreteCQL's loss evaluates ``Q(s)`` twice, in the TD
+  error and in the logsumexp term; sharing the output gives the same losses and gradient (the
+  two paths' gradients are summed at the output instead of at the weights: equal up to float
+  rounding);
 - ``FusedAdam``: Adam runs as PyTorch's fused CPU kernel, the same optimizer with the same
   hyperparameters and state (d3rlpy's default single-tensor Adam was a quarter of a step);
 - ``TargetPolicyActions`` (FQE): the evaluated policy is fixed while FQE trains, so its greedy
@@ -117,6 +118,9 @@ def fast_fitter(
     logger.close()
 
 
+_MISSING = object()
+
+
 class _Attribute:
     """Sets an instance attribute of an object for the duration of training; ``restore()`` undoes it."""
 
@@ -130,9 +134,6 @@ class _Attribute:
             delattr(self._obj, self._name)  # the class's attribute shows through again
         else:
             setattr(self._obj, self._name, self._saved)
-
-
-_MISSING = object()
 
 
 class CompiledLosses:
@@ -187,10 +188,11 @@ class SharedForward:
     Installed on the online Q-functions for the duration of training (``remove()`` restores their
     ``forward`` and the impl's ``compute_loss``). The scope is one call of d3rlpy's
     ``compute_loss``: it reads the batch and the weights and changes neither, so within it an
-    input is unchanged; outside it nothing is cached, and the cache is cleared when it returns. A call is served from the
-    cache only for the very same tensor object in the same grad and train/eval mode. The checks
-    are plain Python, so ``torch.compile`` traces them (``CompiledLosses``): the compiled loss then
-    has one forward pass and one backward pass for ``Q(s)`` as well.
+    input is unchanged. Outside it nothing is cached, and the cache is cleared when it returns.
+    A call is served from the cache only for the very same tensor object in the same grad and
+    train/eval mode. The checks are plain Python, so ``torch.compile`` traces them
+    (``CompiledLosses``): the compiled loss then has one forward pass and one backward pass for
+    ``Q(s)`` as well.
     """
 
     def __init__(self, impl, enabled: bool = True):
