@@ -21,8 +21,24 @@ _SERVERS: list = []  # local API servers started by this process
 def task_runner(runtime: RuntimeConfig):
     """Candidates are CPU-bound: worker processes by default, threads on request."""
     if runtime.task_runner == "process":
-        return ProcessPoolTaskRunner(max_workers=runtime.workers(), initializer=_ignore_sigint)
+        return PromptProcessPool(max_workers=runtime.workers(), initializer=_ignore_sigint)
     return ThreadPoolTaskRunner(max_workers=runtime.workers())
+
+
+class PromptProcessPool(ProcessPoolTaskRunner):
+    """Prefect's process pool, except that a termination does not wait for the running tasks.
+
+    On SIGTERM (a scheduler or ``kill`` stopping the run), Prefect's flow engine raises
+    ``TerminationSignal`` in the flow, and the stock pool's exit then waits for every running task
+    to finish: a CQL fit can take many minutes. Here an exit on a termination (any exception that
+    is not an ``Exception``) terminates the workers first. The engine still records the flow run's
+    end, and the CLI marks the study's MLflow runs KILLED (``rlformulate.cli``).
+    """
+
+    def __exit__(self, exc_type, exc_value, traceback) -> None:
+        if exc_type is not None and not issubclass(exc_type, Exception):
+            terminate_workers()
+        super().__exit__(exc_type, exc_value, traceback)
 
 
 def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, artifact_root: str | None,
@@ -96,9 +112,14 @@ def _flush_api_logs() -> None:
         pass
 
 
-def stop_workers() -> None:
-    """Terminate worker processes and the local API (on Ctrl-C, before exiting)."""
+def terminate_workers() -> None:
+    """Terminate this process's worker processes."""
     for child in multiprocessing.active_children():
         child.terminate()
+
+
+def stop_workers() -> None:
+    """Terminate worker processes and the local API (on Ctrl-C, before exiting)."""
+    terminate_workers()
     for server in list(_SERVERS):
         server.stop()

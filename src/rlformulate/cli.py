@@ -130,24 +130,32 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
 
     quiet_d3rlpy_logs()
     from flows import runner
+    from prefect.exceptions import TerminationSignal
+
     from flows.runtime import local_api, stop_workers
     from rlformulate.report import render
     from rlformulate.session import interrupt_session
 
-    def stop(signum, frame):  # Ctrl-C: mark the runs KILLED, stop the workers, exit 130
-        print("\nrlformulate: interrupted; marking the study's runs KILLED", file=sys.stderr)
+    def stop(signum, frame=None):  # Ctrl-C or SIGTERM: mark the runs KILLED, stop the workers, exit 128 + signum
+        name = signal.Signals(signum).name
+        print(f"\nrlformulate: {name}; marking the study's runs KILLED", file=sys.stderr)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         try:
             interrupt_session(out / cfg.name)
         finally:
             stop_workers()
             sys.stdout.flush()
             sys.stderr.flush()
-            os._exit(130)
+            os._exit(128 + signum)
 
     signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)  # outside the flow; inside it, Prefect's bridge raises TerminationSignal
     with local_api(needed=cfg.runtime.task_runner == "process"):
-        state = runner(cfg.kind)(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
+        try:
+            state = runner(cfg.kind)(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
+        except TerminationSignal as exc:  # the engine has recorded the flow run's end; the workers are gone
+            stop(exc.signal)
     if not state.is_completed():
         exc = state.result(raise_on_failure=False)
         if isinstance(exc, ConfigError):

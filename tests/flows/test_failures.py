@@ -140,8 +140,11 @@ def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path):
     assert "RUNNING" not in statuses
 
 
-def test_ctrl_c_stops_cleanly_and_marks_runs_killed(tmp_path):
-    sets = [a for s in TINY + ["name=intr", "runtime.max_workers=1", "train.n_steps=20000", "train.n_steps_per_epoch=500"]
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_stops_promptly_and_marks_runs_killed(tmp_path, signum):
+    # a candidate that would train for minutes: the CLI must not wait for it
+    sets = [a for s in TINY + ["name=intr", "runtime.max_workers=1", "train.n_steps=200000", "train.n_steps_per_epoch=500",
+                               "train.compile=false"]
             for a in ("--set", s)]
     proc = _cli("run", str(QUICK), *sets, cwd=tmp_path)
     uri = f"sqlite:///{tmp_path / 'outputs/mlflow.db'}"
@@ -155,9 +158,14 @@ def test_ctrl_c_stops_cleanly_and_marks_runs_killed(tmp_path):
                 [rec["experiment_id"]], f"tags.mlflow.parentRunId = '{rec['parent_run_id']}' and attributes.status = 'RUNNING'")
     assert running, "no candidate started in time"
     time.sleep(3)
-    os.killpg(proc.pid, signal.SIGINT)
+    if signum == signal.SIGINT:
+        os.killpg(proc.pid, signum)  # Ctrl-C in a terminal reaches the whole process group
+    else:
+        os.kill(proc.pid, signum)  # a scheduler or `kill` signals the main process only
+    sent = time.time()
     output, _ = proc.communicate(timeout=120)
-    assert proc.returncode == 130, output[-3000:]
+    assert proc.returncode == 128 + signum, output[-3000:]
+    assert time.time() - sent < 60, "waited for the running candidate"
     client = MlflowClient(uri)
     assert client.get_run(rec["parent_run_id"]).info.status == "KILLED"
     kids = client.search_runs([rec["experiment_id"]], f"tags.mlflow.parentRunId = '{rec['parent_run_id']}'")
