@@ -31,8 +31,8 @@ class PromptProcessPool(ProcessPoolTaskRunner):
     On SIGTERM (a scheduler or ``kill`` stopping the run), Prefect's flow engine raises
     ``TerminationSignal`` in the flow, and the stock pool's exit then waits for every running task
     to finish: a CQL fit can take many minutes. Here an exit on a termination (any exception that
-    is not an ``Exception``) terminates the workers first. The engine still records the flow run's
-    end, and the CLI marks the study's MLflow runs KILLED (``rlformulate.cli``).
+    is not an ``Exception``) terminates the workers first; the CLI then marks the study's MLflow
+    runs KILLED (``rlformulate.cli``).
     """
 
     def __exit__(self, exc_type, exc_value, traceback) -> None:

@@ -154,7 +154,7 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     with local_api(needed=cfg.runtime.task_runner == "process"):
         try:
             state = runner(cfg.kind)(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
-        except TerminationSignal as exc:  # the engine has recorded the flow run's end; the workers are gone
+        except TerminationSignal as exc:  # SIGTERM inside the flow; PromptProcessPool has stopped the workers
             stop(exc.signal)
     if not state.is_completed():
         exc = state.result(raise_on_failure=False)
