@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from prefect.exceptions import ExternalSignal
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rlformulate.config.study import RuntimeConfig
@@ -30,13 +31,13 @@ class PromptProcessPool(ProcessPoolTaskRunner):
 
     On SIGTERM (a scheduler or ``kill`` stopping the run), Prefect's flow engine raises
     ``TerminationSignal`` in the flow, and the stock pool's exit then waits for every running task
-    to finish: a CQL fit can take many minutes. Here an exit on a termination (any exception that
-    is not an ``Exception``) terminates the workers first; the CLI then marks the study's MLflow
-    runs KILLED (``rlformulate.cli``).
+    to finish: a CQL fit can take many minutes. Here an exit on a termination (Prefect's
+    ``ExternalSignal``s, ``KeyboardInterrupt``) terminates the workers first; the CLI then marks
+    the study's MLflow runs KILLED (``rlformulate.cli``).
     """
 
     def __exit__(self, exc_type, exc_value, traceback) -> None:
-        if exc_type is not None and not issubclass(exc_type, Exception):
+        if exc_type is not None and issubclass(exc_type, (ExternalSignal, KeyboardInterrupt)):
             terminate_workers()
         super().__exit__(exc_type, exc_value, traceback)
 
