@@ -129,9 +129,9 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     from rlformulate.train import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
-    from flows import runner
     from prefect.exceptions import TerminationSignal
 
+    from flows import runner
     from flows.runtime import local_api, stop_workers
     from rlformulate.report import render
     from rlformulate.session import interrupt_session

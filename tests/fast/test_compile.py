@@ -15,6 +15,13 @@ from tests.fast.test_training import CQL, D_UNION, FQE, SUBSET, Recorder, synthe
 pytestmark = pytest.mark.slow  # a cold inductor compile takes 10-20 s per graph
 
 
+def graphs() -> int:
+    """Graphs Dynamo has compiled in this process so far."""
+    from torch._dynamo.utils import counters
+
+    return counters["stats"]["unique_graphs"]
+
+
 def cql(compile, dataset, recorder=None):
     return fit_cql(dataset, CQLConfig(**CQL, compile=compile), 0.99, seed=3, logger_adapter=recorder)
 
@@ -23,7 +30,9 @@ def test_compiled_cql_reaches_the_eager_losses_and_is_removed_after_training():
     ds = synthetic()
     eager_log, compiled_log = Recorder(), Recorder()
     eager = cql(False, ds, eager_log)
+    before = graphs()
     compiled = cql(True, ds, compiled_log)
+    assert graphs() - before == 2  # compute_target and compute_loss really ran compiled
     assert compiled_log.shape() == eager_log.shape()
     want, got = eager_log.losses(), compiled_log.losses()
     assert len(got) == 9
@@ -41,10 +50,11 @@ def test_compiled_fqe_reaches_the_eager_curve():
     init = union.episodes[0].observations[:4]
     curves = {}
     for compile in (False, True):
-        log = Recorder()
+        log, before = Recorder(), graphs()
         _, curve = fit_fqe(policy, union, FQEConfig(**FQE, compile=compile), 0.99, seed=5,
                            initial_observations=init, logger_adapter=log)
         curves[compile] = (curve, log.losses())
+        assert graphs() - before == (2 if compile else 0)
     assert curves[True][0] == pytest.approx(curves[False][0], rel=1e-4, abs=1e-6)
     for key, value in curves[False][1].items():
         assert curves[True][1][key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
@@ -113,11 +123,9 @@ def test_compile_true_needs_the_fast_trainer():
 def test_every_fit_in_a_long_lived_worker_is_compiled():
     # Dynamo's cache is keyed on the (shared) code object, with a recompile limit of 8: without the
     # reset after each fit, the 9th fit of a worker process would silently run uncompiled.
-    from torch._dynamo.utils import counters
-
     ds = synthetic(n=600)
     cfg = CQLConfig(**{**CQL, "n_steps": 20, "n_steps_per_epoch": 20}, compile=True)
     for seed in range(10):
-        before = counters["stats"]["unique_graphs"]
+        before = graphs()
         fit_cql(ds, cfg, 0.99, seed=seed)
-        assert counters["stats"]["unique_graphs"] - before == 2, seed  # compute_target, compute_loss
+        assert graphs() - before == 2, seed  # compute_target, compute_loss

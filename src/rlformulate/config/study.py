@@ -149,7 +149,6 @@ class CQLConfig(_FitSettings):
     compile: CompileOption = "auto"
 
 
-
 class FQEConfig(_FitSettings):
     """d3rlpy DiscreteFQE settings, fitted on the union state space over the full dataset."""
 
@@ -163,7 +162,6 @@ class FQEConfig(_FitSettings):
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
     compile: CompileOption = "auto"
-
 
 
 class BootstrapConfig(_Strict):
