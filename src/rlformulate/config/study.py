@@ -118,7 +118,7 @@ class _FitSettings(_Strict):
     """Checks shared by the CQL and FQE settings."""
 
     @model_validator(mode="after")
-    def _epochs(self):
+    def _consistent(self):
         if self.n_steps_per_epoch > self.n_steps:
             raise ValueError("n_steps_per_epoch must be <= n_steps (d3rlpy would train zero steps)")
         if self.compile is True and self.trainer != "fast":
