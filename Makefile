@@ -20,9 +20,11 @@ demo: $(STAMP)
 	$(VENV)/bin/rlformulate run configs/lunarlander/state_space.quick.yaml
 
 test: $(STAMP)
+	$(VENV)/bin/lint-imports  # the architecture contracts in pyproject.toml
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP)
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -m "not slow"
 
 clean:

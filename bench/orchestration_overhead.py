@@ -42,9 +42,8 @@ def main() -> None:
 
     import torch
 
-    from rlformulate import sources
-    from rlformulate.config import load_config
-    from rlformulate.study import score_candidate
+    from rlformulate import load_config, sources
+    from rlformulate.studies.state_space import score_candidate
     from rlformulate.train import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()

@@ -184,7 +184,7 @@ def loop_rate(step, steps: int) -> float:
 
 def run_study(cfg, out: Path, uri: str) -> tuple[float, dict[int, float]]:
     """The real flow, as ``rlformulate run`` runs it (the local API is already up). Wall s, peak RSS by worker."""
-    from flows.state_space import run_state_space_study
+    from rlformulate.flows.state_space import run_state_space_study
 
     t = time.perf_counter()
     with PeakRSS() as rss:
@@ -221,19 +221,18 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory(prefix="rlf-bench-") as tmp:
         out = Path(tmp) / "outputs"
-        from rlformulate.cli import _configure_prefect
+        from rlformulate.flows.settings import configure_prefect
 
-        _configure_prefect(out)  # before Prefect is imported; a throwaway PREFECT_HOME
+        configure_prefect(out)  # before Prefect is imported; a throwaway PREFECT_HOME
 
         import torch
 
-        from rlformulate import sources
-        from rlformulate.config import load_config
+        from rlformulate import load_config, sources
         from rlformulate.data import to_mdp_dataset
         from rlformulate.fast import TransitionSampler
         from rlformulate.policies import ProjectedPolicy
         from rlformulate.spaces import offline_observations
-        from rlformulate.study import plan_study
+        from rlformulate.studies.state_space import plan_study
         from rlformulate.train import fit_cql, fit_fqe, quiet_d3rlpy_logs
 
         quiet_d3rlpy_logs()
@@ -303,7 +302,7 @@ def main() -> None:
 
         study = {}
         if not args.no_study:
-            from flows.runtime import local_api
+            from rlformulate.flows.runtime import local_api
 
             k, steps = size["study_k"], size["study_steps"]
             uri = f"sqlite:///{out / 'mlflow.db'}"

@@ -1,15 +1,9 @@
-"""Prefect flows, one per study kind. ``runner(kind)`` gives the function that runs one."""
+"""Prefect flows, one per study kind, installed as ``rlformulate.flows``.
 
-import importlib
+- ``state_space``, ``reward``, ``ope_quality``: one ``@flow`` per kind, readable top to bottom;
+- ``runtime``: the task runners and the local Prefect API shared by worker processes;
+- ``run``: the run path of ``rlformulate run`` / ``rerun`` (signals, KILLED runs, the printed table);
+- ``settings``: Prefect's embedded defaults, set before Prefect is imported.
 
-# kind -> "module:function(config, output_dir, tracking_uri, artifact_root, parent_run_id) -> flow state"
-RUNNERS = {
-    "state_space": "flows.state_space:run_state_space_study",
-    "reward": "flows.reward:run_reward_study",
-    "ope_quality": "flows.ope_quality:run_ope_quality_study",
-}
-
-
-def runner(kind: str):
-    module, _, attr = RUNNERS[kind].partition(":")
-    return getattr(importlib.import_module(module), attr)
+Each study kind names its flow in its registration (``rlformulate.studies.<kind>``).
+"""

@@ -14,13 +14,11 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import gather, run_study_flow
 from rlformulate import sources
-from rlformulate.config.ope_quality import OPEQualityStudyConfig
-from rlformulate.quality_results import build_quality_result
-from rlformulate.quality_study import plan_quality_study
-from tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
-from tasks.study import collect_dataset
+from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.studies.ope_quality import OPEQualityStudyConfig, build_quality_result, plan_quality_study
+from rlformulate.tasks.dataset import collect_dataset
+from rlformulate.tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
 
 
 @flow(name="ope-quality-study", log_prints=True)

@@ -14,13 +14,11 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import gather, run_study_flow
 from rlformulate import sources
-from rlformulate.config.reward import RewardStudyConfig
-from rlformulate.reward_results import build_reward_result
-from rlformulate.reward_study import plan_reward_study
-from tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
-from tasks.study import collect_dataset
+from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.studies.reward import RewardStudyConfig, build_reward_result, plan_reward_study
+from rlformulate.tasks.dataset import collect_dataset
+from rlformulate.tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
 
 
 @flow(name="reward-study", log_prints=True)

@@ -12,9 +12,9 @@ from pathlib import Path
 from prefect.exceptions import ExternalSignal
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
-from rlformulate.config.study import RuntimeConfig
+from rlformulate.child_runs import CandidateFailed, failed_entry
+from rlformulate.config.sections import RuntimeConfig
 from rlformulate.session import attach_reused
-from rlformulate.study import CandidateFailed, failed_entry
 
 _SERVERS: list = []  # local API servers started by this process
 
@@ -32,8 +32,8 @@ class PromptProcessPool(ProcessPoolTaskRunner):
     On SIGTERM (a scheduler or ``kill`` stopping the run), Prefect's flow engine raises
     ``TerminationSignal`` in the flow, and the stock pool's exit then waits for every running task
     to finish: a CQL fit can take many minutes. Here an exit on a termination (Prefect's
-    ``ExternalSignal``s, ``KeyboardInterrupt``) terminates the workers first; the CLI then marks
-    the study's MLflow runs KILLED (``rlformulate.cli``).
+    ``ExternalSignal``s, ``KeyboardInterrupt``) terminates the workers first; the run path then marks
+    the study's MLflow runs KILLED (``rlformulate.flows.run``).
     """
 
     def __exit__(self, exc_type, exc_value, traceback) -> None:

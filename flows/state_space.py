@@ -14,12 +14,11 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 from prefect.runtime import flow_run
 
-from flows.runtime import gather, run_study_flow
 from rlformulate import sources
-from rlformulate.config.study import StudyConfig
-from rlformulate.results import build_result
-from rlformulate.study import plan_study
-from tasks.study import collect_dataset, evaluate_candidate, open_study, record_selection
+from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
+from rlformulate.tasks.dataset import collect_dataset
+from rlformulate.tasks.state_space import evaluate_candidate, open_study, record_selection
 
 
 @flow(name="state-space-study", log_prints=True)

@@ -8,9 +8,11 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import quality_study, sources
-from rlformulate.config.ope_quality import OPEQualityStudyConfig
-from rlformulate.study import TrackingHandle
+from rlformulate import sources
+from rlformulate.child_runs import TrackingHandle
+from rlformulate.studies import ope_quality
+from rlformulate.studies.ope_quality import OPEQualityStudyConfig
+from rlformulate.studies.ope_quality.plan import open_quality_session
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -19,7 +21,7 @@ def prepare_behavior(config: OPEQualityStudyConfig, dataset_path: str, study_dir
     """mu(a_t | s_t) of every logged row, once per study (logged, or a fitted model's; reused from disk)."""
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    return quality_study.prepare_behavior(config, dataset, Path(study_dir))
+    return ope_quality.prepare_behavior(config, dataset, Path(study_dir))
 
 
 @task(name="open-ope-quality-study", cache_policy=NO_CACHE)
@@ -29,8 +31,8 @@ def open_quality_study(config: OPEQualityStudyConfig, dataset_path: str, behavio
     from prefect.runtime import flow_run
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    return quality_study.open_quality_session(config, dataset, behavior, tracking_uri, artifact_root, Path(study_dir),
-                                              (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+    return open_quality_session(config, dataset, behavior, tracking_uri, artifact_root, Path(study_dir),
+                                (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
 
 
 def _policy_cache_key(context, parameters) -> str:
@@ -48,11 +50,9 @@ def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_
     quiet_d3rlpy_logs()
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
-    return quality_study.evaluate_policy(config, name, dataset, behavior, handle, Path(study_dir), key)
+    return ope_quality.evaluate_policy(config, name, dataset, behavior, handle, Path(study_dir), key)
 
 
 @task(name="record-ope-quality", cache_policy=NO_CACHE)
 def record_quality(result: dict, study_dir: str) -> dict:
-    from rlformulate.quality_results import record_quality as record
-
-    return record(result, Path(study_dir))
+    return ope_quality.record_quality(result, Path(study_dir))

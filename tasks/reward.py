@@ -8,9 +8,11 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import reward_study, sources
-from rlformulate.config.reward import RewardStudyConfig
-from rlformulate.study import TrackingHandle
+from rlformulate import sources
+from rlformulate.child_runs import TrackingHandle
+from rlformulate.studies import reward
+from rlformulate.studies.reward import RewardStudyConfig
+from rlformulate.studies.reward.plan import open_reward_session
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -20,7 +22,7 @@ def prepare_policies(config: RewardStudyConfig, dataset_path: str, study_dir: st
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    return reward_study.prepare_policies(config, dataset, Path(study_dir), tracking_uri)
+    return reward.prepare_policies(config, dataset, Path(study_dir), tracking_uri)
 
 
 @task(name="open-reward-study", cache_policy=NO_CACHE)
@@ -30,8 +32,8 @@ def open_reward_study(config: RewardStudyConfig, dataset_path: str, policies: di
     from prefect.runtime import flow_run
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    return reward_study.open_reward_session(config, dataset, policies, tracking_uri, artifact_root, Path(study_dir),
-                                            (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+    return open_reward_session(config, dataset, policies, tracking_uri, artifact_root, Path(study_dir),
+                               (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
 
 
 def _reward_cache_key(context, parameters) -> str:
@@ -49,11 +51,9 @@ def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path
     quiet_d3rlpy_logs()
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
-    return reward_study.evaluate_reward(config, name, dataset, policies, handle, Path(work_dir), key)
+    return reward.evaluate_reward(config, name, dataset, policies, handle, Path(work_dir), key)
 
 
 @task(name="record-reward-selection", cache_policy=NO_CACHE)
 def record_reward_selection(result: dict, study_dir: str) -> dict:
-    from rlformulate.reward_results import record_reward_selection as record
-
-    return record(result, Path(study_dir))
+    return reward.record_reward_selection(result, Path(study_dir))

@@ -2,7 +2,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlformulate.config.study import TableSchemaConfig
+from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
 
 FEATURES = ["a", "b", "c"]

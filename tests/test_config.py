@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from rlformulate.config import ConfigError, apply_overrides, load_config
+from rlformulate import ConfigError, load_config
+from rlformulate.config import apply_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK = ROOT / "configs/lunarlander/state_space.quick.yaml"
@@ -66,6 +67,6 @@ def test_cli_validate_ok(tmp_path):
 
 
 def test_readme_config_reference_is_current():
-    from rlformulate.config.reference import markdown
+    from rlformulate.studies.config_reference import markdown
 
-    assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.config.reference"
+    assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.studies.config_reference"

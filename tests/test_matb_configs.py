@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from rlformulate.config import load_config
+from rlformulate import load_config
 from rlformulate.envs.matb import R1_WEIGHTS, R2_WEIGHTS, r3_weights
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs/matb"

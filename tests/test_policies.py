@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 import torch
 
-from rlformulate.config.study import CandidateConfig, FQEConfig, TableSchemaConfig
+from rlformulate.config.sections import CandidateConfig, FQEConfig, TableSchemaConfig
 from rlformulate.data import LoggedDataset, fingerprint_frame, to_mdp_dataset, validate_frame
 from rlformulate.policies import ProjectedPolicy
 from rlformulate.spaces import build_space, offline_observations, projection_indices, union_space

@@ -5,14 +5,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlformulate.config import ConfigError, load_config
-from rlformulate.config.study import FQEConfig
+from rlformulate import ConfigError, load_config
+from rlformulate.config.sections import FQEConfig
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import FQEQModel
 from rlformulate.policies import ProjectedPolicy
-from rlformulate.quality_results import quality_summary
-from rlformulate.quality_study import UniformPolicy, _CachedQ, episode_batch, estimate_all, target_policies
 from rlformulate.references import PolicyHandle
+from rlformulate.studies.ope_quality.evaluate import (
+    UniformPolicy,
+    _CachedQ,
+    episode_batch,
+    estimate_all,
+    target_policies,
+)
+from rlformulate.studies.ope_quality.results import quality_summary
 from rlformulate.train import fit_fqe, initial_state_values
 from tests.test_policies import GAMMA, TablePolicy, dp_value, logged_chain
 
@@ -131,7 +137,7 @@ def test_quality_summary_over_finished_policies_with_ground_truth():
 
 
 def test_behavior_probabilities_logged_or_modelled_with_held_out_log_loss(tmp_path):
-    from rlformulate.quality_study import prepare_behavior
+    from rlformulate.studies.ope_quality import prepare_behavior
 
     dataset = logged_chain(n_episodes=120)  # uniform behaviour over 2 actions: mu = 0.5 everywhere
     logged = prepare_behavior(quick("state={name: S}"), dataset, tmp_path)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import CandidateConfig
+from rlformulate.config.sections import CandidateConfig
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
 from rlformulate.references import (
     PolicyHandle,

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rlformulate.config import load_config
-from rlformulate.config.study import TableSchemaConfig
+from rlformulate import load_config
+from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
 from rlformulate.envs.lunarlander import FEATURES, REWARD_COMPONENTS, heuristic_action, make_env
 from rlformulate.rewards import build_reward

@@ -5,9 +5,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlformulate.config import ConfigError, load_config
+from rlformulate import ConfigError, load_config
 from rlformulate.policies import ProjectedPolicy, RandomPolicy
-from rlformulate.reward_study import plan_reward_study, policy_values, validate_reward_study
+from rlformulate.studies.reward import plan_reward_study, policy_values, validate_reward_study
 from rlformulate.trained_policy import episode_subset
 
 QUICK = Path(__file__).resolve().parents[1] / "configs/lunarlander/reward.quick.yaml"
@@ -95,7 +95,7 @@ def test_policy_values_average_q_over_actions_for_the_random_policy():
 
 
 def test_policy_order_warning_only_when_the_good_policy_is_not_better():
-    from rlformulate.reward_results import policy_order_warning
+    from rlformulate.studies.reward.report import policy_order_warning
 
     def policies(good, bad):
         return {"good": {"ground_truth": {"return_mean": good}}, "bad": {"ground_truth": {"return_mean": bad}}}

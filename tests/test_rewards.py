@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import RewardConfig
+from rlformulate.config.sections import RewardConfig
 from rlformulate.rewards import build_reward
 
 

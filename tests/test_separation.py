@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rlformulate.separation import (
+from rlformulate.studies.reward.separation import (
     bootstrap_mean_difference,
     cohens_d,
     gaussian_kl,

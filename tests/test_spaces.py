@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import CandidateConfig
+from rlformulate.config.sections import CandidateConfig
 from rlformulate.spaces import build_space, observe, offline_observations, projection_indices, union_space
 
 GROUPS = {"g1": ["a", "b"], "g2": ["c"]}

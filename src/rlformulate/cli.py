@@ -2,6 +2,9 @@
 
 Exit codes: 0 every candidate finished; 1 at least one failed (partial results written);
 2 the config or dataset was rejected before any training.
+
+This module parses arguments and dispatches; the run path (Prefect, signals, KILLED runs) is
+``rlformulate.flows.run``.
 """
 
 from __future__ import annotations
@@ -9,11 +12,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import sys
 from pathlib import Path
 
 from rlformulate.config.load import ConfigError
+from rlformulate.flows.settings import configure_prefect
 
 EXIT_OK, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
 
@@ -56,44 +59,27 @@ def _tracking_uri(arg: str | None, out: Path) -> str:
     return arg or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{out / 'mlflow.db'}"
 
 
-def _artifact_root(uri: str, out: Path) -> str | None:
-    """Local stores keep artifacts in <output-dir>/mlartifacts; a server decides for itself."""
-    return (out / "mlartifacts").as_uri() if uri.startswith("sqlite:") else None
-
-
-def _configure_prefect(out: Path) -> None:
-    """Embedded defaults, read once at the edge, before Prefect is imported."""
-    os.environ.setdefault("PREFECT_HOME", str(out / ".prefect"))
-    os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
-    os.environ.setdefault("PREFECT_RESULTS_PERSIST_BY_DEFAULT", "false")
-    os.environ.setdefault("PREFECT_LOGGING_EXTRA_LOGGERS", "rlformulate")
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    os.environ.setdefault("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", "false")
-
-
 def cmd_validate(args) -> int:
-    from rlformulate.config import load_config
-    from rlformulate.config.kinds import validator
+    from rlformulate.studies import load_config, validate
 
     cfg = load_config(args.config, args.overrides)
-    summary = validator(cfg.kind)(cfg)
+    summary = validate(cfg)
     print(f"{args.config}: ok. {summary}")
     return EXIT_OK
 
 
 def cmd_run(args) -> int:
-    from rlformulate.config import load_config
-    from rlformulate.config.kinds import validator
+    from rlformulate.studies import load_config, validate
 
     cfg = load_config(args.config, args.overrides)
-    validator(cfg.kind)(cfg)
+    validate(cfg)
     out = _output_dir(args.output_dir)
     return _execute(cfg, out, _tracking_uri(args.tracking_uri, out))
 
 
 def cmd_rerun(args) -> int:
-    from rlformulate.config.load import parse_config
-    from rlformulate.session import load_record
+    from rlformulate.records import load_record
+    from rlformulate.studies import parse_config
 
     out = _output_dir(args.output_dir)
     target = Path(args.target)
@@ -120,56 +106,16 @@ def _config_of_run(uri: str, run_id: str) -> dict:
 
 
 def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
+    """Hand the study to the run path on the Prefect side, once Prefect's embedded defaults are set."""
     out.mkdir(parents=True, exist_ok=True)
-    _configure_prefect(out)
+    configure_prefect(out)
+    from rlformulate.flows.run import execute
 
-    import torch
-
-    torch.set_num_threads(cfg.runtime.torch_threads)
-    from rlformulate.train import quiet_d3rlpy_logs
-
-    quiet_d3rlpy_logs()
-    from prefect.exceptions import TerminationSignal
-
-    from flows import runner
-    from flows.runtime import local_api, stop_workers
-    from rlformulate.report import render
-    from rlformulate.session import interrupt_session
-
-    def stop(signum, frame=None):  # Ctrl-C or SIGTERM: mark the runs KILLED, stop the workers, exit 128 + signum
-        name = signal.Signals(signum).name
-        print(f"\nrlformulate: {name}; marking the study's runs KILLED", file=sys.stderr)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        try:
-            interrupt_session(out / cfg.name)
-        finally:
-            stop_workers()
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(128 + signum)
-
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)  # outside the flow; inside it, Prefect's bridge raises TerminationSignal
-    with local_api(needed=cfg.runtime.task_runner == "process"):
-        try:
-            state = runner(cfg.kind)(cfg, out, uri, _artifact_root(uri, out), parent_run_id)
-        except TerminationSignal as exc:  # SIGTERM inside the flow; PromptProcessPool has stopped the workers
-            stop(exc.signal)
-    if not state.is_completed():
-        exc = state.result(raise_on_failure=False)
-        if isinstance(exc, ConfigError):
-            raise exc
-        print(f"rlformulate: the study failed: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    result = state.result()
-    render(result)
-    print(f"result: {out / cfg.name / 'result.json'}\nmlflow: {uri}  (rlformulate ui --output-dir {out})")
-    return EXIT_OK if all(e["status"] == "finished" for e in result["candidates"]) else EXIT_FAILED
+    return execute(cfg, out, uri, parent_run_id)
 
 
 def cmd_report(args) -> int:
-    from rlformulate.report import render
+    from rlformulate.studies import render
 
     path = args.study_dir / "result.json" if args.study_dir.is_dir() else args.study_dir
     if not path.is_file():

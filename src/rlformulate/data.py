@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import TableSchemaConfig
+from rlformulate.config.sections import TableSchemaConfig
 
 
 class DatasetError(ConfigError):

@@ -1,4 +1,4 @@
-"""Policy wrappers.
+"""Policy wrappers, and the saved form of a trained policy (``save_policy``).
 
 ``ProjectedPolicy`` lets a d3rlpy FQE fitted on the *union* state space evaluate a policy that
 was trained on a subset of it (the paper's method). d3rlpy's FQE calls
@@ -9,8 +9,13 @@ algorithm's observation scaler, which its impl would otherwise skip, is applied 
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import torch
+
+from rlformulate.spaces import StateSpace
 
 
 class _ProjectedImpl:
@@ -64,3 +69,19 @@ class RandomPolicy:
         return self._rng.integers(self.action_size, size=len(x))
 
     sample_action = predict
+
+
+def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:
+    """A self-describing policy: ``policy.d3`` plus the features it expects, in order."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if isinstance(algo, RandomPolicy):
+        (out_dir / "policy.json").write_text(json.dumps({"policy": "random", "action_size": action_size}))
+        return out_dir
+    algo.save(str(out_dir / "policy.d3"))
+    meta = {
+        "features": space.columns,
+        "derived": [d.spec.model_dump() for d in space.derived],
+        "action_size": action_size,
+    }
+    (out_dir / "policy.json").write_text(json.dumps(meta, indent=2))
+    return out_dir

@@ -9,7 +9,7 @@
   ``policy_dir`` in ``<study-dir>/result.json`` (``<study-dir>`` absolute or relative to the
   working directory).
 - ``train:<name>``: trained by the reward study itself (CQL on its state space; see
-  ``rlformulate.reward_study``).
+  ``rlformulate.studies.reward``).
 
 A resolved reference is a :class:`PolicyHandle`: plain data (a ``.d3`` path and the features the
 policy sees), safe to pass between tasks. :func:`load_policy` turns it into an object with
@@ -29,7 +29,9 @@ from typing import Literal
 
 import numpy as np
 
+from rlformulate import tracking
 from rlformulate.config.load import ConfigError
+from rlformulate.policies import RandomPolicy
 
 Kind = Literal["random", "checkpoint", "models", "study", "train"]
 FORMS = "'random', 'checkpoint:<name>', 'models:/<name>@<alias>', 'study:<study-dir>/<candidate>' or 'train:<name>'"
@@ -179,8 +181,6 @@ def resolve_reference(
         policy_dir = study_candidate_dir(ref)
         return handle_from_policy_dir(text, "study", policy_dir, action_size, {"study_dir": ref.target})
     if ref.kind == "models":
-        from rlformulate import tracking
-
         if not tracking_uri:
             raise ConfigError(f"policy reference {text!r}: needs an MLflow tracking URI")
         dst = Path(download_dir or tempfile.mkdtemp(prefix="rlformulate-policy-"))
@@ -195,8 +195,6 @@ def resolve_reference(
 def load_policy(handle: PolicyHandle, seed: int = 0):
     """The policy object: a d3rlpy algorithm, or ``RandomPolicy`` for ``random``."""
     if handle.path is None:
-        from rlformulate.policies import RandomPolicy
-
         return RandomPolicy(handle.action_size, seed)
     import d3rlpy
 

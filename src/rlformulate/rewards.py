@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import RewardConfig
+from rlformulate.config.sections import RewardConfig
 from rlformulate.data import LoggedDataset
 
 

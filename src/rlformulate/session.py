@@ -9,28 +9,16 @@ are reused and only the rest are computed.
 
 from __future__ import annotations
 
-import json
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 from rlformulate import tracking
-from rlformulate.config.study import StudyConfig
+from rlformulate.config.sections import StudyBase
 from rlformulate.data import LoggedDataset
-from rlformulate.results import write_json_atomic
-from rlformulate.study import candidate_key, plan_study
+from rlformulate.records import load_record, update_record
 
-RECORD = "run.json"
-
-
-def load_record(study_dir: Path) -> dict | None:
-    path = Path(study_dir) / RECORD
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
-def update_record(study_dir: Path, **fields) -> dict:
-    record = {**(load_record(study_dir) or {}), **fields, "updated": time.time()}
-    write_json_atomic(record, Path(study_dir) / RECORD)
-    return record
+# (config, dataset, tracking URI) -> (candidate keys by name, parent-run params); one per study kind
+Describe = Callable[[StudyBase, LoggedDataset, str], tuple[dict[str, str], dict]]
 
 
 def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
@@ -45,25 +33,22 @@ def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
     return record["parent_run_id"]
 
 
-def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str) -> tuple[dict, dict]:
-    """Candidate keys and parent-run params of a state-space study."""
-    plan = plan_study(cfg, dataset)
-    keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
-    return keys, {"union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces)}
-
-
 def open_session(
-    cfg: StudyConfig,
+    cfg: StudyBase,
     dataset: LoggedDataset,
     tracking_uri: str,
     artifact_root: str | None,
     study_dir: Path,
     flow_run: tuple[str, str] = ("", ""),  # (id, name)
     parent_run_id: str | None = None,
-    describe=None,  # (cfg, dataset, tracking_uri) -> (candidate keys, parent params); default: state space
+    *,
+    describe: Describe,
 ) -> dict:
-    """Start (or resume) the parent run; returns the handles the candidate tasks need."""
-    keys, plan_params = (describe or describe_state_space)(cfg, dataset, tracking_uri)
+    """Start (or resume) the parent run; returns the handles the candidate tasks need.
+
+    ``describe`` is the study kind's: it gives each candidate's key and the parent run's params.
+    """
+    keys, plan_params = describe(cfg, dataset, tracking_uri)
     exp = tracking.get_or_create_experiment(tracking_uri, cfg.name, artifact_root)
     parent = parent_run_id or resumable_parent(study_dir, tracking_uri)
     resumed = parent is not None
@@ -100,7 +85,7 @@ def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> N
             tracking.end_run(uri, run["run_id"], "KILLED")
 
 
-def attach_reused(entry: dict, session: dict, cfg: StudyConfig) -> dict:
+def attach_reused(entry: dict, session: dict, cfg: StudyBase) -> dict:
     """A reused result must have its FINISHED child under *this* parent run: copy it if needed."""
     entry = {**entry, "reused": True}
     source = entry.get("mlflow_run_id")

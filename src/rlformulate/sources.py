@@ -6,7 +6,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from rlformulate.config.study import DatasetConfig
+from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import LoggedDataset, load_dataset
 
 COLLECTOR_VERSION = "1"  # bump when the collector's output for a given config changes

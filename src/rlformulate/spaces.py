@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import CandidateConfig, DerivedFeatureConfig
+from rlformulate.config.sections import CandidateConfig, DerivedFeatureConfig
 from rlformulate.transforms import Transform, build_transform
 
 

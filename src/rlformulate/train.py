@@ -14,8 +14,7 @@ import time
 
 import numpy as np
 
-from rlformulate.config.study import CQLConfig, FQEConfig
-
+from rlformulate.config.sections import CQLConfig, FQEConfig
 
 LOG = logging.getLogger("rlformulate")
 

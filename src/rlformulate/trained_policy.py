@@ -19,14 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rlformulate import __version__
-from rlformulate.config.study import CandidateConfig, CQLConfig
+from rlformulate.config.sections import CandidateConfig, CQLConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.policies import save_policy
 from rlformulate.references import PolicyHandle, handle_from_policy_dir
 from rlformulate.rewards import RewardFunction
 from rlformulate.spaces import StateSpace, offline_observations
-from rlformulate.study import save_policy
 from rlformulate.train import fit_cql
+from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")
 

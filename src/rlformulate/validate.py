@@ -1,12 +1,12 @@
-"""Check a study config against its dataset (or the collector's known schema) before training."""
+"""Checks every study kind runs before training: the dataset's schema (known without collecting) and policy references."""
 
 from __future__ import annotations
 
+from rlformulate.collect.ddqn import POLICY_FILES
 from rlformulate.config.load import ConfigError
-from rlformulate.config.study import DatasetConfig, StudyConfig, TableSchemaConfig
-from rlformulate.rewards import build_reward
+from rlformulate.config.sections import DatasetConfig, TableSchemaConfig
+from rlformulate.references import handle_from_policy_dir, parse_reference, policy_index, study_candidate_dir
 from rlformulate.sources import open_dataset
-from rlformulate.spaces import build_space, union_space
 
 
 def collector_schema(source: str) -> TableSchemaConfig:
@@ -34,16 +34,6 @@ def dataset_schema(dataset: DatasetConfig) -> tuple[TableSchemaConfig, str]:
     return collector_schema(dataset.source), f"collected by '{dataset.source}'"
 
 
-def validate_study(cfg: StudyConfig) -> str:
-    """Raise ConfigError / DatasetError naming the problem; return a one-line summary."""
-    schema, where = dataset_schema(cfg.dataset)
-    order = [c for cols in schema.features.values() for c in cols]
-    spaces = [build_space(c, schema.features, i) for i, c in enumerate(cfg.candidates)]
-    union = union_space(spaces, order)
-    build_reward(cfg.reward, schema.reward_components)
-    return f"dataset {where}; {len(spaces)} candidates; union space {union.columns}"
-
-
 def check_reference(field: str, text: str, dataset: DatasetConfig, schema: TableSchemaConfig, space) -> None:
     """Reject a policy reference that can already be seen to fail: raises ConfigError naming ``field``.
 
@@ -51,10 +41,6 @@ def check_reference(field: str, text: str, dataset: DatasetConfig, schema: Table
     only features of ``space``. Other references (``models:/``, ``random``, ``train:``) are
     resolved when the study runs.
     """
-    from rlformulate.collect.ddqn import POLICY_FILES
-    from rlformulate.references import (handle_from_policy_dir, parse_reference, policy_index,
-                                        study_candidate_dir)
-
     ref = parse_reference(text)
     if ref.kind == "checkpoint" and dataset.source == "lunarlander":
         saved = sorted(POLICY_FILES) if dataset.collect.needs_ddqn else []

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlformulate.config.study import CQLConfig, FQEConfig
+from rlformulate.config.sections import CQLConfig, FQEConfig
 from rlformulate.fast.loop import CompiledLosses, SharedForward
 from rlformulate.policies import ProjectedPolicy
 from rlformulate.train import fit_cql, fit_fqe

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlformulate.config.study import CQLConfig, FQEConfig
+from rlformulate.config.sections import CQLConfig, FQEConfig
 from rlformulate.fast import fast_fitter
 from rlformulate.fast.loop import SharedForward
 from rlformulate.policies import ProjectedPolicy

@@ -10,8 +10,8 @@ import time
 import pytest
 from mlflow import MlflowClient
 
-import rlformulate.study
-from flows.state_space import run_state_space_study
+import rlformulate.studies.state_space.evaluate
+from rlformulate.flows.state_space import run_state_space_study
 from tests.flows.tiny import QUICK, TINY, tiny_config
 
 pytestmark = pytest.mark.slow
@@ -77,7 +77,7 @@ def test_diverging_candidate_fails_alone_and_a_fixed_rerun_retrains_only_it(stor
 
 def test_retries_leave_one_finished_child_run(store, monkeypatch):
     out, uri, art = store
-    real, calls = rlformulate.study.score_candidate, []
+    real, calls = rlformulate.studies.state_space.evaluate.score_candidate, []
 
     def flaky(cfg, name, *args, **kwargs):
         calls.append(name)
@@ -85,7 +85,7 @@ def test_retries_leave_one_finished_child_run(store, monkeypatch):
             raise ConnectionError("worker lost (injected)")
         return real(cfg, name, *args, **kwargs)
 
-    monkeypatch.setattr(rlformulate.study, "score_candidate", flaky)
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "score_candidate", flaky)
     cfg = tiny_config("name=retry", "runtime.task_runner=thread", "runtime.retries=1", "runtime.retry_delay_seconds=[0]")
     result = run_state_space_study(cfg, out, uri, art).result()
     assert calls.count("S_orig") == 2

@@ -8,9 +8,9 @@ import pytest
 from mlflow import MlflowClient
 from rich.console import Console
 
-from flows.ope_quality import run_ope_quality_study
-from rlformulate.config import load_config
-from rlformulate.report import render
+from rlformulate import load_config
+from rlformulate.flows.ope_quality import run_ope_quality_study
+from rlformulate.studies import render
 from tests.flows.tiny import TINY
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -7,7 +7,7 @@ import jsonschema
 import pytest
 from mlflow import MlflowClient
 
-from flows.state_space import run_state_space_study
+from rlformulate.flows.state_space import run_state_space_study
 from tests.flows.tiny import tiny_config
 
 SCHEMA = json.loads((Path(__file__).resolve().parents[3] / "shared/result.schema.json").read_text()) \

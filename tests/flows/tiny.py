@@ -2,7 +2,7 @@
 
 from pathlib import Path
 
-from rlformulate.config import load_config
+from rlformulate import load_config
 
 QUICK = Path(__file__).resolve().parents[2] / "configs/lunarlander/state_space.quick.yaml"
 

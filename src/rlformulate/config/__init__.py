@@ -1,12 +1,13 @@
-"""Study configuration: pydantic models loaded from YAML, with ``--set a.b=c`` overrides.
+"""Study configuration: the shared pydantic sections, YAML loading and ``--set a.b=c`` overrides.
 
 The models are declarative (they build nothing) and are also the Prefect flow parameters.
 Every field carries help text; ``rlformulate validate`` and the README's reference are built
-from them.
+from them. Each study kind's own model lives in its package (``rlformulate.studies.<kind>``);
+``rlformulate.studies.load_config`` reads a config of any kind.
 """
 
-from rlformulate.config.load import ConfigError, apply_overrides, load_config
-from rlformulate.config.study import (
+from rlformulate.config.load import ConfigError, apply_overrides, read_config, validate_model
+from rlformulate.config.sections import (
     BootstrapConfig,
     CandidateConfig,
     CQLConfig,
@@ -18,7 +19,9 @@ from rlformulate.config.study import (
     RewardConfig,
     RuntimeConfig,
     SelectionConfig,
-    StudyConfig,
+    StrictModel,
+    StudyBase,
+    TableSchemaConfig,
 )
 
 __all__ = [
@@ -34,7 +37,10 @@ __all__ = [
     "RewardConfig",
     "RuntimeConfig",
     "SelectionConfig",
-    "StudyConfig",
+    "StrictModel",
+    "StudyBase",
+    "TableSchemaConfig",
     "apply_overrides",
-    "load_config",
+    "read_config",
+    "validate_model",
 ]

@@ -1,4 +1,7 @@
-"""Load a study config from YAML, apply ``--set`` overrides, and turn errors into one paragraph."""
+"""Read a study config from YAML, apply ``--set`` overrides, and turn validation errors into one paragraph.
+
+Which model validates it is the study kind's business: ``rlformulate.studies.load_config``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 
 class ConfigError(ValueError):
@@ -69,22 +72,16 @@ def format_validation_error(err: ValidationError, source: str) -> str:
     return f"{source}: invalid config: " + "; ".join(parts) + tail + "."
 
 
-def parse_config(data: dict, source: str = "config"):
-    """Validate an already loaded config mapping (e.g. a stored ``config.json``)."""
-    from rlformulate.config.kinds import config_model, known_kinds
-
-    if data.get("kind") not in known_kinds():
-        raise ConfigError(f"{source}: kind: expected one of {known_kinds()}")
+def validate_model(model: type[BaseModel], data: dict, source: str = "config"):
+    """``model.model_validate(data)``, with a ValidationError turned into one readable ConfigError."""
     try:
-        return config_model(data["kind"]).model_validate(data)
+        return model.model_validate(data)
     except ValidationError as err:
         raise ConfigError(format_validation_error(err, source)) from None
 
 
-def load_config(path: str | Path, overrides: list[str] | None = None):
-    """Read, override and validate a study config. Raises ConfigError with a readable message."""
-    from rlformulate.config.kinds import config_model, known_kinds
-
+def read_config(path: str | Path, overrides: list[str] | None = None) -> dict:
+    """Read a YAML config and apply ``--set`` overrides; the mapping is not validated yet."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
@@ -96,12 +93,4 @@ def load_config(path: str | Path, overrides: list[str] | None = None):
         raise ConfigError(f"{path}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of config sections")
-    data = apply_overrides(data, list(overrides or []))
-    kind = data.get("kind")
-    if kind not in known_kinds():
-        got = "missing" if kind is None else f"{kind!r} is not a study kind"
-        raise ConfigError(f"{path}: invalid config: kind: {got}; expected one of {known_kinds()}.")
-    try:
-        return config_model(kind).model_validate(data)
-    except ValidationError as err:
-        raise ConfigError(format_validation_error(err, str(path))) from None
+    return apply_overrides(data, list(overrides or []))

@@ -8,7 +8,7 @@ The registry URI is always the tracking URI.
 
 from rlformulate.tracking.adapter import MLflowAdapter, MLflowAdapterFactory
 from rlformulate.tracking.models import download_policy
-from rlformulate.tracking.recorder import MLflowRecorder
+from rlformulate.tracking.recorder import MLflowRecorder, NullRecorder
 from rlformulate.tracking.registry import PolicyModel, register_policy
 from rlformulate.tracking.runs import (
     child_runs,
@@ -29,7 +29,7 @@ from rlformulate.tracking.runs import (
 )
 
 __all__ = [
-    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "PolicyModel", "child_runs", "copy_run", "end_run",
+    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "child_runs", "copy_run", "end_run",
     "download_policy",
     "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
     "log_metrics", "log_params", "register_policy", "reopen_run", "set_tags", "start_run",

@@ -1,4 +1,4 @@
-"""Where one candidate's numbers go: an MLflow run (``MLflowRecorder``)."""
+"""Where one candidate's numbers go: an MLflow run (``MLflowRecorder``), or nowhere (``NullRecorder``)."""
 
 from __future__ import annotations
 
@@ -31,3 +31,20 @@ class MLflowRecorder:
 
         log_figure(self.tracking_uri, self.run_id, fig, artifact_file)
         plt.close(fig)
+
+
+class NullRecorder:
+    """Records nothing: the library used directly, without MLflow."""
+
+    def params(self, params) -> None: ...
+
+    def metrics(self, metrics, step: int = 0) -> None: ...
+
+    def adapter(self, prefix: str):
+        import d3rlpy
+
+        return d3rlpy.logging.NoopAdapterFactory()
+
+    def artifact(self, local_path: str, artifact_path: str | None = None) -> None: ...
+
+    def figure(self, fig, artifact_file: str) -> None: ...

@@ -11,10 +11,11 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from rlformulate.config.study import CandidateConfig, CQLConfig, RewardConfig, StudyBase, _Strict
+from rlformulate.config.sections import CandidateConfig, CQLConfig, RewardConfig, StrictModel, StudyBase
+from rlformulate.references import parse_reference
 
 
-class TrainedPolicyConfig(_Strict):
+class TrainedPolicyConfig(StrictModel):
     """A policy the study trains itself, referenced as ``train:<name>`` (CQL, reward ``policy_reward``)."""
 
     train: dict[str, Any] = Field(
@@ -26,7 +27,7 @@ class TrainedPolicyConfig(_Strict):
     )
 
 
-class SeparationConfig(_Strict):
+class SeparationConfig(StrictModel):
     """How the two standardized value distributions are compared (see README, "Reward studies")."""
 
     estimator: Literal["histogram", "kde"] = Field(
@@ -41,7 +42,7 @@ class SeparationConfig(_Strict):
     grid_points: int = Field(512, ge=16, description="KDE grid points over the pooled range +- 3 bandwidths.")
 
 
-class RewardSelectionConfig(_Strict):
+class RewardSelectionConfig(StrictModel):
     rule: Literal["argmax"] = Field("argmax", description="Pick the reward with the largest `metric`.")
     metric: Literal["mean_difference", "js", "kl", "cohens_d"] = Field(
         "mean_difference",
@@ -49,7 +50,7 @@ class RewardSelectionConfig(_Strict):
     )
 
 
-class RewardValidationConfig(_Strict):
+class RewardValidationConfig(StrictModel):
     """Beyond the paper: train CQL per reward and roll it out, scored by the task's true return."""
 
     enabled: bool = Field(False, description="Train and roll out one CQL agent per reward candidate.")
@@ -99,8 +100,6 @@ class RewardStudyConfig(StudyBase):
     @field_validator("good", "bad")
     @classmethod
     def _reference(cls, value: str) -> str:
-        from rlformulate.references import parse_reference
-
         parse_reference(value)  # ValueError names the reference and the problem
         return value
 

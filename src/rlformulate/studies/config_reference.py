@@ -1,4 +1,4 @@
-"""Print the config reference (markdown) from the pydantic models: ``python -m rlformulate.config.reference``."""
+"""Print the config reference (markdown) from the pydantic models: ``python -m rlformulate.studies.config_reference``."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import typing
 
 from pydantic import BaseModel
 
-from rlformulate.config.kinds import STUDY_KINDS, config_model
-from rlformulate.config.study import StudyBase
+from rlformulate.config.sections import StudyBase
+from rlformulate.studies.registry import kinds
 
 
 def _models_in(annotation) -> list[type[BaseModel]]:
@@ -45,9 +45,9 @@ def markdown() -> str:
     shared = rows(StudyBase)
     common = {k for k, _, _ in shared}
     lines = ["#### Every study kind", ""] + _table(shared)
-    for kind in STUDY_KINDS:
-        own = [r for r in rows(config_model(kind)) if r[0] not in common]
-        lines += ["", f"#### `kind: {kind}`", ""] + _table(own)
+    for kind in kinds():
+        own = [r for r in rows(kind.config) if r[0] not in common]
+        lines += ["", f"#### `kind: {kind.name}`", ""] + _table(own)
     return "\n".join(lines)
 
 

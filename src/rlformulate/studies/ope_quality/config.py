@@ -13,16 +13,16 @@ from typing import Literal
 
 from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from rlformulate.config.study import CandidateConfig, CQLConfig, OPEConfig, RewardConfig, StudyBase, _Strict
+from rlformulate.config.sections import CandidateConfig, CQLConfig, OPEConfig, RewardConfig, StrictModel, StudyBase
+from rlformulate.ope.estimators import estimator_names
+from rlformulate.references import parse_reference
 
 
 def _all_estimators() -> list[str]:
-    from rlformulate.ope.estimators import estimator_names
-
     return estimator_names()
 
 
-class PolicyTrainConfig(_Strict):
+class PolicyTrainConfig(StrictModel):
     """CQL trained by the study on the state space, on a fraction of the logged episodes.
 
     Every key besides ``data_fraction`` overrides the study's ``train`` (CQL) settings, e.g.
@@ -43,7 +43,7 @@ class PolicyTrainConfig(_Strict):
         return dict(self.model_extra or {})
 
 
-class PolicySpecConfig(_Strict):
+class PolicySpecConfig(StrictModel):
     """One evaluated policy: a reference to an existing policy, or one the study trains."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Policy name (column of the table).")
@@ -61,15 +61,13 @@ class PolicySpecConfig(_Strict):
         if (self.reference is None) == (self.train is None):
             raise ValueError(f"policy {self.name!r}: give exactly one of `reference` or `train`")
         if self.reference is not None:
-            from rlformulate.references import parse_reference
-
             if parse_reference(self.reference).kind == "train":
                 raise ValueError(f"policy {self.name!r}: reference {self.reference!r}: use `train:` "
                                  "settings ({data_fraction: ...}) instead of a train: reference")
         return self
 
 
-class BehaviorConfig(_Strict):
+class BehaviorConfig(StrictModel):
     """Where the behaviour policy's probability mu(a_t | s_t) of each logged action comes from."""
 
     source: Literal["auto", "logged", "model"] = Field(
@@ -112,14 +110,14 @@ class QualityOPEConfig(OPEConfig):
         return names
 
 
-class QualitySelectionConfig(_Strict):
+class QualitySelectionConfig(StrictModel):
     rule: Literal["argmax", "lower_bound"] = Field(
         "argmax", description="'argmax' of the estimate, or of its lower confidence bound."
     )
     estimator: str = Field("dm", description="Estimator the rule ranks the policies by (one of `ope.estimators`).")
 
 
-class QualityMetricsConfig(_Strict):
+class QualityMetricsConfig(StrictModel):
     relative_error_floor: float = Field(
         1.0, gt=0,
         description="Mean relative error divides |estimate - truth| by max(|truth|, this floor), so a true value "

@@ -1,10 +1,10 @@
-"""The OPE-quality study as plain functions (no Prefect): plan, behaviour probabilities, one policy.
+"""One policy of an OPE-quality study as plain functions (no Prefect).
 
 For each policy: resolve it (or train CQL on a fraction of the data), fit FQE for it on the
 study's state space, value it with every registered estimator (percentile-bootstrap intervals
 over episodes, the effective sample size for the importance-weighted ones), and roll it out
-for the ground truth. The flow in ``flows/ope_quality.py`` calls these in order;
-``rlformulate.quality_results`` scores every estimator against the discounted ground truth.
+for the ground truth. The flow ``rlformulate.flows.ope_quality`` calls these in order;
+``results`` scores every estimator against the discounted ground truth.
 
 Target policies: ``dm`` values the greedy policy (FQE's own target, and what the rollouts
 run); the importance-weighted estimators (is, pdis, wis, wpdis, dr, wdr) value its
@@ -14,23 +14,14 @@ most logged actions. The random policy is uniform for all of them.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
 import time
-from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from rlformulate import __version__, tracking
-from rlformulate.config.load import ConfigError
-from rlformulate.config.ope_quality import OPEQualityStudyConfig
-from rlformulate.config.study import TableSchemaConfig
+from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.data import LoggedDataset, to_mdp_dataset
-from rlformulate.ope.behavior import behavior_probs
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import FQEQModel, get_estimator
 from rlformulate.ope.intervals import bootstrap_estimator
@@ -38,109 +29,16 @@ from rlformulate.ope.policies import EpsilonSoftGreedy
 from rlformulate.ope.terms import ImportanceWeightOverflow, effective_sample_size, per_decision_weights
 from rlformulate.policies import ProjectedPolicy
 from rlformulate.references import PolicyHandle, load_policy, policy_index, resolve_reference
-from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.rollout import rollout
-from rlformulate.spaces import StateSpace, offline_observations, study_space
-from rlformulate.study import NullRecorder, TrackingHandle, in_child_run
+from rlformulate.spaces import offline_observations
+from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
+from rlformulate.studies.ope_quality.plan import QualityPlan, plan_quality_study
+from rlformulate.tracking import NullRecorder
 from rlformulate.train import fit_fqe
 from rlformulate.trained_policy import train_cql_policy
+from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")
-
-
-@dataclass(frozen=True)
-class QualityPlan:
-    space: StateSpace
-    reward: RewardFunction
-
-
-def _plan(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> QualityPlan:
-    space = study_space(cfg.state, schema.features)
-    return QualityPlan(space, build_reward(cfg.reward, schema.reward_components))
-
-
-def plan_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset) -> QualityPlan:
-    """Resolve the state space and the reward against the dataset. Raises ConfigError."""
-    return _plan(cfg, dataset.schema)
-
-
-def _behavior_source(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> str:
-    src, logged = cfg.ope.behavior.source, schema.propensity is not None
-    if src == "logged" and not logged:
-        raise ConfigError("ope.behavior.source: 'logged', but the table has no propensity column "
-                          "(schema.propensity is null); use 'model' or 'auto'")
-    return "logged" if src == "logged" or (src == "auto" and logged) else "model"
-
-
-def validate_ope_quality(cfg: OPEQualityStudyConfig) -> str:
-    """Check the config against its dataset (or collector) and the references that can be checked now."""
-    from rlformulate.validate import check_reference, dataset_schema
-
-    schema, where = dataset_schema(cfg.dataset)
-    plan = _plan(cfg, schema)
-    source = _behavior_source(cfg, schema)
-    for i, p in enumerate(cfg.policies):
-        if p.reference:
-            check_reference(f"policies[{i}].reference", p.reference, cfg.dataset, schema, plan.space)
-    return (f"dataset {where}; state {plan.space.name} {plan.space.columns}; {len(cfg.policies)} policies "
-            f"{[p.name for p in cfg.policies]}; estimators {cfg.ope.estimators}; behaviour probabilities {source}")
-
-
-def _digest(payload: dict, n: int = 24) -> str:
-    return hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:n]
-
-
-def _write_atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-# ---- behaviour-policy probabilities, once per study ------------------------------------------
-
-
-def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_dir: Path) -> dict:
-    """mu(a_t | s_t) of every logged row: the logged propensity, or a fitted model's.
-
-    Saved as ``<study_dir>/behavior/mu-<key>.npy`` (N,) and reused by key. Returns a handle:
-    ``{"source", "path", "key", "log_loss", "mean_neg_log_prob", "model", ...}``. ``log_loss`` is
-    the model's held-out log-loss (None for logged propensities); ``mean_neg_log_prob`` is
-    -mean log mu of the logged actions, the same quantity over every row, for comparison.
-    """
-    plan = plan_quality_study(cfg, dataset)
-    source = _behavior_source(cfg, dataset.schema)
-    b = cfg.ope.behavior
-    key = _digest({"dataset": dataset.fingerprint, "source": source, "version": __version__,
-                   **({"model": b.model_dump(), "state": plan.space.columns, "seed": cfg.seed} if source == "model" else {})})
-    path = Path(study_dir) / "behavior" / f"mu-{key}.npy"
-    meta = path.with_suffix(".json")
-    if path.is_file() and meta.is_file():
-        return json.loads(meta.read_text())
-    s, frame = dataset.schema, dataset.frame
-    obs = offline_observations(plan.space, frame, cfg.seed)
-    fit = {} if source == "logged" else {"kind": b.model, "held_out_fraction": b.held_out_fraction,
-                                         "calibrate": b.calibrate, "min_prob": b.min_prob}
-    probs = behavior_probs(obs, frame[s.action].to_numpy(), s.action_size, frame[s.episode].to_numpy(),
-                           frame[s.propensity].to_numpy() if source == "logged" else None, cfg.seed, **fit)
-    info = {"source": probs.source, "path": str(path.resolve()), "key": key,
-            "column": s.propensity if source == "logged" else None,
-            "model": b.model if source == "model" else None, "log_loss": probs.log_loss,
-            "mean_neg_log_prob": float(-np.mean(np.log(probs.probs))),
-            "held_out_episodes": len(probs.model.held_out_episodes) if probs.model else None}
-    if probs.model:
-        LOG.info("behaviour model (%s, %s features): held-out log-loss %.4f nats/step over %d episodes", b.model,
-                 plan.space.dim, probs.log_loss, info["held_out_episodes"])
-    def save(tmp: Path) -> None:
-        with open(tmp, "wb") as fh:  # a file object: np.save would append ".npy" to a name
-            np.save(fh, probs.probs)
-
-    _write_atomic(path, save)
-    _write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(info, indent=2)))
-    return info
-
-
-# ---- the policies ----------------------------------------------------------------------------
 
 
 def train_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, plan: QualityPlan,
@@ -230,42 +128,6 @@ def estimate_all(cfg: OPEQualityStudyConfig, batch: EpisodeBatch, greedy, soft, 
             continue
         ope[name] = out
     return ope, errors
-
-
-def policy_key(cfg: OPEQualityStudyConfig, name: str, fingerprint: str, behavior: dict, tracking_uri: str = "") -> str:
-    """Stable id of everything a policy's result depends on (its persisted result is reused by it)."""
-    spec = cfg.policy(name)
-    payload = {
-        "study": cfg.name, "dataset": fingerprint, "policy": spec.model_dump(mode="json"),
-        "train": cfg.train_for(name).model_dump() if spec.train else None, "state": cfg.state.model_dump(),
-        "reward": cfg.reward.model_dump(), "ope": cfg.ope.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
-        "ground_truth": cfg.ground_truth.model_dump(), "behavior": behavior["key"], "version": __version__,
-        "tracking_uri": tracking_uri,
-    }
-    return _digest(payload)
-
-
-def describe_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, tracking_uri: str, behavior: dict):
-    """(policy keys, parent-run params) for ``session.open_session``."""
-    plan = plan_quality_study(cfg, dataset)
-    keys = {p.name: policy_key(cfg, p.name, dataset.fingerprint, behavior, tracking_uri) for p in cfg.policies}
-    params = {"state": ",".join(plan.space.columns), "candidates": ",".join(keys),
-              "estimators": ",".join(cfg.ope.estimators), "ope.epsilon": cfg.ope.epsilon, "ope.clip": cfg.ope.clip,
-              "behavior.source": behavior["source"]}
-    return keys, params
-
-
-def open_quality_session(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, behavior: dict, tracking_uri: str,
-                         artifact_root: str | None, study_dir: Path, flow_run: tuple[str, str] = ("", ""),
-                         parent_run_id: str | None = None) -> dict:
-    """``session.open_session`` for an OPE-quality study; the behaviour model's log-loss goes to the parent."""
-    from rlformulate.session import open_session
-
-    info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
-                        describe=partial(describe_quality_study, behavior=behavior))
-    metrics = {f"behavior.{k}": behavior[k] for k in ("log_loss", "mean_neg_log_prob") if behavior.get(k) is not None}
-    tracking.log_metrics(tracking_uri, info["parent_run_id"], metrics)
-    return info
 
 
 # ---- one policy ------------------------------------------------------------------------------

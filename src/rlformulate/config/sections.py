@@ -1,4 +1,4 @@
-"""Pydantic models of a study config (``kind: state_space`` and the shared sections)."""
+"""Pydantic models of the config sections every study kind shares (each kind's own model lives in its package)."""
 
 from __future__ import annotations
 
@@ -6,17 +6,17 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 from rlformulate.collect.config import CollectConfig
 from rlformulate.collect.matb import MATBCollectConfig
 
 
-class _Strict(BaseModel):
+class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-class TableSchemaConfig(_Strict):
+class TableSchemaConfig(StrictModel):
     """Column roles of a logged table. Built-in collectors write it as ``schema.json``."""
 
     features: dict[str, list[str]] = Field(
@@ -43,7 +43,7 @@ def _collector_of(value) -> str:
     return "matb" if str(env).startswith("rlformulate/MATB") else "lunarlander"
 
 
-class DatasetConfig(_Strict):
+class DatasetConfig(StrictModel):
     """Where the logged table comes from: a built-in collector, or your own file."""
 
     source: Literal["lunarlander", "matb", "file"] = Field(
@@ -73,7 +73,7 @@ class DatasetConfig(_Strict):
         return self
 
 
-class DerivedFeatureConfig(_Strict):
+class DerivedFeatureConfig(StrictModel):
     """A feature computed from the logged row (and, online, from the observation)."""
 
     name: str = Field(description="Name of the new feature column.")
@@ -81,7 +81,7 @@ class DerivedFeatureConfig(_Strict):
     params: dict[str, Any] = Field(default_factory=dict, description="Transform parameters.")
 
 
-class CandidateConfig(_Strict):
+class CandidateConfig(StrictModel):
     """One candidate state space: base features plus derived features."""
 
     name: str = Field(min_length=1, description="Candidate name, e.g. S_orig.")
@@ -96,7 +96,7 @@ class CandidateConfig(_Strict):
     )
 
 
-class RewardConfig(_Strict):
+class RewardConfig(StrictModel):
     """The reward as a weighted sum of logged reward components."""
 
     name: str = Field("f", description="Reward function name.")
@@ -114,7 +114,7 @@ CompileOption = Annotated[bool | Literal["auto"], Field(
 )]
 
 
-class _FitSettings(_Strict):
+class _FitSettings(StrictModel):
     """Checks shared by the CQL and FQE settings."""
 
     @model_validator(mode="after")
@@ -164,17 +164,17 @@ class FQEConfig(_FitSettings):
     compile: CompileOption = "auto"
 
 
-class BootstrapConfig(_Strict):
+class BootstrapConfig(StrictModel):
     n_resamples: int = Field(2_000, ge=100, description="Bootstrap resamples of the initial states.")
     confidence: float = Field(0.95, gt=0, lt=1, description="Two-sided confidence level.")
 
 
-class OPEConfig(_Strict):
+class OPEConfig(StrictModel):
     fqe: FQEConfig = Field(default_factory=FQEConfig, description="Fitted Q Evaluation.")
     bootstrap: BootstrapConfig = Field(default_factory=BootstrapConfig, description="Confidence intervals.")
 
 
-class GroundTruthConfig(_Strict):
+class GroundTruthConfig(StrictModel):
     """Greedy rollouts of each candidate's policy in the simulator."""
 
     enabled: bool = Field(True, description="Roll out each policy to measure its true return.")
@@ -185,14 +185,14 @@ class GroundTruthConfig(_Strict):
     seed: int = Field(10_000, description="Seed of the rollout episodes (distinct from the data's).")
 
 
-class SelectionConfig(_Strict):
+class SelectionConfig(StrictModel):
     rule: Literal["argmax", "lower_bound"] = Field(
         "argmax", description="'argmax' of the estimate, or of its lower confidence bound."
     )
     estimator: str = Field("fqe", description="OPE estimator the rule ranks by.")
 
 
-class RuntimeConfig(_Strict):
+class RuntimeConfig(StrictModel):
     task_runner: Literal["process", "thread"] = Field(
         "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': in threads."
     )
@@ -206,7 +206,7 @@ class RuntimeConfig(_Strict):
         return self.max_workers or os.cpu_count() or 1
 
 
-class StudyBase(_Strict):
+class StudyBase(StrictModel):
     """What every study kind has: a name, the data, OPE, ground truth and runtime settings."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Study name (MLflow experiment, output dir).")
@@ -216,33 +216,3 @@ class StudyBase(_Strict):
     ope: OPEConfig = Field(default_factory=OPEConfig, description="Off-policy evaluation.")
     ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig, description="Ground truth.")
     runtime: RuntimeConfig = Field(default_factory=RuntimeConfig, description="Parallelism and display.")
-
-
-class StudyConfig(StudyBase):
-    """A state-space selection study (``kind: state_space``)."""
-
-    kind: Literal["state_space"] = Field(description="Study kind; see the README for the kinds.")
-    candidates: list[CandidateConfig] = Field(min_length=1, description="Candidate state spaces.")
-    reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
-    train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
-    selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
-
-    @model_validator(mode="after")
-    def _unique_names(self) -> StudyConfig:
-        seen: set[str] = set()
-        for i, cand in enumerate(self.candidates):
-            if cand.name in seen:
-                raise ValueError(f"candidates[{i}].name: duplicate candidate name {cand.name!r}")
-            seen.add(cand.name)
-            try:
-                CQLConfig.model_validate({**self.train.model_dump(), **cand.train})
-            except ValidationError as err:
-                first = err.errors()[0]
-                loc = ".".join(map(str, first["loc"]))
-                raise ValueError(f"candidates[{i}].train.{loc}: {first['msg']}") from None
-        return self
-
-    def train_for(self, name: str) -> CQLConfig:
-        """The study's CQL settings with the candidate's overrides applied."""
-        cand = next(c for c in self.candidates if c.name == name)
-        return CQLConfig.model_validate({**self.train.model_dump(), **cand.train})

@@ -1,4 +1,4 @@
-"""Thin Prefect tasks around library calls. They pass handles (paths, ids, configs), never torch objects."""
+"""Thin Prefect tasks of the state-space study. They pass handles (paths, ids, configs), never torch objects."""
 
 from __future__ import annotations
 
@@ -8,24 +8,12 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import session, sources, study
-from rlformulate.config.study import DatasetConfig, StudyConfig
+from rlformulate import sources
+from rlformulate.child_runs import TrackingHandle
+from rlformulate.studies import state_space
+from rlformulate.studies.state_space import StudyConfig
+from rlformulate.studies.state_space.plan import open_state_space_session
 from rlformulate.train import quiet_d3rlpy_logs
-
-
-def _collect_cache_key(context, parameters) -> str | None:
-    """Cached by collect config; a deleted or rewritten table is collected again."""
-    cfg: DatasetConfig = parameters["dataset"]
-    path = sources.dataset_path(cfg, Path(parameters["cache_root"]))
-    if not path.is_file():
-        return None
-    return f"{sources.collect_key(cfg) if cfg.source != 'file' else path}-{path.stat().st_mtime_ns}"
-
-
-@task(name="collect-dataset", cache_key_fn=_collect_cache_key, persist_result=True)
-def collect_dataset(dataset: DatasetConfig, cache_root: str, show_progress: bool = True) -> str:
-    logging.getLogger("rlformulate").setLevel(logging.INFO)
-    return str(sources.ensure_dataset(dataset, Path(cache_root), show_progress))
 
 
 @task(name="open-study", cache_policy=NO_CACHE)
@@ -35,8 +23,8 @@ def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifa
     from prefect.runtime import flow_run
 
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    return session.open_session(config, dataset, tracking_uri, artifact_root, Path(study_dir),
-                                (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+    return open_state_space_session(config, dataset, tracking_uri, artifact_root, Path(study_dir),
+                                    (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
 
 
 def _candidate_cache_key(context, parameters) -> str:
@@ -54,13 +42,10 @@ def evaluate_candidate(name: str, key: str, config: StudyConfig, dataset_path: s
     logging.getLogger("rlformulate").setLevel(logging.INFO)  # epoch lines reach Prefect's handlers
     quiet_d3rlpy_logs()
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = study.TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"],
-                                  session_info["parent_run_id"])
-    return study.evaluate_candidate(config, name, dataset, handle, Path(work_dir), key)
+    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
+    return state_space.evaluate_candidate(config, name, dataset, handle, Path(work_dir), key)
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)
 def record_selection(result: dict, study_dir: str) -> dict:
-    from rlformulate.results import record_selection as record
-
-    return record(result, Path(study_dir))
+    return state_space.record_selection(result, Path(study_dir))

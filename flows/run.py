@@ -1,0 +1,91 @@
+"""The run path of ``rlformulate run`` and ``rerun``: the study's flow on its task runner, with signal handling.
+
+``execute`` starts the local Prefect API the worker processes share, runs the flow the study
+kind registered, and prints the ranked table. Ctrl-C or SIGTERM marks the parent and running
+child runs KILLED, terminates the workers and exits with 128 + the signal number.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from pathlib import Path
+
+import torch
+from prefect.exceptions import TerminationSignal
+
+from rlformulate.config.load import ConfigError
+from rlformulate.flows.runtime import local_api, stop_workers
+from rlformulate.flows.settings import configure_prefect
+from rlformulate.session import interrupt_session
+from rlformulate.studies import load_config, registry, render
+from rlformulate.train import quiet_d3rlpy_logs
+
+EXIT_OK, EXIT_FAILED = 0, 1
+
+
+def artifact_root(uri: str, out: Path) -> str | None:
+    """Local stores keep artifacts in <output-dir>/mlartifacts; a server decides for itself."""
+    return (out / "mlartifacts").as_uri() if uri.startswith("sqlite:") else None
+
+
+def run_flow(cfg, out: Path, uri: str, parent_run_id: str | None = None):
+    """The flow ``cfg``'s kind registered, on its task runner, with the local API its workers share. Its final state."""
+    with local_api(needed=cfg.runtime.task_runner == "process"):
+        return registry.get(cfg.kind).runner()(cfg, out, uri, artifact_root(uri, out), parent_run_id)
+
+
+def run_study(config, output_dir: str | Path = "outputs", tracking_uri: str | None = None,
+              parent_run_id: str | None = None) -> dict:
+    """Run a study from Python: ``config`` is a loaded config or a YAML path. Returns its ``result.json``.
+
+    Defaults as on the command line: the MLflow store ``sqlite:///<output_dir>/mlflow.db``, Prefect's
+    home under ``<output_dir>/.prefect`` unless ``PREFECT_HOME`` is set. Raises the flow's exception
+    when the study itself fails; failed candidates are reported in the result, as by the CLI.
+    """
+    cfg = load_config(config) if isinstance(config, (str, Path)) else config
+    out = Path(output_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    configure_prefect(out)
+    uri = tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{out / 'mlflow.db'}"
+    return run_flow(cfg, out, uri, parent_run_id).result()
+
+
+def execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
+    """Run the study ``cfg`` declares; returns the exit code (0 every candidate finished, 1 otherwise).
+
+    Call ``rlformulate.flows.settings.configure_prefect(out)`` before importing this module.
+    """
+    torch.set_num_threads(cfg.runtime.torch_threads)
+    quiet_d3rlpy_logs()
+
+    def stop(signum, frame=None):  # Ctrl-C or SIGTERM: mark the runs KILLED, stop the workers, exit 128 + signum
+        name = signal.Signals(signum).name
+        print(f"\nrlformulate: {name}; marking the study's runs KILLED", file=sys.stderr)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        try:
+            interrupt_session(out / cfg.name)
+        finally:
+            stop_workers()
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(128 + signum)
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)  # outside the flow; inside it, Prefect's bridge raises TerminationSignal
+    try:
+        state = run_flow(cfg, out, uri, parent_run_id)
+    except TerminationSignal as exc:  # SIGTERM inside the flow; PromptProcessPool has stopped the workers
+        stop(exc.signal)
+    if not state.is_completed():
+        exc = state.result(raise_on_failure=False)
+        if isinstance(exc, ConfigError):
+            raise exc
+        print(f"rlformulate: the study failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    result = state.result()
+    render(result)
+    print(f"result: {out / cfg.name / 'result.json'}\nmlflow: {uri}  (rlformulate ui --output-dir {out})")
+    return EXIT_OK if all(e["status"] == "finished" for e in result["candidates"]) else EXIT_FAILED

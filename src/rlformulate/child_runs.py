@@ -1,0 +1,78 @@
+"""One MLflow child run per candidate, shared by every study kind.
+
+A worker gets a :class:`TrackingHandle` (plain strings), runs the candidate's work inside
+:func:`in_child_run`, and either returns its ``result.json`` entry or raises
+:class:`CandidateFailed`, which carries the child run's id into the fan-in (``failed_entry``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rlformulate import tracking
+from rlformulate.spaces import StateSpace
+
+
+@dataclass(frozen=True)
+class TrackingHandle:
+    """What a worker needs to write to MLflow: plain strings, safe to pass between tasks."""
+
+    tracking_uri: str
+    experiment_id: str
+    parent_run_id: str
+
+
+class CandidateFailed(RuntimeError):
+    """A candidate's training or evaluation failed; carries its MLflow run id."""
+
+    def __init__(self, candidate: str, message: str, mlflow_run_id: str | None):
+        super().__init__(f"{candidate}: {message}")
+        self.candidate = candidate
+        self.error = message
+        self.mlflow_run_id = mlflow_run_id
+
+    def __reduce__(self):
+        return (CandidateFailed, (self.candidate, self.error, self.mlflow_run_id))
+
+
+def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work) -> dict:
+    """Run ``work(recorder)`` inside the candidate's own MLflow child run of the parent run.
+
+    The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
+    KILLED (Ctrl-C). Returns the candidate's entry with its run id; raises CandidateFailed.
+    Shared by every study kind.
+    """
+    uri = handle.tracking_uri
+    run_id = tracking.start_run(
+        uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
+        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key},
+        parent_run_id=handle.parent_run_id,
+    )
+    try:
+        entry = work(tracking.MLflowRecorder(uri, run_id))
+        entry["mlflow_run_id"] = run_id
+        tracking.end_run(uri, run_id, "FINISHED")
+        return entry
+    except BaseException as exc:
+        message = f"{type(exc).__name__}: {exc}"
+        interrupted = isinstance(exc, (KeyboardInterrupt, SystemExit))
+        try:
+            tracking.set_tags(uri, run_id, {"rlformulate.error": message[:5000]})
+            tracking.end_run(uri, run_id, "KILLED" if interrupted else "FAILED")
+        finally:
+            if interrupted:
+                raise
+        raise CandidateFailed(name, message, run_id) from exc
+
+
+def failed_entry(name: str, error: str, run_id: str | None, space: StateSpace | None) -> dict:
+    return {
+        "name": name,
+        "status": "failed",
+        "reused": False,
+        "mlflow_run_id": run_id,
+        "features": space.columns if space else [],
+        "ope": {},
+        "ground_truth": None,
+        "error": error,
+    }

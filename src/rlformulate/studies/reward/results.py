@@ -1,0 +1,56 @@
+"""Fan-in of a reward study: rank by separation, validate by rollouts, record the selection, write ``result.json``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rlformulate import tracking
+from rlformulate.data import LoggedDataset
+from rlformulate.results import close_record, open_record, register_champion
+from rlformulate.studies.reward.config import RewardStudyConfig
+
+
+def rank_by_separation(entries: list[dict], metric: str = "mean_difference") -> list[str]:
+    """Names of finished reward candidates, most separating first."""
+    done = [e for e in entries if e["status"] == "finished" and e.get("separation")]
+    return [e["name"] for e in sorted(done, key=lambda e: e["separation"][metric], reverse=True)]
+
+
+def validation_summary(entries: list[dict], selected: str | None) -> dict:
+    """Does the most separating reward also train the best policy (by the task's true return)?"""
+    done = [e for e in entries if e["status"] == "finished" and e.get("ground_truth")]
+    ranking = [e["name"] for e in sorted(done, key=lambda e: e["ground_truth"]["return_mean"], reverse=True)]
+    best = ranking[0] if ranking else None
+    return {"metric": "ground_truth.return_mean (the task's true return)", "ranking": ranking, "best": best,
+            "selected_yields_best_policy": (selected == best) if best and selected else None}
+
+
+def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: LoggedDataset, mlflow_info: dict,
+                        flow_run_id: str | None, state_features: list[str], policies: dict) -> dict:
+    metric = cfg.selection.metric
+    ranking = rank_by_separation(entries, metric)
+    selected = ranking[0] if ranking else None
+    return {
+        "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
+        "prefect": {"flow_run_id": flow_run_id}, "gamma": cfg.gamma,
+        "state": {"name": cfg.state.name, "features": state_features},
+        "policies": policies,
+        "candidates": entries, "ranking": ranking, "selected": selected,
+        "selection_rule": f"{cfg.selection.rule}:{metric}",
+        "validation": validation_summary(entries, selected) if cfg.validation.enabled else None,
+        "config": cfg.model_dump(mode="json", by_alias=True),
+    }
+
+
+def record_reward_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
+    """Tag the parent run with the winner, log the ranking, register the winner's validation policy, close."""
+    uri, parent, failed = open_record(result)
+    tracking.log_dict(uri, parent, {"ranking": result["ranking"], "validation": result["validation"],
+                                    "policies": result["policies"]}, "ranking.json")
+    val = result["validation"]
+    if val and val["selected_yields_best_policy"] is not None:
+        hit = float(val["selected_yields_best_policy"])
+        tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": hit})
+    if register:
+        register_champion(result)
+    return close_record(result, out_dir, failed)

@@ -1,0 +1,25 @@
+"""``kind: state_space``: pick the state representation (the paper's "State space selection via DM-FQE").
+
+- ``config``: the study's pydantic model, ``StudyConfig``;
+- ``plan``: candidate spaces, their union and the reward against the data; keys; validation;
+- ``evaluate``: one candidate (CQL on its space, FQE on the union, ground-truth rollouts);
+- ``results``: ranking, selection and its record; ``report``: the printed table.
+"""
+
+from rlformulate.studies.registry import StudyKind, register
+from rlformulate.studies.state_space.config import StudyConfig
+from rlformulate.studies.state_space.evaluate import evaluate_candidate, score_candidate
+from rlformulate.studies.state_space.plan import StudyPlan, plan_study, validate_study
+from rlformulate.studies.state_space.report import render_state_space
+from rlformulate.studies.state_space.results import build_result, record_selection
+
+KIND = register(StudyKind(
+    name="state_space",
+    config=StudyConfig,
+    validate=validate_study,
+    flow="rlformulate.flows.state_space:run_state_space_study",
+    render=render_state_space,
+))
+
+__all__ = ["KIND", "StudyConfig", "StudyPlan", "build_result", "evaluate_candidate", "plan_study", "record_selection",
+           "render_state_space", "score_candidate", "validate_study"]

@@ -1,0 +1,39 @@
+"""Pydantic model of a state-space selection study (``kind: state_space``)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, ValidationError, model_validator
+
+from rlformulate.config.sections import CandidateConfig, CQLConfig, RewardConfig, SelectionConfig, StudyBase
+
+
+class StudyConfig(StudyBase):
+    """A state-space selection study (``kind: state_space``)."""
+
+    kind: Literal["state_space"] = Field(description="Study kind; see the README for the kinds.")
+    candidates: list[CandidateConfig] = Field(min_length=1, description="Candidate state spaces.")
+    reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
+    train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
+    selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
+
+    @model_validator(mode="after")
+    def _unique_names(self) -> StudyConfig:
+        seen: set[str] = set()
+        for i, cand in enumerate(self.candidates):
+            if cand.name in seen:
+                raise ValueError(f"candidates[{i}].name: duplicate candidate name {cand.name!r}")
+            seen.add(cand.name)
+            try:
+                CQLConfig.model_validate({**self.train.model_dump(), **cand.train})
+            except ValidationError as err:
+                first = err.errors()[0]
+                loc = ".".join(map(str, first["loc"]))
+                raise ValueError(f"candidates[{i}].train.{loc}: {first['msg']}") from None
+        return self
+
+    def train_for(self, name: str) -> CQLConfig:
+        """The study's CQL settings with the candidate's overrides applied."""
+        cand = next(c for c in self.candidates if c.name == name)
+        return CQLConfig.model_validate({**self.train.model_dump(), **cand.train})

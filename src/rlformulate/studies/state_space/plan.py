@@ -1,0 +1,77 @@
+"""The state-space study's plan: candidate spaces, their union and the reward, resolved against the data.
+
+Also what identifies a candidate's result (its key), the parent run's params, and the check
+``rlformulate validate`` runs before any training.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from rlformulate.data import LoggedDataset
+from rlformulate.rewards import RewardFunction, build_reward
+from rlformulate.session import open_session
+from rlformulate.spaces import StateSpace, build_space, union_space
+from rlformulate.studies.state_space.config import StudyConfig
+from rlformulate.validate import dataset_schema
+from rlformulate.version import __version__
+
+
+@dataclass(frozen=True)
+class StudyPlan:
+    spaces: dict[str, StateSpace]
+    union: StateSpace
+    reward: RewardFunction
+
+
+def plan_study(cfg: StudyConfig, dataset: LoggedDataset) -> StudyPlan:
+    """Resolve candidates, their union and the reward against the dataset. Raises ConfigError."""
+    groups = dataset.schema.features
+    spaces = {c.name: build_space(c, groups, i) for i, c in enumerate(cfg.candidates)}
+    union = union_space(list(spaces.values()), dataset.feature_names)
+    reward = build_reward(cfg.reward, dataset.schema.reward_components)
+    return StudyPlan(spaces, union, reward)
+
+
+def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
+    """Stable id of everything a candidate's result depends on.
+
+    Study name, dataset fingerprint, the candidate's spec, its training and OPE config, reward, gamma,
+    seed, ground-truth settings and the package version. Same key, same result: a finished
+    candidate with this key is reused instead of retrained.
+    """
+    cand = next(c for c in cfg.candidates if c.name == name)
+    payload = {
+        "study": cfg.name, "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
+        "ope": cfg.ope.model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
+        "ground_truth": cfg.ground_truth.model_dump(), "version": __version__, "tracking_uri": tracking_uri,
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def validate_study(cfg: StudyConfig) -> str:
+    """Raise ConfigError / DatasetError naming the problem; return a one-line summary."""
+    schema, where = dataset_schema(cfg.dataset)
+    order = [c for cols in schema.features.values() for c in cols]
+    spaces = [build_space(c, schema.features, i) for i, c in enumerate(cfg.candidates)]
+    union = union_space(spaces, order)
+    build_reward(cfg.reward, schema.reward_components)
+    return f"dataset {where}; {len(spaces)} candidates; union space {union.columns}"
+
+
+def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str) -> tuple[dict, dict]:
+    """Candidate keys and parent-run params of a state-space study."""
+    plan = plan_study(cfg, dataset)
+    keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
+    return keys, {"union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces)}
+
+
+def open_state_space_session(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str, artifact_root: str | None,
+                             study_dir: Path, flow_run: tuple[str, str] = ("", ""),
+                             parent_run_id: str | None = None) -> dict:
+    """``session.open_session`` for a state-space study."""
+    return open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
+                        describe=describe_state_space)

@@ -1,0 +1,61 @@
+"""The ranked table of a state-space study, printed at the end of a run and by ``rlformulate report``."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+
+
+def _fmt(x: float | None, digits: int = 1) -> str:
+    return "-" if x is None else f"{x:.{digits}f}"
+
+
+def render_state_space(result: dict, console: Console | None = None) -> None:
+    """The paper's table "State space selection via DM-FQE" with ground truth, then state utilization."""
+    console = console or Console()
+    est = result["selection_rule"].split(":", 1)[-1]
+    table = Table(title=f"{result['study']}  ({result['kind']}, selection {result['selection_rule']})")
+    table.add_column("rank", justify="right")
+    table.add_column("candidate")
+    table.add_column("status")
+    table.add_column(f"OPE {est} [95% CI]", justify="right")
+    table.add_column("GT discounted", justify="right")
+    table.add_column("GT return mean (sd)", justify="right")
+    order = {n: i + 1 for i, n in enumerate(result["ranking"])}
+    rows = sorted(result["candidates"], key=lambda e: order.get(e["name"], 10**6))
+    for e in rows:
+        ope = e.get("ope", {}).get(est)
+        gt = e.get("ground_truth")
+        table.add_row(
+            str(order.get(e["name"], "-")),
+            e["name"] + (" *" if e["name"] == result["selected"] else ""),
+            e["status"] + (" (reused)" if e.get("reused") else ""),
+            f"{ope['value']:.2f} [{ope['ci_low']:.2f}, {ope['ci_high']:.2f}]" if ope else "-",
+            _fmt(gt["discounted_mean"], 2) if gt else "-",
+            f"{gt['return_mean']:.1f} ({gt['return_std']:.1f})" if gt else "-",
+        )
+    console.print(table)
+    _render_utilization(rows, console)
+    for e in rows:
+        if e["status"] == "failed":
+            console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
+    console.print(f"selected: [bold]{result['selected']}[/bold]")
+    gt_pick = result.get("ground_truth_selected")
+    if gt_pick is not None:
+        verdict = "matches" if result.get("selection_matches_ground_truth") else "does NOT match"
+        console.print(f"ground-truth best (discounted return): {gt_pick}; the OPE pick {verdict} it")
+
+
+def _render_utilization(rows: list[dict], console: Console) -> None:
+    """The paper's SU table: each agent's share of state utilization per modality ('-' if absent)."""
+    sus = [(e["name"], e["state_utilization"]["groups"]) for e in rows if e.get("state_utilization")]
+    groups = sorted({g for _, su in sus for g in su})
+    if len(groups) < 2:
+        return
+    table = Table(title="state utilization by modality (Singh et al. 2024)")
+    table.add_column("candidate")
+    for g in groups:
+        table.add_column(g, justify="right")
+    for name, su in sus:
+        table.add_row(name, *[f"{su[g]:.1%}" if g in su else "-" for g in groups])
+    console.print(table)

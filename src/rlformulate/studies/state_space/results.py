@@ -1,0 +1,62 @@
+"""Fan-in of a state-space study: rank by the OPE estimate, compare with ground truth, record, write ``result.json``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rlformulate import tracking
+from rlformulate.data import LoggedDataset
+from rlformulate.plotting import plot_estimates
+from rlformulate.results import close_record, open_record, register_champion
+from rlformulate.selection import rank, rank_by_ground_truth, selection_rule
+from rlformulate.studies.state_space.config import StudyConfig
+
+
+def build_result(
+    cfg: StudyConfig,
+    entries: list[dict],
+    dataset: LoggedDataset,
+    mlflow_info: dict,
+    flow_run_id: str | None,
+    union_features: list[str],
+) -> dict:
+    est, rule = cfg.selection.estimator, cfg.selection.rule
+    ranking = rank(entries, est, rule)
+    gt_ranking = rank_by_ground_truth(entries)
+    selected = ranking[0] if ranking else None
+    gt_selected = gt_ranking[0] if gt_ranking else None
+    return {
+        "study": cfg.name,
+        "kind": cfg.kind,
+        "dataset": dataset.summary(),
+        "mlflow": mlflow_info,
+        "prefect": {"flow_run_id": flow_run_id},
+        "gamma": cfg.gamma,
+        "union_features": union_features,
+        "candidates": entries,
+        "ranking": ranking,
+        "selected": selected,
+        "selection_rule": selection_rule(est, rule),
+        "ground_truth_ranking": gt_ranking,
+        "ground_truth_selected": gt_selected,
+        "selection_matches_ground_truth": (selected == gt_selected) if gt_selected else None,
+        "config": cfg.model_dump(mode="json", by_alias=True),
+    }
+
+
+def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
+    """Tag the parent run, log ranking and plot, register the champion, close the parent run."""
+    uri, parent, failed = open_record(result)
+    tracking.log_dict(
+        uri, parent,
+        {"ranking": result["ranking"], "ground_truth_ranking": result["ground_truth_ranking"]},
+        "ranking.json",
+    )
+    if any(e["status"] == "finished" for e in result["candidates"]):
+        plot = plot_estimates(result, out_dir / "ope_vs_ground_truth.png")
+        tracking.log_artifact(uri, parent, str(plot))
+    if result["selection_matches_ground_truth"] is not None:
+        tracking.log_metrics(uri, parent, {"selection_matches_ground_truth": float(result["selection_matches_ground_truth"])})
+    if register:
+        register_champion(result)
+    return close_record(result, out_dir, failed)

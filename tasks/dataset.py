@@ -1,0 +1,26 @@
+"""The logged table as a Prefect task, shared by every study kind: collected once per collect config."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from prefect import task
+
+from rlformulate import sources
+from rlformulate.config.sections import DatasetConfig
+
+
+def _collect_cache_key(context, parameters) -> str | None:
+    """Cached by collect config; a deleted or rewritten table is collected again."""
+    cfg: DatasetConfig = parameters["dataset"]
+    path = sources.dataset_path(cfg, Path(parameters["cache_root"]))
+    if not path.is_file():
+        return None
+    return f"{sources.collect_key(cfg) if cfg.source != 'file' else path}-{path.stat().st_mtime_ns}"
+
+
+@task(name="collect-dataset", cache_key_fn=_collect_cache_key, persist_result=True)
+def collect_dataset(dataset: DatasetConfig, cache_root: str, show_progress: bool = True) -> str:
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    return str(sources.ensure_dataset(dataset, Path(cache_root), show_progress))
