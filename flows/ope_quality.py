@@ -12,7 +12,6 @@ from pathlib import Path
 
 from prefect import flow, unmapped
 from prefect.futures import wait
-from prefect.runtime import flow_run
 
 from rlformulate import sources
 from rlformulate.flows.runtime import gather, run_study_flow
@@ -46,7 +45,7 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     space = plan_quality_study(config, dataset).space
-    result = build_quality_result(config, entries, dataset, info, str(flow_run.id), space.columns, behavior)
+    result = build_quality_result(config, entries, dataset, info, session["prefect"], space.columns, behavior)
     return record_quality(result, str(study_dir))
 
 

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from prefect import flow, unmapped
 from prefect.futures import wait
-from prefect.runtime import flow_run
 
 from rlformulate import sources
 from rlformulate.flows.runtime import gather, run_study_flow
@@ -46,7 +45,7 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = build_reward_result(config, entries, dataset, info, str(flow_run.id), plan.space.columns, policies)
+    result = build_reward_result(config, entries, dataset, info, session["prefect"], plan.space.columns, policies)
     return record_reward_selection(result, str(study_dir))
 
 

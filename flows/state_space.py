@@ -12,7 +12,6 @@ from pathlib import Path
 
 from prefect import flow, unmapped
 from prefect.futures import wait
-from prefect.runtime import flow_run
 
 from rlformulate import sources
 from rlformulate.flows.runtime import gather, run_study_flow
@@ -44,7 +43,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     entries = gather(names, futures, session, config, "candidate", space_of=lambda name: plan.spaces[name])
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = build_result(config, entries, dataset, info, str(flow_run.id), plan.union.columns)
+    result = build_result(config, entries, dataset, info, session["prefect"], plan.union.columns)
     return record_selection(result, str(study_dir))
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import logging
 from pathlib import Path
 
@@ -17,7 +18,9 @@ def _collect_cache_key(context, parameters) -> str | None:
     path = sources.dataset_path(cfg, Path(parameters["cache_root"]))
     if not path.is_file():
         return None
-    return f"{sources.collect_key(cfg) if cfg.source != 'file' else path}-{path.stat().st_mtime_ns}"
+    # a key is a file name in Prefect's result storage: a user's table is named by a digest of its path
+    name = sources.collect_key(cfg) if cfg.source != "file" else f"file-{hashlib.sha256(str(path).encode()).hexdigest()[:16]}"
+    return f"{name}-{path.stat().st_mtime_ns}"
 
 
 @task(name="collect-dataset", cache_key_fn=_collect_cache_key, persist_result=True)

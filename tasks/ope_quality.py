@@ -13,6 +13,7 @@ from rlformulate.child_runs import TrackingHandle
 from rlformulate.studies import ope_quality
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import open_quality_session
+from rlformulate.tasks.context import current_flow_run
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -28,11 +29,9 @@ def prepare_behavior(config: OPEQualityStudyConfig, dataset_path: str, study_dir
 def open_quality_study(config: OPEQualityStudyConfig, dataset_path: str, behavior: dict, tracking_uri: str,
                        artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
     """Start (or resume) the MLflow parent run."""
-    from prefect.runtime import flow_run
-
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_quality_session(config, dataset, behavior, tracking_uri, artifact_root, Path(study_dir),
-                                (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+                                current_flow_run(), parent_run_id)
 
 
 def _policy_cache_key(context, parameters) -> str:

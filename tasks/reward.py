@@ -13,6 +13,7 @@ from rlformulate.child_runs import TrackingHandle
 from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.reward.plan import open_reward_session
+from rlformulate.tasks.context import current_flow_run
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -29,11 +30,9 @@ def prepare_policies(config: RewardStudyConfig, dataset_path: str, study_dir: st
 def open_reward_study(config: RewardStudyConfig, dataset_path: str, policies: dict, tracking_uri: str,
                       artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
     """Start (or resume) the MLflow parent run."""
-    from prefect.runtime import flow_run
-
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_reward_session(config, dataset, policies, tracking_uri, artifact_root, Path(study_dir),
-                               (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+                               current_flow_run(), parent_run_id)
 
 
 def _reward_cache_key(context, parameters) -> str:

@@ -13,6 +13,7 @@ from rlformulate.child_runs import TrackingHandle
 from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
+from rlformulate.tasks.context import current_flow_run
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -20,11 +21,9 @@ from rlformulate.train import quiet_d3rlpy_logs
 def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifact_root: str | None,
                study_dir: str, parent_run_id: str | None = None) -> dict:
     """Check the plan against the dataset, then start (or resume) the MLflow parent run."""
-    from prefect.runtime import flow_run
-
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_state_space_session(config, dataset, tracking_uri, artifact_root, Path(study_dir),
-                                    (str(flow_run.id or ""), flow_run.name or ""), parent_run_id)
+                                    current_flow_run(), parent_run_id)
 
 
 def _candidate_cache_key(context, parameters) -> str:

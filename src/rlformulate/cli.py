@@ -44,6 +44,17 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="print a study's ranked table from its result.json")
     rep.add_argument("study_dir", type=Path)
 
+    srv = sub.add_parser("serve", help="serve the study as a scheduled Prefect deployment (until Ctrl-C or SIGTERM)")
+    srv.add_argument("config", type=Path)
+    when = srv.add_mutually_exclusive_group()
+    when.add_argument("--cron", default=None, help='a cron schedule, e.g. "0 2 * * *" (02:00 every night, UTC)')
+    when.add_argument("--interval", type=float, default=None, metavar="SECONDS", help="run every SECONDS seconds")
+    srv.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    srv.add_argument("--name", default=None, help="deployment name (default: the study's name)")
+    srv.add_argument("--output-dir", type=Path, default=None)
+    srv.add_argument("--tracking-uri", default=None,
+                     help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
+
     ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
     ui.add_argument("--output-dir", type=Path, default=None)
     ui.add_argument("--tracking-uri", default=None)
@@ -114,6 +125,22 @@ def _execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     return execute(cfg, out, uri, parent_run_id)
 
 
+def cmd_serve(args) -> int:
+    from rlformulate.studies import load_config, validate
+
+    cfg = load_config(args.config, args.overrides)
+    validate(cfg)
+    if args.interval is not None and args.interval <= 0:
+        raise ConfigError(f"--interval {args.interval:g}: must be a positive number of seconds")
+    out = _output_dir(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    configure_prefect(out)
+    from rlformulate.flows.serve import serve_study
+
+    return serve_study(args.config, args.overrides, out, args.tracking_uri, args.name or cfg.name, args.cron,
+                       args.interval)
+
+
 def cmd_report(args) -> int:
     from rlformulate.studies import render
 
@@ -137,7 +164,8 @@ def cmd_ui(args) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "ui": cmd_ui}[args.command]
+    handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "serve": cmd_serve,
+               "ui": cmd_ui}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

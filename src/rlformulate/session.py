@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 from rlformulate import tracking
 from rlformulate.config.sections import StudyBase
@@ -19,6 +20,18 @@ from rlformulate.records import load_record, update_record
 
 # (config, dataset, tracking URI) -> (candidate keys by name, parent-run params); one per study kind
 Describe = Callable[[StudyBase, LoggedDataset, str], tuple[dict[str, str], dict]]
+
+
+class FlowRun(NamedTuple):
+    """The orchestrator's run this execution belongs to: plain strings (the flows read them from Prefect)."""
+
+    id: str = ""
+    name: str = ""
+    deployment: str | None = None  # the deployment that started it (a scheduled or deployed run), if any
+
+    def to_dict(self) -> dict:
+        """``result.json``'s ``prefect`` section."""
+        return {"flow_run_id": self.id or None, "flow_run_name": self.name or None, "deployment": self.deployment}
 
 
 def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
@@ -39,7 +52,7 @@ def open_session(
     tracking_uri: str,
     artifact_root: str | None,
     study_dir: Path,
-    flow_run: tuple[str, str] = ("", ""),  # (id, name)
+    flow_run: FlowRun = FlowRun(),
     parent_run_id: str | None = None,
     *,
     describe: Describe,
@@ -57,10 +70,11 @@ def open_session(
         _close_leftovers(tracking_uri, exp, parent, keys)
     else:
         parent = tracking.start_run(
-            tracking_uri, exp, run_name=f"{cfg.name}/{flow_run[1] or 'run'}",
+            tracking_uri, exp, run_name=f"{cfg.name}/{flow_run.name or 'run'}",
             tags={"rlformulate.study": cfg.name, "rlformulate.kind": cfg.kind},
         )
-    tracking.set_tags(tracking_uri, parent, {"prefect.flow_run_id": flow_run[0]})
+    tracking.set_tags(tracking_uri, parent, {"prefect.flow_run_id": flow_run.id,
+                                             "prefect.deployment": flow_run.deployment or ""})
     if not resumed:  # MLflow params are immutable; a resumed parent keeps its first ones
         tracking.log_params(tracking_uri, parent, {
             "dataset.fingerprint": dataset.fingerprint, "dataset.path": str(dataset.path),
@@ -70,7 +84,7 @@ def open_session(
     update_record(study_dir, study=cfg.name, status="running", parent_run_id=parent, experiment_id=exp,
                   tracking_uri=tracking_uri, config=cfg.model_dump(mode="json", by_alias=True))
     return {"tracking_uri": tracking_uri, "experiment_id": exp, "parent_run_id": parent, "keys": keys,
-            "resumed": resumed}
+            "resumed": resumed, "prefect": flow_run.to_dict()}
 
 
 def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> None:

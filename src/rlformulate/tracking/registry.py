@@ -17,7 +17,6 @@ import pandas as pd
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
 
-
 from rlformulate.tracking.runs import _client
 
 _GLOBAL_URI_LOCK = threading.Lock()

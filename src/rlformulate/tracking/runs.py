@@ -15,7 +15,6 @@ from mlflow.entities import Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
 
-
 MAX_PARAM_VALUE_LENGTH = 6000  # mlflow.utils.validation.MAX_PARAM_VAL_LENGTH
 _BATCH_LIMITS = {"metrics": 1000, "params": 100, "tags": 100}  # per log_batch request
 _SCALARS = (str, bool, int, float, np.generic, type(None))

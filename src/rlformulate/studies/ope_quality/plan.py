@@ -17,7 +17,7 @@ from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data import LoggedDataset
 from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.session import open_session
+from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, study_space
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.validate import check_reference, dataset_schema
@@ -88,7 +88,7 @@ def describe_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, t
 
 
 def open_quality_session(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, behavior: dict, tracking_uri: str,
-                         artifact_root: str | None, study_dir: Path, flow_run: tuple[str, str] = ("", ""),
+                         artifact_root: str | None, study_dir: Path, flow_run: FlowRun = FlowRun(),
                          parent_run_id: str | None = None) -> dict:
     """``session.open_session`` for an OPE-quality study; the behaviour model's log-loss goes to the parent."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,

@@ -37,7 +37,7 @@ def quality_summary(entries: list[dict], estimators: list[str], relative_error_f
 
 
 def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], dataset: LoggedDataset, mlflow_info: dict,
-                         flow_run_id: str | None, state_features: list[str], behavior: dict) -> dict:
+                         prefect_info: dict, state_features: list[str], behavior: dict) -> dict:
     est, rule = cfg.selection.estimator, cfg.selection.rule
     ranking = rank(entries, est, rule)
     gt_ranking = rank_by_ground_truth(entries, TRUTH)
@@ -45,7 +45,7 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
     gt_selected = gt_ranking[0] if gt_ranking else None
     return {
         "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
-        "prefect": {"flow_run_id": flow_run_id}, "gamma": cfg.gamma,
+        "prefect": prefect_info, "gamma": cfg.gamma,
         "state": {"name": cfg.state.name, "features": state_features},
         "estimators": list(cfg.ope.estimators),
         "target_policy": {"epsilon": cfg.ope.epsilon, "clip": cfg.ope.clip,

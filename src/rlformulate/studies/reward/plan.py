@@ -16,7 +16,7 @@ from rlformulate import tracking
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data import LoggedDataset
 from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.session import open_session
+from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, study_space
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.validate import check_reference, dataset_schema
@@ -82,7 +82,7 @@ def describe_reward_study(cfg: RewardStudyConfig, dataset: LoggedDataset, tracki
 
 
 def open_reward_session(cfg: RewardStudyConfig, dataset: LoggedDataset, policies: dict, tracking_uri: str,
-                        artifact_root: str | None, study_dir: Path, flow_run: tuple[str, str] = ("", ""),
+                        artifact_root: str | None, study_dir: Path, flow_run: FlowRun = FlowRun(),
                         parent_run_id: str | None = None) -> dict:
     """``session.open_session`` for a reward study; the parent run also gets ``policies.json``."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,

@@ -26,13 +26,13 @@ def validation_summary(entries: list[dict], selected: str | None) -> dict:
 
 
 def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: LoggedDataset, mlflow_info: dict,
-                        flow_run_id: str | None, state_features: list[str], policies: dict) -> dict:
+                        prefect_info: dict, state_features: list[str], policies: dict) -> dict:
     metric = cfg.selection.metric
     ranking = rank_by_separation(entries, metric)
     selected = ranking[0] if ranking else None
     return {
         "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
-        "prefect": {"flow_run_id": flow_run_id}, "gamma": cfg.gamma,
+        "prefect": prefect_info, "gamma": cfg.gamma,
         "state": {"name": cfg.state.name, "features": state_features},
         "policies": policies,
         "candidates": entries, "ranking": ranking, "selected": selected,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from rlformulate.data import LoggedDataset
 from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.session import open_session
+from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, build_space, union_space
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.validate import dataset_schema
@@ -70,7 +70,7 @@ def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri:
 
 
 def open_state_space_session(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str, artifact_root: str | None,
-                             study_dir: Path, flow_run: tuple[str, str] = ("", ""),
+                             study_dir: Path, flow_run: FlowRun = FlowRun(),
                              parent_run_id: str | None = None) -> dict:
     """``session.open_session`` for a state-space study."""
     return open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,

@@ -17,7 +17,7 @@ def build_result(
     entries: list[dict],
     dataset: LoggedDataset,
     mlflow_info: dict,
-    flow_run_id: str | None,
+    prefect_info: dict,
     union_features: list[str],
 ) -> dict:
     est, rule = cfg.selection.estimator, cfg.selection.rule
@@ -30,7 +30,7 @@ def build_result(
         "kind": cfg.kind,
         "dataset": dataset.summary(),
         "mlflow": mlflow_info,
-        "prefect": {"flow_run_id": flow_run_id},
+        "prefect": prefect_info,
         "gamma": cfg.gamma,
         "union_features": union_features,
         "candidates": entries,

@@ -1,0 +1,117 @@
+# The team stack: PostgreSQL, a Prefect server, an MLflow tracking server and a process worker.
+#
+#   cp .env.example .env                 # then set POSTGRES_PASSWORD
+#   docker compose up -d --build         # postgres, prefect-server, mlflow, worker
+#   docker compose run --rm worker prefect work-pool create rlformulate --type process
+#   docker compose run --rm worker prefect --no-prompt deploy --all
+#   docker compose --profile dask up -d  # adds a Dask scheduler and two Dask workers
+#
+# Ports are bound to 127.0.0.1. Artifacts (policies, plots, result.json) go through the MLflow
+# server (--serve-artifacts), so the worker needs no disk shared with anyone. The variables with
+# defaults below (hosts, ports, the artifact path) are what the native stack test
+# (tests/flows/test_stack.py) sets to run these same commands on loopback without Docker.
+name: rlformulate
+
+x-project: &project
+  image: rlformulate:latest
+  build:
+    context: .
+    dockerfile: Dockerfile
+  restart: unless-stopped
+
+services:
+  postgres:
+    image: postgres:15
+    environment:
+      POSTGRES_USER: ${POSTGRES_USER:-rlformulate}
+      POSTGRES_PASSWORD: ${POSTGRES_PASSWORD:?set POSTGRES_PASSWORD in .env (see .env.example)}
+      POSTGRES_DB: prefect
+    volumes:
+      - postgres-data:/var/lib/postgresql/data
+      - ./docker/postgres-init.sql:/docker-entrypoint-initdb.d/10-mlflow.sql:ro
+    ports:
+      - "127.0.0.1:${POSTGRES_PORT:-5432}:5432"
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U $${POSTGRES_USER} -d prefect"]
+      interval: 5s
+      timeout: 5s
+      retries: 20
+    restart: unless-stopped
+
+  prefect-server:
+    <<: *project
+    command: ["prefect", "server", "start", "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${PREFECT_PORT:-4200}",
+              "--analytics-off"]
+    environment:
+      PREFECT_API_DATABASE_CONNECTION_URL: "postgresql+asyncpg://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/prefect"
+      PREFECT_UI_API_URL: "http://127.0.0.1:${PREFECT_PORT:-4200}/api"
+    ports:
+      - "127.0.0.1:${PREFECT_PORT:-4200}:${PREFECT_PORT:-4200}"
+    depends_on:
+      postgres:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request as u; u.urlopen('http://127.0.0.1:${PREFECT_PORT:-4200}/api/health', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 30
+
+  mlflow:
+    <<: *project
+    command: ["mlflow", "server",
+              "--backend-store-uri", "postgresql://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/mlflow",
+              "--serve-artifacts", "--artifacts-destination", "${MLFLOW_ARTIFACTS:-/mlartifacts}",
+              "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${MLFLOW_PORT:-5000}",
+              "--allowed-hosts", "mlflow:${MLFLOW_PORT:-5000},localhost:${MLFLOW_PORT:-5000},127.0.0.1:${MLFLOW_PORT:-5000}"]
+    volumes:
+      - mlflow-artifacts:/mlartifacts
+    user: root  # the named volume is created root-owned
+    ports:
+      - "127.0.0.1:${MLFLOW_PORT:-5000}:${MLFLOW_PORT:-5000}"
+    depends_on:
+      postgres:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request as u; u.urlopen('http://127.0.0.1:${MLFLOW_PORT:-5000}/health', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 30
+
+  worker:
+    <<: *project
+    command: ["prefect", "worker", "start", "--pool", "rlformulate", "--type", "process"]
+    environment:
+      PREFECT_API_URL: "http://${PREFECT_HOST:-prefect-server}:${PREFECT_PORT:-4200}/api"
+      MLFLOW_TRACKING_URI: "http://${MLFLOW_HOST:-mlflow}:${MLFLOW_PORT:-5000}"
+    volumes:
+      - outputs:/app/outputs  # collected datasets, run.json and Prefect's persisted results
+    depends_on:
+      prefect-server:
+        condition: service_healthy
+      mlflow:
+        condition: service_healthy
+
+  dask-scheduler:
+    <<: *project
+    profiles: [dask]
+    command: ["dask", "scheduler", "--host", "${BIND_HOST:-0.0.0.0}", "--port", "8786", "--dashboard-address", ":8787"]
+    ports:
+      - "127.0.0.1:8786:8786"
+      - "127.0.0.1:8787:8787"
+
+  dask-worker:
+    <<: *project
+    profiles: [dask]
+    command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1"]
+    environment:
+      MLFLOW_TRACKING_URI: "http://${MLFLOW_HOST:-mlflow}:${MLFLOW_PORT:-5000}"
+      OMP_NUM_THREADS: "1"
+    deploy:
+      replicas: 2
+    depends_on:
+      - dask-scheduler
+
+volumes:
+  postgres-data:
+  mlflow-artifacts:
+  outputs:

@@ -1,0 +1,168 @@
+"""Real servers on loopback for the tests: Prefect, MLflow and a throwaway PostgreSQL cluster.
+
+The commands come from ``docker-compose.yml`` itself (with Compose's ``${VAR:-default}``
+interpolation), so the native stack test runs what the compose services run.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from contextlib import contextmanager
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[2]
+BIN = Path(sys.executable).parent
+_VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?[-?])([^}]*))?\}")
+
+
+def compose() -> dict:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def interpolate(text: str, env: dict[str, str]) -> str:
+    """Compose's interpolation: ``$$``, ``${VAR}``, ``${VAR:-default}``, ``${VAR-default}``, ``${VAR:?error}``."""
+
+    def one(m: re.Match) -> str:
+        if m.group(0) == "$$":
+            return "$"
+        name, op, arg = m.group(1), m.group(2), m.group(3)
+        value = env.get(name)
+        if op in (":-", ":?") and not value or op in ("-", "?") and value is None:
+            if op.endswith("?"):
+                raise KeyError(f"{name}: {arg}")
+            return arg
+        return value or ""
+
+    return _VAR.sub(one, text)
+
+
+def service_command(name: str, env: dict[str, str]) -> list[str]:
+    cmd = compose()["services"][name]["command"]
+    return [interpolate(a, env) for a in (shlex.split(cmd) if isinstance(cmd, str) else cmd)]
+
+
+def service_environment(name: str, env: dict[str, str]) -> dict[str, str]:
+    return {k: interpolate(str(v), env) for k, v in (compose()["services"][name].get("environment") or {}).items()}
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 180) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            with urllib.request.urlopen(url, timeout=2) as r:
+                if r.status == 200:
+                    return
+        except OSError:
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError(f"{url}: the server exited ({proc.returncode}):\n{log.read_text()[-3000:]}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{url}: no answer in {timeout} s:\n{log.read_text()[-3000:]}")
+        time.sleep(0.5)
+
+
+@contextmanager
+def service(cmd: list[str], env: dict[str, str], log: Path, cwd: Path | None = None):
+    """A server process from ``cmd`` (its executable taken from this venv), stopped on exit."""
+    exe = BIN / cmd[0] if (BIN / cmd[0]).exists() else shutil.which(cmd[0])
+    with open(log, "ab") as fh:
+        proc = subprocess.Popen([str(exe), *cmd[1:]], env={**os.environ, **env}, stdout=fh, stderr=subprocess.STDOUT,
+                                cwd=cwd, start_new_session=True)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+@contextmanager
+def prefect_server(home: Path, env: dict[str, str] | None = None):
+    """``prefect server start`` on 127.0.0.1 (SQLite under ``home`` unless ``env`` names a database)."""
+    home.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    full = {"PREFECT_HOME": str(home), "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+            "PREFECT_SERVER_SERVICES_SCHEDULER_LOOP_SECONDS": "2", **(env or {})}
+    cmd = ["prefect", "server", "start", "--host", "127.0.0.1", "--port", str(port), "--no-ui", "--analytics-off"]
+    with service(cmd, full, home / "server.log") as proc:
+        url = f"http://127.0.0.1:{port}/api"
+        wait_http(f"{url}/health", proc, home / "server.log")
+        yield url
+
+
+def _pg_bindir() -> Path:
+    out = subprocess.run(["pg_config", "--bindir"], capture_output=True, text=True)
+    if out.returncode == 0 and (Path(out.stdout.strip()) / "initdb").exists():
+        return Path(out.stdout.strip())
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"))
+    if not found:
+        raise RuntimeError("PostgreSQL's server binaries (initdb, pg_ctl) are not installed: apt-get install postgresql")
+    return found[-1].parent
+
+
+@contextmanager
+def postgres_cluster():
+    """A throwaway PostgreSQL cluster on 127.0.0.1, run as the `postgres` user when we are root.
+
+    Yields ``(port, password, run_sql)``; the databases are made as the compose file's postgres
+    service makes them (``POSTGRES_DB=prefect`` and ``docker/postgres-init.sql``).
+    """
+    bindir = _pg_bindir()
+    as_user = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
+    base = Path(tempfile.mkdtemp(prefix="rlf-pg-"))
+    base.chmod(0o755)
+    if as_user:
+        shutil.chown(base, "postgres", "postgres")
+    data, port, password = base / "data", free_port(), "stack-test-pw"
+    pwfile = base / "pw"
+    pwfile.write_text(password)
+    if as_user:
+        shutil.chown(pwfile, "postgres", "postgres")
+
+    def run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
+        return subprocess.run([*as_user, *cmd], capture_output=True, text=True, check=check, cwd=base)
+
+    try:
+        run(str(bindir / "initdb"), "-D", str(data), "-U", "postgres", "--auth=scram-sha-256",
+            f"--pwfile={pwfile}", "-E", "UTF8")
+        run(str(bindir / "pg_ctl"), "-D", str(data), "-l", str(base / "postgres.log"), "-w", "-t", "60", "-o",
+            f"-p {port} -k {base} -c listen_addresses=127.0.0.1", "start")
+        env = {"PGPASSWORD": password}
+
+        def sql(statement: str, db: str = "postgres") -> str:
+            out = subprocess.run([str(bindir / "psql"), "-h", "127.0.0.1", "-p", str(port), "-U", "postgres", "-d", db,
+                                  "-At", "-v", "ON_ERROR_STOP=1", "-c", statement], capture_output=True, text=True,
+                                 env={**os.environ, **env})
+            if out.returncode:
+                raise RuntimeError(f"psql: {out.stderr}")
+            return out.stdout.strip()
+
+        sql("CREATE DATABASE prefect")
+        for statement in (ROOT / "docker/postgres-init.sql").read_text().split(";"):
+            body = "\n".join(line for line in statement.splitlines() if not line.strip().startswith("--")).strip()
+            if body:
+                sql(body)
+        yield port, password, sql
+    finally:
+        run(str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop", check=False)
+        shutil.rmtree(base, ignore_errors=True)
