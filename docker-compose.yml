@@ -43,7 +43,7 @@ services:
     command: ["prefect", "server", "start", "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${PREFECT_PORT:-4200}",
               "--analytics-off"]
     environment:
-      PREFECT_API_DATABASE_CONNECTION_URL: "postgresql+asyncpg://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/prefect"
+      PREFECT_SERVER_DATABASE_CONNECTION_URL: "postgresql+asyncpg://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/prefect"
       PREFECT_UI_API_URL: "http://127.0.0.1:${PREFECT_PORT:-4200}/api"
     ports:
       - "127.0.0.1:${PREFECT_PORT:-4200}:${PREFECT_PORT:-4200}"

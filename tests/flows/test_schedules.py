@@ -87,6 +87,8 @@ def test_served_schedule_fires_and_the_second_run_reuses_every_candidate(server,
                                  order_by=["attributes.start_time ASC"])
     finished = [p for p in parents if p.info.status == "FINISHED"]
     assert len(finished) >= 2
+    # the run in flight when SIGTERM came (if any) was cancelled: no MLflow run is left RUNNING
+    assert client.search_runs([result["mlflow"]["experiment_id"]], "attributes.status = 'RUNNING'") == []
     first, last = finished[0], finished[-1]
     kids = lambda p: client.search_runs([p.info.experiment_id], f"tags.mlflow.parentRunId = '{p.info.run_id}'")  # noqa: E731
     assert all("rlformulate.reused_from" not in r.data.tags for r in kids(first))
