@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-fast clean
+.PHONY: install browser demo test test-fast clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,9 +19,15 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/rlformulate run configs/lunarlander/state_space.quick.yaml
 
-test: $(STAMP)
+# Debian's chromium and chromedriver for the MLflow UI test (never a downloaded browser); apt needs root
+browser:
+	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+	{ [ "$$(id -u)" = 0 ] && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+	  chromium chromium-driver >/dev/null; } || echo "chromium could not be installed: the browser test will skip"
+
+test: $(STAMP) browser
 	$(VENV)/bin/lint-imports  # the architecture contracts in pyproject.toml
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=15
 
 test-fast: $(STAMP)
 	$(VENV)/bin/lint-imports

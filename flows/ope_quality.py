@@ -25,7 +25,7 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
                       artifact_root: str | None = None, parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = out / config.name
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     behavior = prepare_behavior(config, dataset_path, str(study_dir))
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
                                  parent_run_id)

@@ -25,7 +25,7 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
                  parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = out / config.name
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)

@@ -25,7 +25,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
                       parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = out / config.name
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.show_progress)
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     session = open_study(config, dataset_path, tracking_uri, artifact_root, str(study_dir), parent_run_id)
 
     names = [c.name for c in config.candidates]

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from rlformulate import tracking
+from rlformulate.data import LoggedDataset
 from rlformulate.spaces import StateSpace
 
 
@@ -35,7 +36,7 @@ class CandidateFailed(RuntimeError):
         return (CandidateFailed, (self.candidate, self.error, self.mlflow_run_id))
 
 
-def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work) -> dict:
+def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset: LoggedDataset | None = None) -> dict:
     """Run ``work(recorder)`` inside the candidate's own MLflow child run of the parent run.
 
     The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
@@ -49,7 +50,9 @@ def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work) -> dict
         parent_run_id=handle.parent_run_id,
     )
     try:
-        entry = work(tracking.MLflowRecorder(uri, run_id))
+        if dataset is not None:
+            tracking.log_dataset(uri, run_id, dataset.frame, str(dataset.path), dataset.name, dataset.fingerprint)
+        entry = work(tracking.MLflowRecorder(uri, run_id, timings=cfg.runtime.log_timings))
         entry["mlflow_run_id"] = run_id
         tracking.end_run(uri, run_id, "FINISHED")
         return entry

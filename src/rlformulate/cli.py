@@ -41,8 +41,12 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("config", type=Path)
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
 
-    rep = sub.add_parser("report", help="print a study's ranked table from its result.json")
-    rep.add_argument("study_dir", type=Path)
+    rep = sub.add_parser("report", help="print a study's ranked table from its result.json or its MLflow parent run")
+    rep.add_argument("target", help="a study directory (outputs/<study>), its result.json, or an MLflow parent run id")
+    rep.add_argument("--html", action="store_true",
+                     help="also write a self-contained report.html (tables, plots, config) and log it to MLflow")
+    rep.add_argument("--output-dir", type=Path, default=None)
+    rep.add_argument("--tracking-uri", default=None, help="for a parent run id: the store (default as for run)")
 
     srv = sub.add_parser("serve", help="serve the study as a scheduled Prefect deployment (until Ctrl-C or SIGTERM)")
     srv.add_argument("config", type=Path)
@@ -142,18 +146,54 @@ def cmd_serve(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from rlformulate.studies import render
+    import tempfile
 
-    path = args.study_dir / "result.json" if args.study_dir.is_dir() else args.study_dir
-    if not path.is_file():
-        raise ConfigError(f"{path}: no result.json here; run the study first")
-    render(json.loads(path.read_text()))
+    from rlformulate import tracking
+    from rlformulate.studies import render
+    from rlformulate.studies.html_report import write_html_report
+
+    target = Path(args.target)
+    if target.exists():
+        path = target / "result.json" if target.is_dir() else target
+        if not path.is_file():
+            raise ConfigError(f"{path}: no result.json here; run the study first")
+        result = json.loads(path.read_text())
+        render(result)
+        if args.html:
+            print(f"report: {write_html_report(result, path.parent, path.parent / 'report.html')}")
+        return EXIT_OK
+    if "/" in args.target or args.target.endswith(".json"):
+        raise ConfigError(f"{target}: no such study directory or result.json")
+    uri = _tracking_uri(args.tracking_uri, _output_dir(args.output_dir))
+    try:  # a parent run id: the table from the tracking store alone
+        result = tracking.load_dict(uri, args.target, "result.json")
+    except Exception as exc:  # noqa: BLE001 - any lookup failure means: not a finished study's parent run
+        raise ConfigError(f"{args.target}: neither a study directory nor a parent run with result.json in {uri} "
+                          f"({type(exc).__name__})") from None
+    render(result)
+    if args.html:
+        with tempfile.TemporaryDirectory() as tmp:
+            tracking.download_artifacts(uri, args.target, Path(tmp))
+            out = Path.cwd() / f"{result['study']}-report.html"
+            print(f"report: {write_html_report(result, Path(tmp), out)}")
     return EXIT_OK
+
+
+def _ui_urls(uri: str, ui: str) -> list[str]:
+    """The experiment page (shared view) and the compare view of the last execution's candidates, per study."""
+    from rlformulate import tracking
+
+    return [line for exp in tracking.study_experiments(uri) for line in (
+        f"{exp['name']}: {tracking.experiment_url(ui, exp['experiment_id'])}",
+        *([f"  compare its last run's candidates: {tracking.compare_url(ui, exp['experiment_id'], exp['children'])}"]
+          if exp["children"] else []))]
 
 
 def cmd_ui(args) -> int:
     out = _output_dir(args.output_dir)
     uri = _tracking_uri(args.tracking_uri, out)
+    ui = f"http://127.0.0.1:{args.port}"
+    print(f"rlformulate: MLflow UI on {ui} (store {uri})", *_ui_urls(uri, ui), sep="\n", flush=True)
     cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", uri, "--host", "127.0.0.1",
            "--port", str(args.port)]
     if uri.startswith("sqlite:"):

@@ -50,6 +50,11 @@ class LoggedDataset:
         """Row indices of each episode's first step, shape (n_episodes,)."""
         return np.flatnonzero(self.frame[self.schema.step].to_numpy() == 0)
 
+    @property
+    def name(self) -> str:
+        """A collected table is named by its directory (``lunarlander-<key>``), a user's file by its stem."""
+        return self.path.parent.name if self.path.name == "dataset.parquet" else self.path.stem
+
     def summary(self) -> dict:
         return {
             "path": str(self.path),

@@ -21,3 +21,14 @@ def rank_by_ground_truth(entries: list[dict], key: str = "discounted_mean") -> l
 
 def selection_rule(estimator: str, rule: str) -> str:
     return f"{rule}:{estimator}"
+
+
+def selection_metric(estimator: str, rule: str) -> str:
+    """The MLflow metric ``rank`` orders by: ``ope.<estimator>.value``, or ``.ci_low`` for the lower bound."""
+    return f"ope.{estimator}.{'ci_low' if rule == 'lower_bound' else 'value'}"
+
+
+def estimate_columns(estimators: list[str]) -> list[str]:
+    """The metrics users sort candidates by, named alike in every study kind."""
+    return [f"ope.{e}.{q}" for e in estimators for q in ("value", "ci_low", "ci_high")] + [
+        "gt.discounted_mean", "gt.return_mean"]

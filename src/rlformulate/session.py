@@ -75,7 +75,8 @@ def open_session(
         )
     tracking.set_tags(tracking_uri, parent, {"prefect.flow_run_id": flow_run.id,
                                              "prefect.deployment": flow_run.deployment or ""})
-    if not resumed:  # MLflow params are immutable; a resumed parent keeps its first ones
+    if not resumed:  # MLflow params and inputs are immutable; a resumed parent keeps its first ones
+        tracking.log_dataset(tracking_uri, parent, dataset.frame, str(dataset.path), dataset.name, dataset.fingerprint)
         tracking.log_params(tracking_uri, parent, {
             "dataset.fingerprint": dataset.fingerprint, "dataset.path": str(dataset.path),
             **plan_params, "gamma": cfg.gamma, "seed": cfg.seed,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -200,10 +201,20 @@ class RuntimeConfig(StrictModel):
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads per worker.")
     retries: int = Field(0, ge=0, description="Retries of a failed candidate task (a diverged candidate fails again).")
     retry_delay_seconds: list[float] = Field([10.0, 60.0], description="Backoff between retries (last value repeats).")
-    show_progress: bool = Field(True, description="Progress bars on long work.")
+    show_progress: bool = Field(
+        True, description="Progress bars on long work, on a terminal; piped or CI output gets log lines instead."
+    )
+    log_timings: bool = Field(
+        False, description="Also log d3rlpy's time_* metrics (batch sampling, update) to MLflow; off, so that the "
+        "compare view opens on the losses and estimates."
+    )
 
     def workers(self) -> int:
         return self.max_workers or os.cpu_count() or 1
+
+    def bars(self) -> bool:
+        """Whether to draw progress bars: asked for, and stderr is a terminal (no carriage returns in logs)."""
+        return self.show_progress and sys.stderr.isatty()
 
 
 class StudyBase(StrictModel):

@@ -13,24 +13,28 @@ from rlformulate.tracking.registry import PolicyModel, register_policy
 from rlformulate.tracking.runs import (
     child_runs,
     copy_run,
+    download_artifacts,
     end_run,
     flatten_params,
     get_or_create_experiment,
     get_run_info,
     load_dict,
     log_artifact,
+    log_dataset,
     log_dict,
     log_figure,
     log_metrics,
     log_params,
+    metric_histories,
     reopen_run,
     set_tags,
     start_run,
 )
+from rlformulate.tracking.views import compare_url, experiment_url, share_view, study_experiments
 
 __all__ = [
     "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "child_runs", "copy_run", "end_run",
-    "download_policy",
+    "download_policy", "compare_url", "experiment_url", "share_view", "log_dataset", "study_experiments", "download_artifacts", "metric_histories",
     "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
     "log_metrics", "log_params", "register_policy", "reopen_run", "set_tags", "start_run",
 ]  # fmt: skip

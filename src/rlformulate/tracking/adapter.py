@@ -14,13 +14,16 @@ class MLflowAdapter:
     """d3rlpy ``LoggerAdapter`` that writes to one existing MLflow run.
 
     Metrics become ``{prefix}.{name}`` with ``step=epoch`` (d3rlpy counts epochs
-    from 1); params become ``{prefix}.{key}``. Nothing is written to disk.
+    from 1); params become ``{prefix}.{key}``. Nothing is written to disk. d3rlpy's timing
+    metrics (``time_sample_batch``, ``time_algorithm_update``, ...) are dropped unless
+    ``timings``: they would drown the losses in MLflow's compare view.
     """
 
-    def __init__(self, tracking_uri: str, run_id: str, prefix: str):
+    def __init__(self, tracking_uri: str, run_id: str, prefix: str, timings: bool = False):
         self._client = _client(tracking_uri)
         self._run_id = run_id
         self._prefix = prefix
+        self._timings = timings
         self._pending: list[Metric] = []
 
     def write_params(self, params: dict[str, Any]) -> None:
@@ -31,6 +34,8 @@ class MLflowAdapter:
         self._pending = []
 
     def write_metric(self, epoch: int, step: int, name: str, value: float) -> None:
+        if name.startswith("time_") and not self._timings:
+            return
         key = f"{self._prefix}.{name}"
         self._pending.append(Metric(key, float(value), int(time.time() * 1000), int(epoch)))
 
@@ -48,10 +53,11 @@ class MLflowAdapter:
 class MLflowAdapterFactory:
     """d3rlpy LoggerAdapterFactory: ``algo.fit(..., logger_adapter=MLflowAdapterFactory(...))``."""
 
-    def __init__(self, tracking_uri: str, run_id: str, prefix: str):
+    def __init__(self, tracking_uri: str, run_id: str, prefix: str, timings: bool = False):
         self.tracking_uri = tracking_uri
         self.run_id = run_id
         self.prefix = prefix
+        self.timings = timings
 
     def create(self, algo: Any, experiment_name: str, n_steps_per_epoch: int) -> MLflowAdapter:
-        return MLflowAdapter(self.tracking_uri, self.run_id, self.prefix)
+        return MLflowAdapter(self.tracking_uri, self.run_id, self.prefix, self.timings)

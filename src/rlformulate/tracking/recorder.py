@@ -11,8 +11,8 @@ from rlformulate.tracking.runs import log_artifact, log_figure, log_metrics, log
 class MLflowRecorder:
     """Records a candidate into an existing MLflow run."""
 
-    def __init__(self, tracking_uri: str, run_id: str):
-        self.tracking_uri, self.run_id = tracking_uri, run_id
+    def __init__(self, tracking_uri: str, run_id: str, timings: bool = False):
+        self.tracking_uri, self.run_id, self.timings = tracking_uri, run_id, timings
 
     def params(self, params: Mapping[str, Any]) -> None:
         log_params(self.tracking_uri, self.run_id, params)
@@ -21,7 +21,7 @@ class MLflowRecorder:
         log_metrics(self.tracking_uri, self.run_id, metrics, step=step)
 
     def adapter(self, prefix: str) -> MLflowAdapterFactory:
-        return MLflowAdapterFactory(self.tracking_uri, self.run_id, prefix)
+        return MLflowAdapterFactory(self.tracking_uri, self.run_id, prefix, self.timings)
 
     def artifact(self, local_path: str, artifact_path: str | None = None) -> None:
         log_artifact(self.tracking_uri, self.run_id, local_path, artifact_path)

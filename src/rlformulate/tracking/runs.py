@@ -5,17 +5,23 @@ from __future__ import annotations
 import json
 import threading
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Mapping
 
 import mlflow
+import mlflow.data
 import mlflow.pyfunc
 import numpy as np
-from mlflow.entities import Metric, Param, RunTag
+from mlflow.entities import DatasetInput, InputTag, Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
+from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
 
 MAX_PARAM_VALUE_LENGTH = 6000  # mlflow.utils.validation.MAX_PARAM_VAL_LENGTH
+MAX_DIGEST_LENGTH = 36  # the width of MLflow's datasets.digest column
+# MLflow 3's UI opens an experiment in this mode by this tag; without it, in the GenAI (traces) mode
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 _BATCH_LIMITS = {"metrics": 1000, "params": 100, "tags": 100}  # per log_batch request
 _SCALARS = (str, bool, int, float, np.generic, type(None))
 _RUN_END_STATUSES = ("FINISHED", "FAILED", "KILLED")
@@ -73,12 +79,15 @@ def get_or_create_experiment(
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
         try:
-            return client.create_experiment(name, artifact_location=artifact_location)
+            return client.create_experiment(name, artifact_location=artifact_location, tags=EXPERIMENT_KIND)
         except MlflowException as e:  # another worker created it first
             if e.error_code not in _EXISTS:
                 raise
             experiment = client.get_experiment_by_name(name)
             assert experiment is not None
+    if "mlflow.experimentKind" not in experiment.tags:  # made by an earlier version, or by hand
+        for key, value in EXPERIMENT_KIND.items():
+            client.set_experiment_tag(experiment.experiment_id, key, value)
     if experiment.lifecycle_stage == "deleted":
         raise ValueError(
             f"MLflow experiment {name!r} (id {experiment.experiment_id}) at {tracking_uri} is "
@@ -195,8 +204,38 @@ def copy_run(
     for key in source.data.metrics:
         metrics += [Metric(m.key, m.value, m.timestamp, m.step) for m in client.get_metric_history(source_run_id, key)]
     _log_batch(client, run_id, "metrics", metrics)
+    if source.inputs and source.inputs.dataset_inputs:
+        client.log_inputs(run_id, datasets=list(source.inputs.dataset_inputs))
     end_run(tracking_uri, run_id, "FINISHED")
     return run_id
+
+
+def log_dataset(tracking_uri: str, run_id: str, frame, source: str, name: str, fingerprint: str) -> None:
+    """The logged table as the run's MLflow dataset input (context ``training``), digest from its fingerprint.
+
+    MLflow's digest holds 36 characters: the first 36 hex digits of the content fingerprint.
+    """
+    digest = fingerprint.split(":", 1)[-1][:MAX_DIGEST_LENGTH]
+    with warnings.catch_warnings():  # MLflow's hints on schema inference and local sources, once per run
+        warnings.simplefilter("ignore", UserWarning)
+        dataset = mlflow.data.from_pandas(frame, source=source, name=name, digest=digest)
+    entity = DatasetInput(dataset._to_mlflow_entity(), tags=[InputTag(MLFLOW_DATASET_CONTEXT, "training")])
+    _client(tracking_uri).log_inputs(run_id, datasets=[entity])
+
+
+def metric_histories(tracking_uri: str, run_id: str, keys: list[str]) -> dict[str, list[tuple[int, float]]]:
+    """``{key: [(step, value), ...]}`` of a run's metrics (absent keys left out), by step."""
+    client, out = _client(tracking_uri), {}
+    for key in keys:
+        history = sorted((m.step, m.value) for m in client.get_metric_history(run_id, key))
+        if history:
+            out[key] = history
+    return out
+
+
+def download_artifacts(tracking_uri: str, run_id: str, dst: Path, path: str = "") -> Path:
+    """Download a run's artifacts (all of them, or ``path``) into ``dst``."""
+    return Path(_client(tracking_uri).download_artifacts(run_id, path, str(dst)))
 
 
 def load_dict(tracking_uri: str, run_id: str, artifact_file: str) -> Any:

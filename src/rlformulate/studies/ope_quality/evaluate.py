@@ -143,7 +143,7 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
     started = time.perf_counter()
     plan = plan_quality_study(cfg, dataset)
     space, action_size = plan.space, dataset.schema.action_size
-    bars = cfg.runtime.show_progress and cfg.runtime.workers() == 1
+    bars = cfg.runtime.bars() and cfg.runtime.workers() == 1
     handle = resolve_policy(cfg, name, dataset, plan, study_dir, tracking_uri)
     rec.params({"candidate": name, "reference": handle.reference, "policy.kind": handle.kind,
                 "policy.features": ",".join(handle.features), "policy.fingerprint": handle.fingerprint,
@@ -187,4 +187,4 @@ def evaluate_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDatase
                     handle: TrackingHandle, study_dir: Path, key: str = "") -> dict:
     """``score_policy`` inside its own MLflow child run (FINISHED, FAILED or KILLED). Raises CandidateFailed."""
     return in_child_run(cfg, name, handle, key, lambda rec: score_policy(
-        cfg, name, dataset, behavior, study_dir, handle.tracking_uri, rec))
+        cfg, name, dataset, behavior, study_dir, handle.tracking_uri, rec), dataset)

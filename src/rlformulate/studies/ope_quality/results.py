@@ -11,8 +11,9 @@ from rich.console import Console
 from rlformulate import tracking
 from rlformulate.data import LoggedDataset
 from rlformulate.ope.quality import METRICS, estimator_quality
-from rlformulate.results import close_record, open_record
-from rlformulate.selection import rank, rank_by_ground_truth, selection_rule
+from rlformulate.plotting import plot_estimates_vs_truth
+from rlformulate.results import close_record, log_plot, log_training_curves, open_record, table_note
+from rlformulate.selection import estimate_columns, rank, rank_by_ground_truth, selection_metric, selection_rule
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.report import TRUTH, render_ope_quality
 
@@ -77,7 +78,8 @@ def write_ope_table(result: dict, path: Path) -> Path:
 
 def record_quality(result: dict, out_dir: Path) -> dict:
     """Tag the parent run, log the quality metrics and tables, write ``result.json``, close the parent run."""
-    uri, parent, failed = open_record(result)
+    rule, _, est = result["selection_rule"].partition(":")
+    uri, parent, failed = open_record(result, estimate_columns(result["estimators"]), selection_metric(est, rule))
     metrics = {f"quality.{est}.{m}": q[m] for est, q in result["quality"].items()
                for m in (*METRICS, "regret_at_1_lower_bound") if q.get(m) is not None}
     if result["selection_matches_ground_truth"] is not None:
@@ -86,8 +88,11 @@ def record_quality(result: dict, out_dir: Path) -> dict:
     tracking.log_dict(uri, parent, {"quality": result["quality"], "ranking": result["ranking"],
                                     "ground_truth_ranking": result["ground_truth_ranking"]}, "quality.json")
     tracking.log_artifact(uri, parent, str(write_ope_table(result, out_dir / "ope_table.csv")))
+    if any(e["status"] == "finished" and e.get("ground_truth") for e in result["candidates"]):
+        log_plot(result, plot_estimates_vs_truth(result, out_dir / "estimates_vs_truth.png", TRUTH))
+    log_training_curves(result, ["fqe.loss", "fqe.initial_value"], out_dir)
     console = Console(record=True, width=200, file=io.StringIO())  # captured for the artifact, not shown
     render_ope_quality(result, console)
     (out_dir / "ope_quality.txt").write_text(console.export_text())
     tracking.log_artifact(uri, parent, str(out_dir / "ope_quality.txt"))
-    return close_record(result, out_dir, failed)
+    return close_record(result, out_dir, failed, table_note(render_ope_quality, result))

@@ -44,7 +44,7 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
     started = time.perf_counter()
     plan = plan_reward_study(cfg, dataset)
     reward, space = plan.rewards[name], plan.space
-    bars = cfg.runtime.show_progress and cfg.runtime.workers() == 1
+    bars = cfg.runtime.bars() and cfg.runtime.workers() == 1
     rec.params({"candidate": name, "reward.weights": json.dumps(reward.weights), "state": ",".join(space.columns),
                 "good": cfg.good, "bad": cfg.bad, "seed": cfg.seed, "gamma": cfg.gamma,
                 "dataset.fingerprint": dataset.fingerprint, "rlformulate.version": __version__,
@@ -107,4 +107,4 @@ def evaluate_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, p
                     handle: TrackingHandle, work_dir: Path, key: str = "") -> dict:
     """``score_reward`` inside its own MLflow child run (FINISHED, FAILED or KILLED). Raises CandidateFailed."""
     return in_child_run(cfg, name, handle, key,
-                        lambda rec: score_reward(cfg, name, dataset, policies, work_dir, rec))
+                        lambda rec: score_reward(cfg, name, dataset, policies, work_dir, rec), dataset)

@@ -7,7 +7,7 @@ from pathlib import Path
 from rich.console import Console
 from rich.table import Table
 
-from rlformulate.plotting import pyplot, save_figure
+from rlformulate.plotting import confidence_label, pyplot, save_figure
 from rlformulate.studies.reward.config import SeparationConfig
 from rlformulate.studies.reward.separation import Separation, histogram_distributions, pooled_standardize
 
@@ -34,7 +34,7 @@ _ROWS = [  # (label, separation key, format)
     ("mean worst (π−)", "mean_bad", "{:.3f}"),
     ("mean best (π+)", "mean_good", "{:.3f}"),
     ("mean difference", "mean_difference", "{:.3f}"),
-    ("  95% CI", None, None),
+    ("  {ci}", None, None),  # the configured confidence level
     ("JS divergence", "js", "{:.3g}"),
     ("KL divergence", "kl", "{:.3g}"),
     ("Cohen's d", "cohens_d", "{:.3f}"),
@@ -73,7 +73,7 @@ def render_reward(result: dict, console: Console | None = None) -> None:
                 cells.append(f"[{sep['mean_difference_ci_low']:.2f}, {sep['mean_difference_ci_high']:.2f}]")
             else:
                 cells.append(fmt.format(sep[key]))
-        table.add_row(label, *cells)
+        table.add_row(label.format(ci=confidence_label(result)), *cells)
     ope_row = lambda role: [f"{e['ope'][f'fqe_{role}']['value']:.2f}" if e.get("ope") else "-" for e in entries]  # noqa: E731
     table.add_row("FQE value π− (raw)", *ope_row("bad"))
     table.add_row("FQE value π+ (raw)", *ope_row("good"))

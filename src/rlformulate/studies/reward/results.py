@@ -6,8 +6,9 @@ from pathlib import Path
 
 from rlformulate import tracking
 from rlformulate.data import LoggedDataset
-from rlformulate.results import close_record, open_record, register_champion
+from rlformulate.results import close_record, log_training_curves, open_record, register_champion, table_note
 from rlformulate.studies.reward.config import RewardStudyConfig
+from rlformulate.studies.reward.report import render_reward
 
 
 def rank_by_separation(entries: list[dict], metric: str = "mean_difference") -> list[str]:
@@ -44,13 +45,20 @@ def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: Lo
 
 def record_reward_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
     """Tag the parent run with the winner, log the ranking, register the winner's validation policy, close."""
-    uri, parent, failed = open_record(result)
+    metric = result["selection_rule"].partition(":")[2]
+    columns = [f"sep.{m}" for m in ("mean_difference", "mean_difference_ci_low", "mean_difference_ci_high", "js", "kl",
+                                    "cohens_d")] + ["ope.fqe_good.value", "ope.fqe_bad.value", "gt.return_mean"]
+    uri, parent, failed = open_record(result, columns, f"sep.{metric}")
     tracking.log_dict(uri, parent, {"ranking": result["ranking"], "validation": result["validation"],
                                     "policies": result["policies"]}, "ranking.json")
     val = result["validation"]
     if val and val["selected_yields_best_policy"] is not None:
         hit = float(val["selected_yields_best_policy"])
         tracking.log_metrics(uri, parent, {"validation.selected_yields_best_policy": hit})
+    for e in result["candidates"]:  # the good and bad value distributions of each reward, on the parent too
+        if e.get("plot") and Path(e["plot"]).is_file():
+            tracking.log_artifact(uri, parent, e["plot"], "separation")
+    log_training_curves(result, ["fqe_good.initial_value", "fqe_bad.initial_value", "cql.loss"], out_dir)
     if register:
         register_champion(result)
-    return close_record(result, out_dir, failed)
+    return close_record(result, out_dir, failed, table_note(render_reward, result))

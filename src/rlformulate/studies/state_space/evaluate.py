@@ -63,7 +63,7 @@ def score_candidate(
     train_cfg = cfg.train_for(name)
     started = time.perf_counter()
     # d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged
-    bars = cfg.runtime.show_progress and cfg.runtime.workers() == 1
+    bars = cfg.runtime.bars() and cfg.runtime.workers() == 1
     rec.params(_candidate_params(cfg, space, dataset, train_cfg))
     rewards = plan.reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
@@ -125,4 +125,5 @@ def evaluate_candidate(
 ) -> dict:
     """``score_candidate`` inside its own MLflow child run of the study's parent run."""
     policy_dir = work_dir / "policies" / (f"{name}-{key[:12]}" if key else name)
-    return in_child_run(cfg, name, handle, key, lambda rec: score_candidate(cfg, name, dataset, policy_dir, rec))
+    return in_child_run(cfg, name, handle, key, lambda rec: score_candidate(cfg, name, dataset, policy_dir, rec),
+                        dataset)

@@ -5,6 +5,8 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
+from rlformulate.plotting import confidence_label
+
 
 def _fmt(x: float | None, digits: int = 1) -> str:
     return "-" if x is None else f"{x:.{digits}f}"
@@ -18,7 +20,7 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     table.add_column("rank", justify="right")
     table.add_column("candidate")
     table.add_column("status")
-    table.add_column(f"OPE {est} [95% CI]", justify="right")
+    table.add_column(f"OPE {est} [{confidence_label(result)}]", justify="right")
     table.add_column("GT discounted", justify="right")
     table.add_column("GT return mean (sd)", justify="right")
     order = {n: i + 1 for i, n in enumerate(result["ranking"])}

@@ -6,10 +6,11 @@ from pathlib import Path
 
 from rlformulate import tracking
 from rlformulate.data import LoggedDataset
-from rlformulate.plotting import plot_estimates
-from rlformulate.results import close_record, open_record, register_champion
-from rlformulate.selection import rank, rank_by_ground_truth, selection_rule
+from rlformulate.plotting import plot_estimates, plot_utilization_shares
+from rlformulate.results import close_record, log_plot, log_training_curves, open_record, register_champion, table_note
+from rlformulate.selection import estimate_columns, rank, rank_by_ground_truth, selection_metric, selection_rule
 from rlformulate.studies.state_space.config import StudyConfig
+from rlformulate.studies.state_space.report import render_state_space
 
 
 def build_result(
@@ -46,17 +47,20 @@ def build_result(
 
 def record_selection(result: dict, out_dir: Path, register: bool = True) -> dict:
     """Tag the parent run, log ranking and plot, register the champion, close the parent run."""
-    uri, parent, failed = open_record(result)
+    rule, _, est = result["selection_rule"].partition(":")
+    uri, parent, failed = open_record(result, estimate_columns([est]), selection_metric(est, rule))
     tracking.log_dict(
         uri, parent,
         {"ranking": result["ranking"], "ground_truth_ranking": result["ground_truth_ranking"]},
         "ranking.json",
     )
     if any(e["status"] == "finished" for e in result["candidates"]):
-        plot = plot_estimates(result, out_dir / "ope_vs_ground_truth.png")
-        tracking.log_artifact(uri, parent, str(plot))
+        log_plot(result, plot_estimates(result, out_dir / "ope_vs_ground_truth.png"))
+        log_plot(result, plot_utilization_shares(result["candidates"], f"{result['study']}: state utilization",
+                                                 out_dir / "state_utilization.png"))
+        log_training_curves(result, ["cql.loss", "fqe.loss", "fqe.initial_value"], out_dir)
     if result["selection_matches_ground_truth"] is not None:
         tracking.log_metrics(uri, parent, {"selection_matches_ground_truth": float(result["selection_matches_ground_truth"])})
     if register:
         register_champion(result)
-    return close_record(result, out_dir, failed)
+    return close_record(result, out_dir, failed, table_note(render_state_space, result))
