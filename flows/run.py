@@ -10,12 +10,14 @@ from __future__ import annotations
 import os
 import signal
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
 from prefect.exceptions import TerminationSignal
 
 from rlformulate.config.load import ConfigError
+from rlformulate.flows.progress import LiveProgress
 from rlformulate.flows.runtime import local_api, stop_workers
 from rlformulate.flows.settings import configure_prefect
 from rlformulate.session import interrupt_session
@@ -75,8 +77,10 @@ def execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
 
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)  # outside the flow; inside it, Prefect's bridge raises TerminationSignal
+    live = LiveProgress(cfg, out / cfg.name) if cfg.runtime.bars() and sys.stdout.isatty() else nullcontext()
     try:
-        state = run_flow(cfg, out, uri, parent_run_id)
+        with live:
+            state = run_flow(cfg, out, uri, parent_run_id)
     except TerminationSignal as exc:  # SIGTERM inside the flow; PromptProcessPool has stopped the workers
         stop(exc.signal)
     if not state.is_completed():
