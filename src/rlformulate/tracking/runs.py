@@ -219,7 +219,7 @@ def log_dataset(tracking_uri: str, run_id: str, frame, source: str, name: str, f
     with warnings.catch_warnings():  # MLflow's hints on schema inference and local sources, once per run
         warnings.simplefilter("ignore", UserWarning)
         dataset = mlflow.data.from_pandas(frame, source=source, name=name, digest=digest)
-    entity = DatasetInput(dataset._to_mlflow_entity(), tags=[InputTag(MLFLOW_DATASET_CONTEXT, "training")])
+        entity = DatasetInput(dataset._to_mlflow_entity(), tags=[InputTag(MLFLOW_DATASET_CONTEXT, "training")])
     _client(tracking_uri).log_inputs(run_id, datasets=[entity])
 
 
