@@ -163,7 +163,7 @@ def cmd_report(args) -> int:
             print(f"report: {write_html_report(result, path.parent, path.parent / 'report.html')}")
         return EXIT_OK
     if "/" in args.target or args.target.endswith(".json"):
-        raise ConfigError(f"{target}: no such study directory or result.json")
+        raise ConfigError(f"{target}: no result.json here; run the study first")
     uri = _tracking_uri(args.tracking_uri, _output_dir(args.output_dir))
     try:  # a parent run id: the table from the tracking store alone
         result = tracking.load_dict(uri, args.target, "result.json")

@@ -17,7 +17,7 @@ def run_cli(*args, cwd):
 
 
 def test_run_prints_ranked_table_and_report_reprints_it(tmp_path):
-    sets = [a for s in TINY + ["name=cli-tiny"] for a in ("--set", s)]
+    sets = [a for s in TINY + ["name=cli-tiny", "runtime.show_progress=true"] for a in ("--set", s)]
     proc = run_cli("run", str(QUICK), *sets, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     result = json.loads((tmp_path / "outputs/cli-tiny/result.json").read_text())
@@ -32,6 +32,7 @@ def test_run_prints_ranked_table_and_report_reprints_it(tmp_path):
     # candidates ran in 2 worker processes that shared the CLI's one local Prefect API
     assert "Starting temporary server" not in proc.stdout + proc.stderr
     assert result["config"]["runtime"]["task_runner"] == "process"
+    assert "\r" not in proc.stdout + proc.stderr  # piped: log lines, no carriage-return progress bars
 
     rep = run_cli("report", str(tmp_path / "outputs/cli-tiny"), cwd=tmp_path)
     assert rep.returncode == 0 and f"selected: {result['selected']}" in rep.stdout

@@ -87,7 +87,7 @@ def test_report_from_the_tracking_store_alone_and_the_html_report(study, tmp_pat
     assert "http://" not in page.replace("http://www.w3.org", "")  # self-contained
     assert "report.html" in {a.path for a in MlflowClient(uri).list_artifacts(result["mlflow"]["parent_run_id"])}
     unknown = _cli("report", "nowhere/at-all", cwd=tmp_path)
-    assert unknown.returncode == 2 and "no such study directory" in unknown.stderr
+    assert unknown.returncode == 2 and "no result.json here" in unknown.stderr
 
 
 def _chromium():

@@ -84,8 +84,9 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
     assert parent.data.tags["rlformulate.kind"] == "ope_quality"
     assert parent.data.tags["rlformulate.failed_candidates"] == "broken"
     assert parent.data.metrics["quality.dm.mean_abs_error"] == pytest.approx(result["quality"]["dm"]["mean_abs_error"])
-    assert {"quality.json", "ope_table.csv", "ope_quality.txt", "result.json"} <= {
-        a.path for a in client.list_artifacts(parent.info.run_id)}
+    assert {"quality.json", "ope_table.csv", "ope_quality.txt", "result.json", "estimates_vs_truth.png",
+            "training_curves.png"} <= {a.path for a in client.list_artifacts(parent.info.run_id)}
+    assert "ope_quality" in parent.data.tags["mlflow.note.content"]  # the tables, as the run's description
     children = client.search_runs([result["mlflow"]["experiment_id"]], f"tags.mlflow.parentRunId = '{parent.info.run_id}'")
     assert sorted(r.data.tags["rlformulate.candidate"] for r in children) == sorted(FINISHED + ["broken"])
     for r in children:

@@ -80,6 +80,8 @@ def test_reward_flow_writes_separation_results_runs_and_winner(study):
     assert parent.info.status == "FINISHED"
     assert parent.data.tags["rlformulate.selected"] == result["selected"]
     assert parent.data.tags["rlformulate.kind"] == "reward"
+    assert {"separation", "training_curves.png", "result.json"} <= {a.path for a in client.list_artifacts(parent.info.run_id)}
+    assert len(client.list_artifacts(parent.info.run_id, "separation")) == len(result["ranking"])
     children = client.search_runs([result["mlflow"]["experiment_id"]],
                                   f"tags.mlflow.parentRunId = '{parent.info.run_id}'")
     assert sorted(r.data.tags["rlformulate.candidate"] for r in children) == NAMES
