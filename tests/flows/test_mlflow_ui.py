@@ -15,11 +15,11 @@ from mlflow import MlflowClient
 
 from rlformulate.flows.state_space import run_state_space_study
 from rlformulate.selection import rank
-from tests.flows.stack import free_port, service, wait_http
+from tests.flows.stack import ROOT, free_port, service, wait_http
 from tests.flows.tiny import tiny_config
 
 pytestmark = pytest.mark.slow
-SCREENSHOTS = "screenshots"
+SCREENSHOTS = "test-screenshots"  # under the repository's outputs/ (git-ignored), kept after the run
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +106,7 @@ def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
 
     browser, driver = _chromium()
     out, uri, result = study
-    shots = Path(os.environ.get("RLFORMULATE_SCREENSHOTS", tmp_path / SCREENSHOTS))
+    shots = Path(os.environ.get("RLFORMULATE_SCREENSHOTS", ROOT / "outputs" / SCREENSHOTS))
     shots.mkdir(parents=True, exist_ok=True)
     port = free_port()
     log = tmp_path / "ui.log"
