@@ -22,8 +22,18 @@ class GroundTruth:
     length_mean: float
     episodes: int
 
+    @property
+    def return_se(self) -> float:
+        """Standard error of ``return_mean`` over the rollout episodes."""
+        return self.return_std / max(1, self.episodes) ** 0.5
+
+    @property
+    def discounted_se(self) -> float:
+        """Standard error of ``discounted_mean`` over the rollout episodes."""
+        return self.discounted_std / max(1, self.episodes) ** 0.5
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "return_se": self.return_se, "discounted_se": self.discounted_se}
 
 
 def env_factory(env_id: str):

@@ -1,6 +1,8 @@
-"""Ranking and selection among finished candidates."""
+"""Ranking and selection among finished candidates, and a verdict against the ground truth that knows about ties."""
 
 from __future__ import annotations
+
+from scipy.stats import norm
 
 
 def score(entry: dict, estimator: str, rule: str) -> float:
@@ -32,3 +34,57 @@ def estimate_columns(estimators: list[str]) -> list[str]:
     """The metrics users sort candidates by, named alike in every study kind."""
     return [f"ope.{e}.{q}" for e in estimators for q in ("value", "ci_low", "ci_high")] + [
         "gt.discounted_mean", "gt.return_mean"]
+
+
+def z_value(confidence: float) -> float:
+    """The two-sided normal quantile of ``confidence`` (1.96 for 0.95)."""
+    return float(norm.ppf(0.5 + confidence / 2))
+
+
+def ope_ties(entries: list[dict], estimator: str, rule: str = "argmax") -> list[str]:
+    """Finished candidates whose OPE interval overlaps the top candidate's: OPE cannot tell them from it."""
+    ranking = rank(entries, estimator, rule)
+    if not ranking:
+        return []
+    by = {e["name"]: e["ope"][estimator] for e in entries if e["name"] in ranking}
+    top = by[ranking[0]]
+    return [n for n in ranking if by[n]["ci_high"] >= top["ci_low"] and by[n]["ci_low"] <= top["ci_high"]]
+
+
+def verdict(entries: list[dict], selected: str | None, confidence: float = 0.95,
+            key: str = "discounted_mean") -> dict | None:
+    """The pick against the ground truth, with the rollouts' standard errors.
+
+    ``regret`` = truth(best) - truth(pick), with a normal interval from the two standard errors
+    (``<key>`` and ``<key>_se`` of each entry's ``ground_truth``). ``ground_truth_ties`` are the
+    candidates whose truth interval overlaps the best's. The verdict is ``matches`` (the pick is
+    the best), ``within noise of the best`` (the regret's interval contains 0), or ``does not match``.
+    """
+    truth = {e["name"]: e["ground_truth"] for e in entries if e["status"] == "finished" and e.get("ground_truth")}
+    if not truth or selected not in truth:
+        return None
+    z = z_value(confidence)
+    se = lambda n: truth[n].get(f"{key.removesuffix('_mean')}_se", 0.0)  # noqa: E731
+    best = max(truth, key=lambda n: truth[n][key])
+    regret = truth[best][key] - truth[selected][key]
+    half = 0.0 if selected == best else z * (se(best) ** 2 + se(selected) ** 2) ** 0.5
+    ties = [n for n in sorted(truth, key=lambda n: truth[n][key], reverse=True)
+            if truth[n][key] + z * se(n) >= truth[best][key] - z * se(best)]
+    word = "matches" if selected == best else "within noise of the best" if regret - half <= 0 else "does not match"
+    return {"best": best, "verdict": word, "confidence": confidence, "truth": f"ground_truth.{key}",
+            "regret": {"value": regret, "ci_low": regret - half, "ci_high": regret + half},
+            "ground_truth_ties": ties}
+
+def verdict_text(result: dict) -> str:
+    """The OPE pick against the ground-truth best, with the regret and its interval when they differ."""
+    v = result.get("verdict")
+    if not v:  # a result.json from before the tie-aware verdict
+        return "the OPE pick " + ("matches" if result.get("selection_matches_ground_truth") else "does NOT match") + " it"
+    if v["verdict"] == "matches":
+        return "the OPE pick matches it"
+    r = v["regret"]
+    regret = f"regret {r['value']:.2f} [{r['ci_low']:.2f}, {r['ci_high']:.2f}], {100 * v['confidence']:g}% CI"
+    if v["verdict"] == "within noise of the best":
+        return f"the OPE pick {result['selected']} is within noise of the best ({regret})"
+    return f"the OPE pick does NOT match it ({regret})"
+

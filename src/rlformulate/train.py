@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from rlformulate.config.sections import CQLConfig, FQEConfig
+from rlformulate.ope.convergence import fqe_convergence
 
 LOG = logging.getLogger("rlformulate")
 
@@ -157,3 +158,20 @@ def initial_state_values(fqe, observations: np.ndarray) -> np.ndarray:
     obs = np.asarray(observations, dtype=np.float32)
     actions = fqe.predict(obs)
     return np.asarray(fqe.predict_value(obs, actions), dtype=np.float64).reshape(-1)
+
+
+def check_convergence(curve: list[float], cfg: FQEConfig, label: str) -> dict:
+    """FQE's convergence (``rlformulate.ope.convergence``) under ``cfg``'s window and tolerance; warns when not."""
+    result = fqe_convergence(curve, cfg.convergence_window, cfg.convergence_tolerance)
+    if result["converged"] is False:
+        LOG.warning("%s: FQE has not converged: mean V(s0) moved %.1f%% over the last %d epochs (tolerance %.1f%%); "
+                    "give it more steps (ope.fqe.n_steps)", label, 100 * result["drift"], cfg.convergence_window,
+                    100 * cfg.convergence_tolerance)
+    return result
+
+
+def convergence_metrics(result: dict, prefix: str = "fqe") -> dict[str, float]:
+    """``{prefix}.drift`` and ``{prefix}.converged`` (1/0) for MLflow; empty when it cannot be told."""
+    if result["converged"] is None:
+        return {}
+    return {f"{prefix}.drift": result["drift"], f"{prefix}.converged": float(result["converged"])}

@@ -42,6 +42,16 @@ def test_mlflow_records_follow_the_ui_conventions_and_give_the_pick(study):
     assert view["searchFilter"] == f"tags.`mlflow.parentRunId` = '{parent_id}'"
     assert view["orderByKey"] == "metrics.`ope.fqe.value`" and "metrics.`gt.discounted_mean`" in view["selectedColumns"]
 
+    # the tie-aware verdict and the FQE convergence check (2 FQE epochs: too few to tell)
+    v = result["verdict"]
+    assert v["best"] == result["ground_truth_selected"] and v["verdict"] in (
+        "matches", "within noise of the best", "does not match")
+    assert (v["verdict"] == "matches") == result["selection_matches_ground_truth"]
+    assert result["ope_ties"][0] == result["selected"]
+    for c in result["candidates"]:
+        assert c["fqe_convergence"] == {"converged": None, "drift": None, "window": 3, "tolerance": 0.05, "epochs": 2}
+        assert c["ground_truth"]["discounted_se"] == pytest.approx(c["ground_truth"]["discounted_std"] / 3 ** 0.5)
+
     parent = client.get_run(parent_id)
     note = parent.data.tags["mlflow.note.content"]
     assert f"selected: {result['selected']}" in note and "ground-truth best" in note and "S_less" in note

@@ -163,6 +163,13 @@ class FQEConfig(_FitSettings):
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
     compile: CompileOption = "auto"
+    convergence_window: int = Field(
+        3, ge=2, description="Epochs over which FQE's mean V(s0) must have settled (the convergence check)."
+    )
+    convergence_tolerance: float = Field(
+        0.05, gt=0, description="Largest relative movement of mean V(s0) over the last `convergence_window` "
+        "epochs, (max - min) / max(|last|, 1), for FQE to count as converged; otherwise a warning."
+    )
 
 
 class BootstrapConfig(StrictModel):

@@ -34,7 +34,7 @@ from rlformulate.spaces import offline_observations
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import QualityPlan, plan_quality_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import fit_fqe
+from rlformulate.train import check_convergence, convergence_metrics, fit_fqe
 from rlformulate.trained_policy import train_cql_policy
 from rlformulate.version import __version__
 
@@ -160,6 +160,8 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
                          logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
+    convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
+    rec.metrics(convergence_metrics(convergence))
     batch = episode_batch(dataset, obs, rewards, np.load(behavior["path"]))
     greedy, soft = target_policies(handle, policy, action_size, cfg.ope.epsilon)
     ope, errors = estimate_all(cfg, batch, greedy, soft, _CachedQ(FQEQModel(fqe, action_size)))
@@ -169,7 +171,8 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
         LOG.info("%s OPE %s: %.2f [%.2f, %.2f]%s", name, e, d["value"], d["ci_low"], d["ci_high"], ess)
     entry = {"name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
              "features": list(handle.features), "reference": handle.reference, "policy": handle.to_dict(),
-             "ope": ope, "ope_errors": errors, "fqe_curve": curve, "ground_truth": None, "error": None}
+             "ope": ope, "ope_errors": errors, "fqe_curve": curve,
+             "fqe_convergence": convergence, "ground_truth": None, "error": None}
     if cfg.ground_truth.enabled:
         g = cfg.ground_truth
         gt = rollout(policy, space, g.env, g.episodes, cfg.gamma, g.seed, n_envs=g.n_envs,

@@ -11,6 +11,8 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
+from rlformulate.selection import verdict_text
+
 TRUTH = "discounted_mean"  # the estimators estimate the discounted return from the initial states
 
 
@@ -73,5 +75,4 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
     console.print(f"selected: [bold]{result['selected']}[/bold]  ({result['selection_rule']}; ranking "
                   f"{', '.join(result['ranking'])})")
     if result.get("ground_truth_selected"):
-        verdict = "matches" if result["selection_matches_ground_truth"] else "does NOT match"
-        console.print(f"ground-truth best (discounted return): {result['ground_truth_selected']}; the pick {verdict} it")
+        console.print(f"ground-truth best (discounted return): {result['ground_truth_selected']}; {verdict_text(result)}")

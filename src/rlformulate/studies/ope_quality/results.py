@@ -13,7 +13,15 @@ from rlformulate.data import LoggedDataset
 from rlformulate.ope.quality import METRICS, estimator_quality
 from rlformulate.plotting import plot_estimates_vs_truth
 from rlformulate.results import close_record, log_plot, log_training_curves, open_record, table_note
-from rlformulate.selection import estimate_columns, rank, rank_by_ground_truth, selection_metric, selection_rule
+from rlformulate.selection import (
+    estimate_columns,
+    ope_ties,
+    rank,
+    rank_by_ground_truth,
+    selection_metric,
+    selection_rule,
+    verdict,
+)
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.report import TRUTH, render_ope_quality
 
@@ -55,6 +63,8 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
         "candidates": entries, "ranking": ranking, "selected": selected, "selection_rule": selection_rule(est, rule),
         "ground_truth_ranking": gt_ranking, "ground_truth_selected": gt_selected,
         "selection_matches_ground_truth": (selected == gt_selected) if gt_selected and selected else None,
+        "verdict": verdict(entries, selected, cfg.ope.bootstrap.confidence, TRUTH),
+        "ope_ties": ope_ties(entries, est, rule),
         "quality": quality_summary(entries, cfg.ope.estimators, cfg.quality.relative_error_floor),
         "quality_against": f"ground_truth.{TRUTH}",
         "config": cfg.model_dump(mode="json", by_alias=True),

@@ -26,7 +26,7 @@ from rlformulate.studies.reward.policies import policy_values
 from rlformulate.studies.reward.report import plot_separation
 from rlformulate.studies.reward.separation import separation
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import fit_cql, fit_fqe
+from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")
@@ -55,7 +55,7 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
     init_obs = obs[dataset.initial_rows()]
     mdp = to_mdp_dataset(obs, dataset, rewards)
     boot = cfg.ope.bootstrap
-    values, ope = {}, {}
+    values, ope, convergence = {}, {}, {}
     for role in ROLES:
         handle = PolicyHandle.from_dict(policies[role]["handle"])
         policy = ProjectedPolicy(load_policy(handle, cfg.seed), policy_index(handle, space))
@@ -63,6 +63,8 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
                              logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars, label=f"{name} FQE {role}")
         for epoch, v in enumerate(curve, start=1):
             rec.metrics({f"fqe_{role}.initial_value": v}, step=epoch)
+        convergence[role] = check_convergence(curve, cfg.ope.fqe, f"{name} FQE {role}")
+        rec.metrics(convergence_metrics(convergence[role], f"fqe_{role}"))
         values[role] = policy_values(fqe, policy, init_obs)
         ope[f"fqe_{role}"] = bootstrap_mean(values[role], boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
     s = cfg.separation
@@ -77,7 +79,8 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
                           Path(work_dir) / "separation" / f"{name}.png")
     rec.artifact(str(png))
     entry = {"name": name, "status": "finished", "reused": False, "mlflow_run_id": None, "features": space.columns,
-             "weights": reward.weights, "ope": ope, "separation": sep.to_dict(), "ground_truth": None, "error": None,
+             "weights": reward.weights, "ope": ope, "fqe_convergence": convergence, "separation": sep.to_dict(),
+             "ground_truth": None, "error": None,
              "plot": str(png)}
     if cfg.validation.enabled:
         entry.update(_validate_reward(cfg, name, dataset, plan, obs, rewards, work_dir, rec, bars))

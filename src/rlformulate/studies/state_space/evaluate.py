@@ -22,7 +22,7 @@ from rlformulate.spaces import StateSpace, offline_observations, projection_indi
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.plan import plan_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import fit_cql, fit_fqe, initial_state_values
+from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe, initial_state_values
 from rlformulate.utilization import state_utilization
 from rlformulate.version import __version__
 
@@ -84,6 +84,8 @@ def score_candidate(
     )
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
+    convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
+    rec.metrics(convergence_metrics(convergence))
     values = initial_state_values(fqe, init_obs)
     boot = cfg.ope.bootstrap
     est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
@@ -93,6 +95,7 @@ def score_candidate(
     entry = {
         "name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
         "features": space.columns, "ope": {"fqe": est.to_dict()}, "ground_truth": None, "error": None,
+        "fqe_convergence": convergence,
     }
     if cfg.ground_truth.enabled:
         g = cfg.ground_truth

@@ -6,6 +6,7 @@ from rich.console import Console
 from rich.table import Table
 
 from rlformulate.plotting import confidence_label
+from rlformulate.selection import verdict_text
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:
@@ -21,9 +22,12 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     table.add_column("candidate")
     table.add_column("status")
     table.add_column(f"OPE {est} [{confidence_label(result)}]", justify="right")
-    table.add_column("GT discounted", justify="right")
+    table.add_column("GT discounted (se)", justify="right")
     table.add_column("GT return mean (sd)", justify="right")
+    table.add_column("ties with the top", justify="left")
     order = {n: i + 1 for i, n in enumerate(result["ranking"])}
+    ope_ties = set(result.get("ope_ties") or [])
+    gt_ties = set((result.get("verdict") or {}).get("ground_truth_ties") or [])
     rows = sorted(result["candidates"], key=lambda e: order.get(e["name"], 10**6))
     for e in rows:
         ope = e.get("ope", {}).get(est)
@@ -33,10 +37,21 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
             e["name"] + (" *" if e["name"] == result["selected"] else ""),
             e["status"] + (" (reused)" if e.get("reused") else ""),
             f"{ope['value']:.2f} [{ope['ci_low']:.2f}, {ope['ci_high']:.2f}]" if ope else "-",
-            _fmt(gt["discounted_mean"], 2) if gt else "-",
+            (_fmt(gt["discounted_mean"], 2) + (f" ({gt['discounted_se']:.2f})" if "discounted_se" in gt else ""))
+            if gt else "-",
             f"{gt['return_mean']:.1f} ({gt['return_std']:.1f})" if gt else "-",
+            ", ".join(w for w, ties in (("OPE", ope_ties), ("GT", gt_ties)) if e["name"] in ties and len(ties) > 1),
         )
     console.print(table)
+    if len(ope_ties) > 1 or len(gt_ties) > 1:
+        console.print(f"ties: OPE cannot tell {sorted(ope_ties)} apart (their {confidence_label(result)}s overlap the "
+                      f"top's); the ground truth cannot tell {sorted(gt_ties)} apart")
+    for e in rows:
+        conv = e.get("fqe_convergence") or {}
+        if conv.get("converged") is False:
+            console.print(f"[yellow]{e['name']}: FQE has not converged[/yellow] (mean V(s0) moved "
+                          f"{100 * conv['drift']:.0f}% over its last {conv['window']} epochs; tolerance "
+                          f"{100 * conv['tolerance']:.0f}%)")
     _render_utilization(rows, console)
     for e in rows:
         if e["status"] == "failed":
@@ -44,8 +59,7 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     console.print(f"selected: [bold]{result['selected']}[/bold]")
     gt_pick = result.get("ground_truth_selected")
     if gt_pick is not None:
-        verdict = "matches" if result.get("selection_matches_ground_truth") else "does NOT match"
-        console.print(f"ground-truth best (discounted return): {gt_pick}; the OPE pick {verdict} it")
+        console.print(f"ground-truth best (discounted return): {gt_pick}; {verdict_text(result)}")
 
 
 def _render_utilization(rows: list[dict], console: Console) -> None:

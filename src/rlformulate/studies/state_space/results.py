@@ -8,7 +8,15 @@ from rlformulate import tracking
 from rlformulate.data import LoggedDataset
 from rlformulate.plotting import plot_estimates, plot_utilization_shares
 from rlformulate.results import close_record, log_plot, log_training_curves, open_record, register_champion, table_note
-from rlformulate.selection import estimate_columns, rank, rank_by_ground_truth, selection_metric, selection_rule
+from rlformulate.selection import (
+    estimate_columns,
+    ope_ties,
+    rank,
+    rank_by_ground_truth,
+    selection_metric,
+    selection_rule,
+    verdict,
+)
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.report import render_state_space
 
@@ -41,6 +49,8 @@ def build_result(
         "ground_truth_ranking": gt_ranking,
         "ground_truth_selected": gt_selected,
         "selection_matches_ground_truth": (selected == gt_selected) if gt_selected else None,
+        "verdict": verdict(entries, selected, cfg.ope.bootstrap.confidence),
+        "ope_ties": ope_ties(entries, est, rule),
         "config": cfg.model_dump(mode="json", by_alias=True),
     }
 
