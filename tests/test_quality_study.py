@@ -136,7 +136,7 @@ def test_quality_summary_over_finished_policies_with_ground_truth():
     assert q["is"]["n_policies"] == 1 and q["is"]["spearman"] is None and q["is"]["mean_abs_error"] == 9.0
 
 
-def test_behavior_probabilities_logged_or_modelled_with_held_out_log_loss(tmp_path):
+def test_behavior_probabilities_logged_or_cross_fitted_with_out_of_fold_log_loss(tmp_path):
     from rlformulate.studies.ope_quality import prepare_behavior
 
     dataset = logged_chain(n_episodes=120)  # uniform behaviour over 2 actions: mu = 0.5 everywhere
@@ -148,7 +148,8 @@ def test_behavior_probabilities_logged_or_modelled_with_held_out_log_loss(tmp_pa
     cfg = quick("state={name: S}", "ope.behavior.source=model", "ope.behavior.model=logistic")
     model = prepare_behavior(cfg, dataset, tmp_path)
     assert model["source"] == "model" and model["model"] == "logistic" and model["path"] != logged["path"]
-    assert model["held_out_episodes"] == 24  # 20% of the episodes, held out by episode
+    assert model["folds"] == 5 and model["features"] == list(dataset.feature_names)  # all logged features
+    assert 0 <= model["calibration_ece"] < 0.1
     assert model["log_loss"] == pytest.approx(np.log(2), abs=0.03)  # nothing to learn beyond a coin flip
     mu = np.load(model["path"])
     assert mu.shape == (dataset.n_transitions,) and np.all(np.abs(mu - 0.5) < 0.1)

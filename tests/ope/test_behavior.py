@@ -90,3 +90,28 @@ def test_logged_propensity_is_used_as_is_and_model_otherwise(logged):
     assert np.abs(fitted.probs - logged_p).mean() < 0.02
     with pytest.raises(ValueError, match="row 0"):
         behavior_probs(x, a, A, ids, propensity=np.zeros(len(a)))
+
+
+def test_cross_fitting_scores_no_row_with_a_model_that_saw_its_episode(logged):
+    from rlformulate.ope.behavior import cross_fit_behavior
+
+    x, a, _, ids = logged
+    fit = cross_fit_behavior(x, a, A, ids, folds=4, seed=3, kind="logistic")
+    assert sorted(set(fit.fold_of_row)) == [0, 1, 2, 3]
+    for k, model in enumerate(fit.models):
+        scored = np.unique(ids[fit.fold_of_row == k])
+        assert np.intersect1d(scored, model.train_episodes).size == 0  # out of fold
+        assert np.union1d(scored, model.train_episodes).size == np.unique(ids).size
+        rows = fit.fold_of_row == k
+        assert np.allclose(fit.probs[rows], model.logged_action_probs(x[rows], a[rows]))
+    episodes_fold = {e: set(fit.fold_of_row[ids == e]) for e in np.unique(ids)}
+    assert all(len(f) == 1 for f in episodes_fold.values())  # whole episodes per fold
+    assert fit.log_loss > 0 and 0 <= fit.calibration_ece < 0.1  # a well-specified model is calibrated
+
+
+def test_expected_calibration_error_on_known_numbers():
+    from rlformulate.ope.behavior import expected_calibration_error
+
+    probs = np.array([[0.9, 0.1]] * 10 + [[0.6, 0.4]] * 10)
+    actions = np.array([0] * 9 + [1] + [0] * 3 + [1] * 7)  # 90% right at 0.9; 30% right at 0.6
+    assert expected_calibration_error(probs, actions) == pytest.approx(0.5 * 0.0 + 0.5 * 0.3)

@@ -1,10 +1,13 @@
 """Behaviour-policy probabilities mu(a_t | s_t) of the logged actions.
 
 Importance sampling needs mu of every logged action. A source that logged its propensity
-(the table's ``propensity`` column) is used as is. Otherwise :func:`fit_behavior_model` fits a
-probabilistic classifier of the action given the observation, with episodes (not rows) split
-into train, calibration and held-out parts, and reports the held-out log-loss so a reader can
-judge the propensities the estimates rest on.
+(the table's ``propensity`` column) is used as is. Otherwise a probabilistic classifier of the
+action given the observation is fitted, and scored out of sample: :func:`cross_fit_behavior`
+splits the episodes into k folds and scores each fold's rows with a model fitted on the other
+folds, so no row's propensity comes from a model that saw its episode (cross-fitting, as in
+double machine learning). It reports the out-of-fold log-loss and the calibration (expected
+calibration error) so a reader can judge the propensities the estimates rest on.
+:func:`fit_behavior_model` is one such fit with a held-out split.
 """
 
 from __future__ import annotations
@@ -100,14 +103,7 @@ def fit_behavior_model(
     train_eps, held_eps = _split_episodes(labels, held_out_fraction, rng)
     fit_eps, cal_eps = _split_episodes(train_eps, 0.25, rng) if calibrate else (train_eps, None)
 
-    fit_rows = np.isin(ids, fit_eps)
-    clf = _classifier(kind, seed).fit(x[fit_rows], a[fit_rows])
-    if calibrate:
-        from sklearn.calibration import CalibratedClassifierCV
-        from sklearn.frozen import FrozenEstimator
-
-        cal_rows = np.isin(ids, cal_eps)
-        clf = CalibratedClassifierCV(FrozenEstimator(clf), method="temperature").fit(x[cal_rows], a[cal_rows])
+    clf = _fit_classifier(x, a, ids, fit_eps, cal_eps, kind, seed)
 
     model = BehaviorModel(clf, int(action_size), float(min_prob), float("nan"), train_eps, held_eps)
     held_rows = np.isin(ids, held_eps)
@@ -115,12 +111,83 @@ def fit_behavior_model(
     return BehaviorModel(clf, int(action_size), float(min_prob), float(loss), train_eps, held_eps)
 
 
+def _fit_classifier(x, a, ids, fit_eps, cal_eps, kind: str, seed: int):
+    """The classifier fitted on the rows of ``fit_eps``, temperature-scaled on those of ``cal_eps`` (if any)."""
+    fit_rows = np.isin(ids, fit_eps)
+    clf = _classifier(kind, seed).fit(x[fit_rows], a[fit_rows])
+    if cal_eps is not None:
+        from sklearn.calibration import CalibratedClassifierCV
+        from sklearn.frozen import FrozenEstimator
+
+        cal_rows = np.isin(ids, cal_eps)
+        clf = CalibratedClassifierCV(FrozenEstimator(clf), method="temperature").fit(x[cal_rows], a[cal_rows])
+    return clf
+
+
+def expected_calibration_error(probs: np.ndarray, actions: np.ndarray, n_bins: int = 10) -> float:
+    """ECE of (N, A) action probabilities: |accuracy - confidence| of the top action, averaged over confidence bins."""
+    conf = probs.max(axis=1)
+    hit = probs.argmax(axis=1) == np.asarray(actions).reshape(-1)
+    bins = np.minimum((conf * n_bins).astype(int), n_bins - 1)
+    return float(sum(abs(hit[bins == b].mean() - conf[bins == b].mean()) * (bins == b).mean()
+                     for b in range(n_bins) if (bins == b).any()))
+
+
+@dataclass(frozen=True, eq=False)
+class CrossFit:
+    """Out-of-fold propensities: fold ``k``'s rows are scored by ``models[k]``, fitted without fold ``k``."""
+
+    probs: np.ndarray  # (N,) mu(a_t | s_t) of the logged actions, out of fold
+    fold_of_row: np.ndarray  # (N,) int, the fold whose model scored each row
+    models: list  # (k,) BehaviorModel fitted on the other folds
+    log_loss: float  # out-of-fold log-loss, nats per step, over every row
+    calibration_ece: float  # expected calibration error of the out-of-fold action probabilities
+
+
+def cross_fit_behavior(
+    observations: np.ndarray,  # (N, D)
+    actions: np.ndarray,  # (N,)
+    action_size: int,
+    episode_ids: np.ndarray,  # (N,) folds are made of whole episodes
+    folds: int = 5,
+    seed: int = 0,
+    kind: Literal["logistic", "hgb"] = "hgb",
+    calibrate: bool = True,
+    min_prob: float = 1e-3,
+) -> CrossFit:
+    """mu(a | s) of every row from a model that never saw the row's episode (k folds by episode)."""
+    from sklearn.metrics import log_loss
+    from sklearn.model_selection import GroupKFold
+
+    x = np.asarray(observations, dtype=np.float32)
+    a = np.asarray(actions, dtype=np.int64).reshape(-1)
+    ids = np.asarray(episode_ids).reshape(-1)
+    labels = np.unique(ids)
+    if len(labels) < max(2, folds):
+        raise ValueError(f"cross-fitting a behaviour model with {folds} folds needs at least {folds} episodes; "
+                         f"got {len(labels)}")
+    rng = np.random.default_rng(seed)
+    all_probs, fold_of_row, models = np.zeros((len(a), action_size)), np.full(len(a), -1), []
+    splitter = GroupKFold(n_splits=folds, shuffle=True, random_state=seed)
+    for k, (train_rows, score_rows) in enumerate(splitter.split(x, a, groups=ids)):
+        train_eps = np.unique(ids[train_rows])
+        fit_eps, cal_eps = _split_episodes(train_eps, 0.25, rng) if calibrate and len(train_eps) > 2 else (train_eps, None)
+        clf = _fit_classifier(x, a, ids, fit_eps, cal_eps, kind, seed)
+        model = BehaviorModel(clf, int(action_size), float(min_prob), float("nan"), train_eps, np.unique(ids[score_rows]))
+        all_probs[score_rows] = model.action_probs(x[score_rows])
+        fold_of_row[score_rows] = k
+        models.append(model)
+    loss = log_loss(a, all_probs, labels=np.arange(action_size))
+    probs = all_probs[np.arange(len(a)), a]
+    return CrossFit(probs, fold_of_row, models, float(loss), expected_calibration_error(all_probs, a))
+
+
 @dataclass(frozen=True, eq=False)
 class BehaviorProbs:
     probs: np.ndarray  # (N,) mu(a_t | s_t) of the logged actions
     source: Literal["logged", "model"]
-    log_loss: float | None  # held-out log-loss of the model; None for logged propensities
-    model: BehaviorModel | None
+    log_loss: float | None  # out-of-fold log-loss of the model; None for logged propensities
+    cross_fit: CrossFit | None  # the folds and their models; None for logged propensities
 
 
 def behavior_probs(
@@ -132,12 +199,12 @@ def behavior_probs(
     seed: int = 0,
     **fit_kwargs,
 ) -> BehaviorProbs:
-    """The logged propensity when present, otherwise a fitted :class:`BehaviorModel`'s."""
+    """The logged propensity when present, otherwise a cross-fitted model's (``cross_fit_behavior``)."""
     if propensity is not None:
         p = np.asarray(propensity, dtype=np.float64).reshape(-1)
         bad = np.flatnonzero(~((p > 0) & (p <= 1)))
         if bad.size:
             raise ValueError(f"propensity, row {bad[0]}: {p[bad[0]]} is not in (0, 1]")
         return BehaviorProbs(p, "logged", None, None)
-    model = fit_behavior_model(observations, actions, action_size, episode_ids, seed=seed, **fit_kwargs)
-    return BehaviorProbs(model.logged_action_probs(observations, actions), "model", model.log_loss, model)
+    fit = cross_fit_behavior(observations, actions, action_size, episode_ids, seed=seed, **fit_kwargs)
+    return BehaviorProbs(fit.probs, "model", fit.log_loss, fit)

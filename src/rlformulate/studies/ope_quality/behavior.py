@@ -27,36 +27,43 @@ def _write_atomic(path: Path, write) -> None:
 
 
 def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_dir: Path) -> dict:
-    """mu(a_t | s_t) of every logged row: the logged propensity, or a fitted model's.
+    """mu(a_t | s_t) of every logged row: the logged propensity, or a cross-fitted model's.
 
-    Saved as ``<study_dir>/behavior/mu-<key>.npy`` (N,) and reused by key. Returns a handle:
-    ``{"source", "path", "key", "log_loss", "mean_neg_log_prob", "model", ...}``. ``log_loss`` is
-    the model's held-out log-loss (None for logged propensities); ``mean_neg_log_prob`` is
-    -mean log mu of the logged actions, the same quantity over every row, for comparison.
+    The model sees every logged feature (``ope.behavior.features: all``) or the study's state
+    space, and each row is scored by a model fitted on the other ``ope.behavior.folds`` folds of
+    episodes. Saved as ``<study_dir>/behavior/mu-<key>.npy`` (N,) and reused by key. Returns a
+    handle: ``{"source", "path", "key", "log_loss", "calibration_ece", "mean_neg_log_prob", ...}``.
+    ``log_loss`` is the model's out-of-fold log-loss over every row (None for logged
+    propensities); ``mean_neg_log_prob`` is -mean log mu of the logged actions, for comparison.
     """
     plan = plan_quality_study(cfg, dataset)
     source = _behavior_source(cfg, dataset.schema)
     b = cfg.ope.behavior
+    columns = list(dataset.feature_names) if b.features == "all" else plan.space.columns
     key = _digest({"dataset": dataset.fingerprint, "source": source, "version": __version__,
-                   **({"model": b.model_dump(), "state": plan.space.columns, "seed": cfg.seed} if source == "model" else {})})
+                   **({"model": b.model_dump(), "features": columns, "seed": cfg.seed} if source == "model" else {})})
     path = Path(study_dir) / "behavior" / f"mu-{key}.npy"
     meta = path.with_suffix(".json")
     if path.is_file() and meta.is_file():
         return json.loads(meta.read_text())
     s, frame = dataset.schema, dataset.frame
-    obs = offline_observations(plan.space, frame, cfg.seed)
-    fit = {} if source == "logged" else {"kind": b.model, "held_out_fraction": b.held_out_fraction,
-                                         "calibrate": b.calibrate, "min_prob": b.min_prob}
+    obs = frame[columns].to_numpy(dtype=np.float32) if b.features == "all" else \
+        offline_observations(plan.space, frame, cfg.seed)
+    fit = {} if source == "logged" else {"kind": b.model, "folds": b.folds, "calibrate": b.calibrate,
+                                         "min_prob": b.min_prob}
     probs = behavior_probs(obs, frame[s.action].to_numpy(), s.action_size, frame[s.episode].to_numpy(),
                            frame[s.propensity].to_numpy() if source == "logged" else None, cfg.seed, **fit)
     info = {"source": probs.source, "path": str(path.resolve()), "key": key,
             "column": s.propensity if source == "logged" else None,
             "model": b.model if source == "model" else None, "log_loss": probs.log_loss,
             "mean_neg_log_prob": float(-np.mean(np.log(probs.probs))),
-            "held_out_episodes": len(probs.model.held_out_episodes) if probs.model else None}
-    if probs.model:
-        LOG.info("behaviour model (%s, %s features): held-out log-loss %.4f nats/step over %d episodes", b.model,
-                 plan.space.dim, probs.log_loss, info["held_out_episodes"])
+            "folds": b.folds if probs.cross_fit else None,
+            "features": columns if probs.cross_fit else None,
+            "calibration_ece": probs.cross_fit.calibration_ece if probs.cross_fit else None}
+    if probs.cross_fit:
+        LOG.info("behaviour model (%s on %d features, %d folds by episode): out-of-fold log-loss %.4f nats/step, "
+                 "calibration error %.3f", b.model, len(columns), b.folds, probs.log_loss, info["calibration_ece"])
+
     def save(tmp: Path) -> None:
         with open(tmp, "wb") as fh:  # a file object: np.save would append ".npy" to a name
             np.save(fh, probs.probs)

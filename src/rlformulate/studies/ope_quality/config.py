@@ -72,14 +72,19 @@ class BehaviorConfig(StrictModel):
 
     source: Literal["auto", "logged", "model"] = Field(
         "auto",
-        description="'logged': the table's propensity column; 'model': a fitted classifier (held-out "
-        "log-loss reported); 'auto': logged when the table has it, else the model.",
+        description="'logged': the table's propensity column; 'model': a cross-fitted classifier (out-of-fold "
+        "log-loss and calibration reported); 'auto': logged when the table has it, else the model.",
     )
     model: Literal["hgb", "logistic"] = Field(
         "hgb", description="Classifier: 'hgb' gradient boosting, 'logistic' multinomial logistic regression."
     )
-    held_out_fraction: float = Field(0.2, gt=0, lt=1, description="Episodes held out to measure the log-loss.")
-    calibrate: bool = Field(True, description="Temperature-scale the classifier on a quarter of the train episodes.")
+    folds: int = Field(5, ge=2, description="Cross-fitting folds, by episode: each row is scored by a model fitted "
+                       "on the other folds, so no propensity comes from a model that saw its episode.")
+    features: Literal["all", "state"] = Field(
+        "all", description="'all': the classifier sees every logged feature (what the behaviour policy may have "
+        "used); 'state': only the study's state space."
+    )
+    calibrate: bool = Field(True, description="Temperature-scale each fold's classifier on a quarter of its episodes.")
     min_prob: float = Field(1e-3, gt=0, lt=0.25, description="Floor of the model's probabilities (bounds pi/mu).")
 
 

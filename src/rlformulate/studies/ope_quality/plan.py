@@ -93,6 +93,6 @@ def open_quality_session(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, beh
     """``session.open_session`` for an OPE-quality study; the behaviour model's log-loss goes to the parent."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
                         describe=partial(describe_quality_study, behavior=behavior))
-    metrics = {f"behavior.{k}": behavior[k] for k in ("log_loss", "mean_neg_log_prob") if behavior.get(k) is not None}
+    metrics = {f"behavior.{k}": behavior[k] for k in ("log_loss", "calibration_ece", "mean_neg_log_prob") if behavior.get(k) is not None}
     tracking.log_metrics(tracking_uri, info["parent_run_id"], metrics)
     return info

@@ -60,8 +60,9 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
 
     b = result.get("behavior") or {}
     if b.get("source") == "model":
-        console.print(f"behaviour probabilities: {b['model']} model, held-out log-loss {b['log_loss']:.4f} nats/step "
-                      f"({b['held_out_episodes']} held-out episodes)")
+        console.print(f"behaviour probabilities: {b['model']} model cross-fitted over {b.get('folds')} folds of "
+                      f"episodes, out-of-fold log-loss {b['log_loss']:.4f} nats/step, calibration error "
+                      f"{b.get('calibration_ece') or float('nan'):.3f}")
     elif b:
         console.print(f"behaviour probabilities: logged ({b.get('column')}); mean -log mu {b['mean_neg_log_prob']:.4f}")
     tp = result.get("target_policy") or {}
