@@ -111,3 +111,34 @@ def test_random_policy_is_uniform_for_fqe_and_rollouts():
     assert p.predict(np.zeros((7, 0))).shape == (7,)
     wrapped = ProjectedPolicy(p, np.array([], dtype=np.int64))
     assert wrapped.predict(np.zeros((3, 4), np.float32)).shape == (3,)
+
+
+def test_epsilon_soft_policy_rollouts_have_the_dynamic_programming_value_of_the_epsilon_soft_target():
+    """The IS family's truth: rollouts of EpsilonSoftPolicy on a tabular MDP equal DP's V(pi_eps)."""
+    from rlformulate.policies import EpsilonSoftPolicy
+    from tests.ope.tabular import make_mdp
+
+    mdp, eps, n = make_mdp(), 0.3, 40_000
+    greedy = np.array([1, 1, 0, 0])  # a deterministic policy of the states
+
+    class Greedy:
+        def predict(self, x):
+            return greedy[x[:, 0].astype(np.int64)]
+
+    soft = EpsilonSoftPolicy(Greedy(), mdp.n_actions, eps, seed=1)
+    pi_eps = eps / mdp.n_actions + (1 - eps) * np.eye(mdp.n_actions)[greedy]  # (S, A)
+    rng = np.random.default_rng(2)
+    s = np.full(n, mdp.initial_state)
+    alive, ret = np.ones(n, bool), np.zeros(n)
+    for t in range(mdp.horizon):
+        a = soft.predict(np.stack([s, np.full(n, t)], axis=1).astype(np.float32))
+        ret += np.where(alive, mdp.gamma ** t * mdp.rewards[s, a], 0.0)
+        cum = np.cumsum(mdp.transitions[s, a], axis=1)
+        nxt = (rng.random(n)[:, None] > cum).sum(axis=1)
+        alive &= nxt < mdp.n_states
+        s = np.minimum(nxt, mdp.n_states - 1)
+    se = ret.std() / n ** 0.5
+    assert abs(ret.mean() - mdp.value(pi_eps)) < 4 * se
+    assert abs(mdp.value(pi_eps) - mdp.value(np.eye(mdp.n_actions)[greedy])) > 10 * se  # the two truths differ
+    freq = np.mean(soft.predict(np.zeros((n, 2), np.float32)) == greedy[0])
+    assert freq == pytest.approx(1 - eps + eps / mdp.n_actions, abs=0.01)

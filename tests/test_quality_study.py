@@ -136,6 +136,17 @@ def test_quality_summary_over_finished_policies_with_ground_truth():
     assert q["is"]["n_policies"] == 1 and q["is"]["spearman"] is None and q["is"]["mean_abs_error"] == 9.0
 
 
+def test_the_is_family_is_graded_against_the_epsilon_soft_truth_and_dm_against_the_greedy_one():
+    def e(name, dm, is_, greedy, soft):
+        return {"name": name, "status": "finished", "ope": {"dm": {"value": dm, "ci_low": dm}, "is": {"value": is_, "ci_low": is_}},
+                "ground_truth": {"discounted_mean": greedy}, "ground_truth_soft": {"discounted_mean": soft}}
+
+    entries = [e("a", 10.0, 4.0, 10.0, 5.0), e("b", 20.0, 9.0, 20.0, 8.0)]
+    q = quality_summary(entries, ["dm", "is"])
+    assert q["dm"]["mean_abs_error"] == 0.0 and q["dm"]["against"] == "ground_truth.discounted_mean"
+    assert q["is"]["mean_abs_error"] == pytest.approx(1.0) and q["is"]["against"] == "ground_truth_soft.discounted_mean"
+
+
 def test_behavior_probabilities_logged_or_cross_fitted_with_out_of_fold_log_loss(tmp_path):
     from rlformulate.studies.ope_quality import prepare_behavior
 

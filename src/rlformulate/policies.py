@@ -51,6 +51,23 @@ class ProjectedPolicy:
         self.algo.save_policy(fname)
 
 
+class EpsilonSoftPolicy:
+    """Acts like ``policy`` with probability 1 - epsilon, uniformly at random otherwise.
+
+    pi(a | s) = epsilon / A + (1 - epsilon) [a = greedy(s)]: the target the importance-weighted
+    estimators value (``rlformulate.ope.policies.EpsilonSoftGreedy``), so its rollouts are their truth.
+    """
+
+    def __init__(self, policy, action_size: int, epsilon: float, seed: int = 0):
+        self.policy, self.action_size, self.epsilon = policy, int(action_size), float(epsilon)
+        self._rng = np.random.default_rng([seed, 0xE50F7])
+
+    def predict(self, x: np.ndarray) -> np.ndarray:  # (B, D) -> (B,)
+        greedy = np.asarray(self.policy.predict(x)).reshape(-1)
+        explore = self._rng.random(len(greedy)) < self.epsilon
+        return np.where(explore, self._rng.integers(self.action_size, size=len(greedy)), greedy)
+
+
 class RandomPolicy:
     """The uniform random baseline, shaped like a d3rlpy algorithm for FQE and rollouts."""
 

@@ -66,9 +66,12 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
     # uniform target on logged data: the random episodes (logged with mu = 1/4) keep weight 1, the rest decay
     assert by["random"]["ope"]["is"]["max_weight"] == pytest.approx(1.0)
 
-    # quality: over the 4 finished policies, against the discounted ground truth, exactly as defined
-    truth = {n: by[n]["ground_truth"]["discounted_mean"] for n in FINISHED}
+    # quality: over the 4 finished policies, against the discounted truth of the policy each estimator
+    # estimates (dm: the greedy policy's rollouts; the IS family: the epsilon-soft policy's), exactly as defined
     for est in ESTIMATORS:
+        key = "ground_truth" if est == "dm" else "ground_truth_soft"
+        truth = {n: by[n][key]["discounted_mean"] for n in FINISHED}
+        assert result["quality_against"][est] == f"{key}.discounted_mean"
         q = result["quality"][est]
         values = {n: by[n]["ope"][est]["value"] for n in FINISHED}
         pick = max(FINISHED, key=lambda n: values[n])

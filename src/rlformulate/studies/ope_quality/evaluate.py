@@ -27,7 +27,7 @@ from rlformulate.ope.estimators import FQEQModel, get_estimator
 from rlformulate.ope.intervals import bootstrap_estimator
 from rlformulate.ope.policies import EpsilonSoftGreedy
 from rlformulate.ope.terms import ImportanceWeightOverflow, effective_sample_size, per_decision_weights
-from rlformulate.policies import ProjectedPolicy
+from rlformulate.policies import EpsilonSoftPolicy, ProjectedPolicy
 from rlformulate.references import PolicyHandle, load_policy, policy_index, resolve_reference
 from rlformulate.rollout import rollout
 from rlformulate.spaces import offline_observations
@@ -181,9 +181,25 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
                  gt.return_mean, gt.return_std, gt.discounted_mean)
         rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
         entry["ground_truth"] = gt.to_dict()
+        if any(get_estimator(e).importance_weighted for e in cfg.ope.estimators):
+            entry["ground_truth_soft"] = soft_truth(cfg, handle, policy, space, plan, action_size, entry, rec)
     entry["wall_time_s"] = round(time.perf_counter() - started, 2)
     rec.metrics({"wall_time_s": entry["wall_time_s"]})
     return entry
+
+
+def soft_truth(cfg: OPEQualityStudyConfig, handle: PolicyHandle, policy, space, plan: QualityPlan, action_size: int,
+               entry: dict, rec) -> dict:
+    """The truth of the epsilon-soft target the IS family estimates: its own rollouts (uniform stays uniform)."""
+    if handle.kind == "random":
+        return entry["ground_truth"]
+    g = cfg.ground_truth
+    gt = rollout(EpsilonSoftPolicy(policy, action_size, cfg.ope.epsilon, cfg.seed), space, g.env, g.episodes,
+                 cfg.gamma, g.seed, n_envs=g.n_envs, max_episode_steps=g.max_episode_steps, reward=plan.reward)
+    LOG.info("%s ground truth of its %g-soft version: return %.1f (sd %.1f), discounted %.2f", entry["name"],
+             cfg.ope.epsilon, gt.return_mean, gt.return_std, gt.discounted_mean)
+    rec.metrics({f"gt_soft.{k}": v for k, v in gt.to_dict().items()})
+    return gt.to_dict()
 
 
 def evaluate_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, behavior: dict,

@@ -38,6 +38,10 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
         table.add_column(e["name"] + (" *" if e["name"] == result["selected"] else ""), justify="right")
     gts = [e.get("ground_truth") for e in entries]
     table.add_row("GT discounted", *[_num(g and g[TRUTH], "{:.2f}") for g in gts])
+    if any(e.get("ground_truth_soft") for e in entries):  # the truth of the IS family's epsilon-soft targets
+        eps = (result.get("target_policy") or {}).get("epsilon")
+        table.add_row(f"GT discounted, {eps}-soft", *[_num((e.get("ground_truth_soft") or {}).get(TRUTH), "{:.2f}")
+                                                      for e in entries])
     table.add_row("GT undiscounted (sd)",
                   *[f"{g['return_mean']:.1f} ({g['return_std']:.1f})" if g else "-" for g in gts], end_section=True)
     for est in result["estimators"]:

@@ -10,6 +10,7 @@ from rich.console import Console
 
 from rlformulate import tracking
 from rlformulate.data import LoggedDataset
+from rlformulate.ope.estimators import get_estimator
 from rlformulate.ope.quality import METRICS, estimator_quality
 from rlformulate.plotting import plot_estimates_vs_truth
 from rlformulate.results import close_record, log_plot, log_training_curves, open_record, table_note
@@ -29,19 +30,25 @@ from rlformulate.studies.ope_quality.report import TRUTH, render_ope_quality
 def quality_summary(entries: list[dict], estimators: list[str], relative_error_floor: float = 1.0) -> dict:
     """Per estimator, its quality over the finished policies that have ground truth and its estimate.
 
-    Besides the five metrics: ``n_policies``, ``top_pick``, ``true_best``, and the regret of the
-    lower-bound rule (``regret_at_1_lower_bound``: the pick by ``ci_low`` instead of the value).
+    Each estimator is graded against the truth of the policy it estimates: ``dm`` against the
+    greedy policy's rollouts (``ground_truth``), the importance-weighted ones against the
+    epsilon-soft policy's (``ground_truth_soft``) where they were rolled out. Besides the five
+    metrics: ``n_policies``, ``top_pick``, ``true_best``, ``against`` (which truth), and the regret
+    of the lower-bound rule (``regret_at_1_lower_bound``: the pick by ``ci_low`` instead of the value).
     """
     out = {}
     for est in estimators:
-        done = [e for e in entries if e["status"] == "finished" and e.get("ground_truth") and est in e.get("ope", {})]
+        soft = get_estimator(est).importance_weighted and any(e.get("ground_truth_soft") for e in entries)
+        key = "ground_truth_soft" if soft else "ground_truth"
+        done = [e for e in entries if e["status"] == "finished" and e.get(key) and est in e.get("ope", {})]
         if not done:
             continue
         names = [e["name"] for e in done]
-        truth = [e["ground_truth"][TRUTH] for e in done]
+        truth = [e[key][TRUTH] for e in done]
         q = estimator_quality([e["ope"][est]["value"] for e in done], truth, names, relative_error_floor).to_dict()
         lower = estimator_quality([e["ope"][est]["ci_low"] for e in done], truth, names, relative_error_floor)
-        out[est] = {**q, "regret_at_1_lower_bound": lower.regret_at_1, "top_pick_lower_bound": lower.top_pick}
+        out[est] = {**q, "regret_at_1_lower_bound": lower.regret_at_1, "top_pick_lower_bound": lower.top_pick,
+                    "against": f"{key}.{TRUTH}"}
     return out
 
 
@@ -52,6 +59,7 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
     gt_ranking = rank_by_ground_truth(entries, TRUTH)
     selected = ranking[0] if ranking else None
     gt_selected = gt_ranking[0] if gt_ranking else None
+    quality = quality_summary(entries, cfg.ope.estimators, cfg.quality.relative_error_floor)
     return {
         "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
         "prefect": prefect_info, "gamma": cfg.gamma,
@@ -65,8 +73,8 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
         "selection_matches_ground_truth": (selected == gt_selected) if gt_selected and selected else None,
         "verdict": verdict(entries, selected, cfg.ope.bootstrap.confidence, TRUTH),
         "ope_ties": ope_ties(entries, est, rule),
-        "quality": quality_summary(entries, cfg.ope.estimators, cfg.quality.relative_error_floor),
-        "quality_against": f"ground_truth.{TRUTH}",
+        "quality": quality,
+        "quality_against": {est: q["against"] for est, q in quality.items()},
         "config": cfg.model_dump(mode="json", by_alias=True),
     }
 
