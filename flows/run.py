@@ -20,6 +20,7 @@ from rlformulate.config.load import ConfigError
 from rlformulate.flows.progress import LiveProgress
 from rlformulate.flows.runtime import local_api, stop_workers
 from rlformulate.flows.settings import configure_prefect
+from rlformulate.flows.settings import tracking_uri as default_tracking_uri
 from rlformulate.session import interrupt_session
 from rlformulate.studies import load_config, registry, render
 from rlformulate.train import quiet_d3rlpy_logs
@@ -34,7 +35,7 @@ def artifact_root(uri: str, out: Path) -> str | None:
 
 def run_flow(cfg, out: Path, uri: str, parent_run_id: str | None = None):
     """The flow ``cfg``'s kind registered, on its task runner, with the local API its workers share. Its final state."""
-    with local_api(needed=cfg.runtime.task_runner == "process"):
+    with local_api(needed=cfg.runtime.task_runner in ("process", "dask")):  # workers in other processes share it
         return registry.get(cfg.kind).runner()(cfg, out, uri, artifact_root(uri, out), parent_run_id)
 
 
@@ -42,16 +43,16 @@ def run_study(config, output_dir: str | Path = "outputs", tracking_uri: str | No
               parent_run_id: str | None = None) -> dict:
     """Run a study from Python: ``config`` is a loaded config or a YAML path. Returns its ``result.json``.
 
-    Defaults as on the command line: the MLflow store ``sqlite:///<output_dir>/mlflow.db``, Prefect's
-    home under ``<output_dir>/.prefect`` unless ``PREFECT_HOME`` is set. Raises the flow's exception
-    when the study itself fails; failed candidates are reported in the result, as by the CLI.
+    The MLflow store defaults as on the command line (``$MLFLOW_TRACKING_URI``, else
+    ``sqlite:///<output_dir>/mlflow.db``); Prefect uses the settings this process started with (the
+    CLI sets ``PREFECT_HOME`` under the output directory before importing Prefect). Raises the flow's
+    exception when the study itself fails; failed candidates are reported in the result, as by the CLI.
     """
     cfg = load_config(config) if isinstance(config, (str, Path)) else config
     out = Path(output_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     configure_prefect(out)
-    uri = tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{out / 'mlflow.db'}"
-    return run_flow(cfg, out, uri, parent_run_id).result()
+    return run_flow(cfg, out, default_tracking_uri(out, tracking_uri), parent_run_id).result()
 
 
 def execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:

@@ -13,6 +13,7 @@ from prefect.exceptions import ExternalSignal
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rlformulate.child_runs import CandidateFailed, failed_entry
+from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
 from rlformulate.session import attach_reused
 
@@ -20,10 +21,45 @@ _SERVERS: list = []  # local API servers started by this process
 
 
 def task_runner(runtime: RuntimeConfig):
-    """Candidates are CPU-bound: worker processes by default, threads on request."""
+    """Candidates are CPU-bound: worker processes by default, threads or a Dask cluster on request."""
     if runtime.task_runner == "process":
         return PromptProcessPool(max_workers=runtime.workers(), initializer=_ignore_sigint)
+    if runtime.task_runner == "dask":
+        return dask_runner(runtime)
     return ThreadPoolTaskRunner(max_workers=runtime.workers())
+
+
+def dask_runner(runtime: RuntimeConfig):
+    """prefect-dask's DaskTaskRunner on ``runtime.dask``: an existing scheduler, or a local cluster of processes.
+
+    A scheduler that does not answer is a ConfigError (exit 2) before anything runs. The workers
+    set ``runtime.torch_threads`` in every task, as the process pool's do.
+    """
+    try:
+        from prefect_dask import DaskTaskRunner
+    except ImportError:
+        raise ConfigError("runtime.task_runner: 'dask' needs prefect-dask; install it with "
+                          "pip install 'rlformulate[dask]'") from None
+    cfg = runtime.dask
+    if cfg.address:
+        check_scheduler(cfg.address)
+        return DaskTaskRunner(address=cfg.address)
+    return DaskTaskRunner(cluster_class="distributed.LocalCluster", cluster_kwargs={
+        "n_workers": cfg.n_workers or runtime.workers(), "threads_per_worker": cfg.threads_per_worker,
+        "processes": True, "dashboard_address": None})
+
+
+def check_scheduler(address: str, timeout: float = 10.0) -> None:
+    """Raise ConfigError naming ``runtime.dask.address`` unless a Dask scheduler answers there."""
+    from distributed import Client
+
+    try:
+        with Client(address, timeout=timeout):
+            return
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"runtime.dask.address {address!r}: no Dask scheduler answered within {timeout:g} s "
+                          f"({type(exc).__name__}: {exc}); start one (dask scheduler) or set the address to "
+                          "null for a local cluster") from None
 
 
 class PromptProcessPool(ProcessPoolTaskRunner):

@@ -14,13 +14,13 @@ exits 1. The next scheduled run (or ``prefect flow-run retry``) computes only wh
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from prefect import flow
 from prefect.exceptions import TerminationSignal
 
 from rlformulate.flows.run import artifact_root
+from rlformulate.flows.settings import tracking_uri as default_tracking_uri
 from rlformulate.session import interrupt_session
 from rlformulate.studies import load_config, registry, validate
 from rlformulate.train import quiet_d3rlpy_logs
@@ -43,7 +43,7 @@ def scheduled_study(config: str, overrides: list[str] | None = None, output_dir:
     print(validate(cfg))
     out = Path(output_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    uri = tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{out / 'mlflow.db'}"
+    uri = default_tracking_uri(out, tracking_uri)
     try:
         state = registry.get(cfg.kind).runner()(cfg, out, uri, artifact_root(uri, out))
     except TerminationSignal:  # the run was cancelled or its process stopped: the MLflow runs end KILLED

@@ -1,4 +1,4 @@
-"""Prefect's embedded defaults (no server needed), read once at the edge, before Prefect is imported.
+"""The embedded defaults (no server needed), read once at the edge: Prefect's, before Prefect is imported, and the MLflow store.
 
 This module imports nothing of Prefect, so the CLI can call it before the first Prefect import.
 """
@@ -7,6 +7,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+
+
+def tracking_uri(out: Path, given: str | None = None) -> str:
+    """The MLflow store: ``given``, else ``$MLFLOW_TRACKING_URI``, else SQLite under the output directory."""
+    return given or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{Path(out) / 'mlflow.db'}"
 
 
 def configure_prefect(out: Path) -> None:

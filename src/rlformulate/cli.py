@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from rlformulate.config.load import ConfigError
-from rlformulate.flows.settings import configure_prefect
+from rlformulate.flows.settings import configure_prefect, tracking_uri
 
 EXIT_OK, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
 
@@ -71,7 +71,7 @@ def _output_dir(arg: Path | None) -> Path:
 
 
 def _tracking_uri(arg: str | None, out: Path) -> str:
-    return arg or os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{out / 'mlflow.db'}"
+    return tracking_uri(out, arg)
 
 
 def cmd_validate(args) -> int:

@@ -200,10 +200,25 @@ class SelectionConfig(StrictModel):
     estimator: str = Field("fqe", description="OPE estimator the rule ranks by.")
 
 
-class RuntimeConfig(StrictModel):
-    task_runner: Literal["process", "thread"] = Field(
-        "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': in threads."
+class DaskConfig(StrictModel):
+    """Where ``task_runner: dask`` runs the candidates (prefect-dask's DaskTaskRunner)."""
+
+    address: str | None = Field(
+        None, description="Scheduler address of an existing Dask cluster, e.g. tcp://host:8786; null starts a "
+        "local cluster of worker processes for the run."
     )
+    n_workers: int | None = Field(
+        None, ge=1, description="Worker processes of the local cluster. Default: runtime.max_workers or the cores."
+    )
+    threads_per_worker: int = Field(1, ge=1, description="Threads per local worker (one candidate at a time each).")
+
+
+class RuntimeConfig(StrictModel):
+    task_runner: Literal["process", "thread", "dask"] = Field(
+        "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': in threads; "
+        "'dask': on a Dask cluster (runtime.dask; needs the dask extra)."
+    )
+    dask: DaskConfig = Field(default_factory=DaskConfig, description="The Dask cluster of task_runner: dask.")
     max_workers: int | None = Field(None, ge=1, description="Candidates evaluated at once. Default: the number of cores.")
     torch_threads: int = Field(1, ge=1, description="torch intra-op threads per worker.")
     retries: int = Field(0, ge=0, description="Retries of a failed candidate task (a diverged candidate fails again).")
