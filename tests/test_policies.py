@@ -142,3 +142,48 @@ def test_epsilon_soft_policy_rollouts_have_the_dynamic_programming_value_of_the_
     assert abs(mdp.value(pi_eps) - mdp.value(np.eye(mdp.n_actions)[greedy])) > 10 * se  # the two truths differ
     freq = np.mean(soft.predict(np.zeros((n, 2), np.float32)) == greedy[0])
     assert freq == pytest.approx(1 - eps + eps / mdp.n_actions, abs=0.01)
+
+
+def _uniform_dp_value(s0=0):
+    """V of the uniform random policy on the chain, by iterating its Bellman equation."""
+    v = np.zeros(N_STATES)
+    for _ in range(2000):
+        for s in range(N_STATES - 1):
+            total = 0.0
+            for a in (0, 1):
+                s2, r, done = step(s, a)
+                total += 0.5 * (r + (0.0 if done else GAMMA * v[s2]))
+            v[s] = total
+    return v[s0]
+
+
+def test_expected_value_fqe_of_a_stochastic_policy_matches_dynamic_programming():
+    from rlformulate.expected_fqe import ExpectedDiscreteFQEImpl
+    from rlformulate.policies import RandomPolicy
+
+    dataset = logged_chain()
+    cand = build_space(CandidateConfig(name="S", features=["s0", "s1", "s2"]), dataset.schema.features, 0)
+    obs = offline_observations(cand, dataset.frame, seed=0)
+    wrapped = ProjectedPolicy(RandomPolicy(2, seed=0), projection_indices(cand, cand))
+    cfg = FQEConfig(n_steps=4000, n_steps_per_epoch=2000, learning_rate=1e-3, batch_size=64,
+                    target_update_interval=100, hidden_units=[64, 64])
+    init = obs[dataset.initial_rows()]
+    fqe, curve = fit_fqe(wrapped, to_mdp_dataset(obs, dataset, dataset.frame["r.task"].to_numpy()), cfg, GAMMA,
+                         seed=0, initial_observations=init)
+    assert isinstance(fqe.impl, ExpectedDiscreteFQEImpl)
+    truth = _uniform_dp_value()
+    assert truth == pytest.approx(1.739294, abs=1e-5)  # the linear system of the three Bellman equations
+    values = initial_state_values(fqe, init, wrapped)
+    assert values.mean() == pytest.approx(truth, rel=0.08) and np.ptp(values) < 1e-6  # the same s0: one value
+    assert curve[-1] == pytest.approx(values.mean())
+
+    # with one-hot probabilities the expected target is d3rlpy's own target of those actions, exactly
+    from d3rlpy.torch_utility import TorchMiniBatch
+
+    x = torch.as_tensor(obs[:64])
+    batch = TorchMiniBatch(observations=x, actions=torch.zeros(64, 1), rewards=torch.zeros(64, 1), next_observations=x,
+                           next_actions=torch.zeros(64, 1), returns_to_go=torch.zeros(64, 1),
+                           terminals=torch.zeros(64, 1), intervals=torch.ones(64, 1), device="cpu:0")
+    actions = torch.randint(2, (64,))
+    expected = fqe.impl.compute_target(batch, torch.nn.functional.one_hot(actions, 2).float())
+    torch.testing.assert_close(expected, super(ExpectedDiscreteFQEImpl, fqe.impl).compute_target(batch, actions))

@@ -50,6 +50,14 @@ class ProjectedPolicy:
     def save_policy(self, fname: str) -> None:
         self.algo.save_policy(fname)
 
+    def __getattr__(self, name: str):
+        """``target_action_probs`` of a stochastic inner policy, seen through the projection (B, D_union) -> (B, A)."""
+        algo = self.__dict__.get("algo")
+        if name == "target_action_probs" and callable(getattr(algo, name, None)):
+            index = torch.as_tensor(self.__dict__["index"], dtype=torch.long)
+            return lambda x: algo.target_action_probs(x.index_select(1, index.to(x.device)))
+        raise AttributeError(name)
+
 
 class EpsilonSoftPolicy:
     """Acts like ``policy`` with probability 1 - epsilon, uniformly at random otherwise.
@@ -86,6 +94,10 @@ class RandomPolicy:
         return self._rng.integers(self.action_size, size=len(x))
 
     sample_action = predict
+
+    def target_action_probs(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, A): uniform
+        """pi(. | s) for FQE's expected target (``rlformulate.expected_fqe``)."""
+        return torch.full((x.shape[0], self.action_size), 1.0 / self.action_size, device=x.device)
 
 
 def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:

@@ -119,14 +119,21 @@ def fit_fqe(
     show_progress: bool = False,
     label: str = "fqe",
 ):
-    """Fit d3rlpy DiscreteFQE for ``policy``. Returns (fqe, per-epoch mean initial-state values)."""
+    """Fit d3rlpy DiscreteFQE for ``policy``. Returns (fqe, per-epoch mean initial-state values).
+
+    A stochastic ``policy`` (one with ``target_action_probs``, such as the random baseline) is
+    evaluated with the expected target sum_a pi(a|s') Q(s', a) (``rlformulate.expected_fqe``).
+    """
     import d3rlpy
     from d3rlpy.ope import DiscreteFQE
     from d3rlpy.ope import FQEConfig as D3FQEConfig
 
+    from rlformulate.expected_fqe import ExpectedDiscreteFQE, StochasticTarget, is_stochastic
+
     d3rlpy.seed(seed)
-    fqe = DiscreteFQE(
-        algo=policy,
+    stochastic = is_stochastic(policy)
+    fqe = (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
+        algo=StochasticTarget(policy) if stochastic else policy,
         config=D3FQEConfig(
             learning_rate=cfg.learning_rate,
             batch_size=cfg.batch_size,
@@ -148,13 +155,17 @@ def fit_fqe(
         save_interval=10**9,
     ):
         _check_finite("FQE", epoch, metrics)
-        curve.append(float(initial_state_values(fqe, initial_observations).mean()))
+        curve.append(float(initial_state_values(fqe, initial_observations, policy).mean()))
         log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
     return fqe, curve
 
 
-def initial_state_values(fqe, observations: np.ndarray) -> np.ndarray:
-    """V(s0) = Q(s0, pi(s0)) for each initial state, shape (n0,)."""
+def initial_state_values(fqe, observations: np.ndarray, policy=None) -> np.ndarray:
+    """V(s0) = Q(s0, pi(s0)) for each initial state, shape (n0,); sum_a pi(a|s0) Q(s0, a) for a stochastic policy."""
+    from rlformulate.expected_fqe import expected_values, is_stochastic
+
+    if policy is not None and is_stochastic(policy):
+        return expected_values(fqe, policy, observations)
     obs = np.asarray(observations, dtype=np.float32)
     actions = fqe.predict(obs)
     return np.asarray(fqe.predict_value(obs, actions), dtype=np.float64).reshape(-1)

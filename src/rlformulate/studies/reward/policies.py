@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rlformulate.data import LoggedDataset
-from rlformulate.policies import ProjectedPolicy, RandomPolicy
+from rlformulate.policies import ProjectedPolicy
 from rlformulate.references import PolicyHandle, load_policy, parse_reference, policy_index, resolve_reference
 from rlformulate.rollout import rollout
 from rlformulate.studies.reward.config import RewardStudyConfig
@@ -59,10 +59,5 @@ def prepare_policies(cfg: RewardStudyConfig, dataset: LoggedDataset, study_dir: 
 
 
 def policy_values(fqe, policy, observations: np.ndarray) -> np.ndarray:
-    """V(s) per state, (n,): Q(s, pi(s)), or the mean over actions for the uniform random policy."""
-    if isinstance(getattr(policy, "algo", policy), RandomPolicy):
-        obs = np.asarray(observations, dtype=np.float32)
-        n_actions = getattr(policy, "algo", policy).action_size
-        q = [np.asarray(fqe.predict_value(obs, np.full(len(obs), a)), dtype=np.float64) for a in range(n_actions)]
-        return np.mean(q, axis=0).reshape(-1)
-    return initial_state_values(fqe, observations)
+    """V(s) per state, (n,): Q(s, pi(s)), or sum_a pi(a|s) Q(s, a) for a stochastic policy (the random one)."""
+    return initial_state_values(fqe, observations, policy)

@@ -86,7 +86,7 @@ def score_candidate(
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
     rec.metrics(convergence_metrics(convergence))
-    values = initial_state_values(fqe, init_obs)
+    values = initial_state_values(fqe, init_obs, policy)
     boot = cfg.ope.bootstrap
     est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
     rec.metrics({f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
