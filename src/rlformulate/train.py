@@ -160,6 +160,45 @@ def fit_fqe(
     return fqe, curve
 
 
+def bootstrap_episode_rows(episodes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Rows of a bootstrap resample of whole episodes (drawn with replacement), episode after episode, (N',)."""
+    ids, first, counts = np.unique(episodes, return_index=True, return_counts=True)
+    order = np.argsort(episodes, kind="stable")  # rows grouped by episode, in their logged order
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    chosen = rng.integers(0, len(ids), size=len(ids))
+    return np.concatenate([order[starts[i]:starts[i] + counts[i]] for i in chosen])
+
+
+def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,
+                     seed: int, initial_observations: np.ndarray, **fit_kwargs):
+    """``cfg.ensemble`` FQE fits; returns (first fit, its curve, V(s0) of every fit (K, n0)).
+
+    With ``ensemble: 1``, one fit on all the data. With K > 1, fit k learns from a bootstrap resample
+    of the episodes with seed ``seed + k``, so the spread of the K fits holds FQE's fitting and
+    data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them).
+    """
+    import dataclasses
+
+    from rlformulate.data import to_mdp_dataset
+
+    if cfg.ensemble == 1:
+        fqe, curve = fit_fqe(policy, to_mdp_dataset(observations, dataset, rewards), cfg, gamma, seed,
+                             initial_observations, **fit_kwargs)
+        return fqe, curve, initial_state_values(fqe, initial_observations, policy)[None, :]
+    episodes = dataset.frame[dataset.schema.episode].to_numpy()
+    fits, values = [], []
+    for k in range(cfg.ensemble):
+        rows = bootstrap_episode_rows(episodes, np.random.default_rng([seed, k]))
+        sub = dataclasses.replace(dataset, frame=dataset.frame.iloc[rows].reset_index(drop=True))
+        kwargs = fit_kwargs if k == 0 else {**fit_kwargs, "logger_adapter": None}  # fit 0's curve is logged
+        label = f"{fit_kwargs.get('label', 'fqe')} [{k + 1}/{cfg.ensemble}]"
+        fqe, curve = fit_fqe(policy, to_mdp_dataset(observations[rows], sub, rewards[rows]), cfg, gamma, seed + k,
+                             initial_observations, **{**kwargs, "label": label})
+        fits.append((fqe, curve))
+        values.append(initial_state_values(fqe, initial_observations, policy))
+    return fits[0][0], fits[0][1], np.stack(values)
+
+
 def initial_state_values(fqe, observations: np.ndarray, policy=None) -> np.ndarray:
     """V(s0) = Q(s0, pi(s0)) for each initial state, shape (n0,); sum_a pi(a|s0) Q(s0, a) for a stochastic policy."""
     from rlformulate.expected_fqe import expected_values, is_stochastic

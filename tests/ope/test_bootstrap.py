@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from rlformulate.ope.bootstrap import bootstrap_mean
 
@@ -25,3 +26,18 @@ def test_coverage_is_near_nominal():
         e = bootstrap_mean(rng.normal(0.0, 1.0, size=100), n_resamples=500, seed=i)
         covered += e.ci_low < 0.0 < e.ci_high
     assert 0.90 <= covered / 300 <= 0.98
+
+
+def test_ensemble_interval_is_the_plain_bootstrap_for_one_fit_and_holds_the_fits_spread():
+    from rlformulate.ope.bootstrap import bootstrap_ensemble_mean, bootstrap_mean
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(10.0, 1.0, size=200)
+    assert bootstrap_ensemble_mean(x[None, :], 2000, 0.9, seed=3) == bootstrap_mean(x, 2000, 0.9, seed=3)
+    offsets = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])  # five fits that disagree by a constant
+    fits = x[None, :] + offsets[:, None]
+    est = bootstrap_ensemble_mean(fits, 4000, 0.9, seed=3)
+    one = bootstrap_mean(x, 4000, 0.9, seed=3)
+    assert est.value == pytest.approx(x.mean())
+    assert est.ci_high - est.ci_low > 3.0 > 5 * (one.ci_high - one.ci_low)  # the fits' spread dominates
+    assert est.ci_low == pytest.approx(x.mean() - 2.0, abs=0.3) and est.ci_high == pytest.approx(x.mean() + 2.0, abs=0.3)

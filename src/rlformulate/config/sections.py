@@ -163,6 +163,10 @@ class FQEConfig(_FitSettings):
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
     compile: CompileOption = "auto"
+    ensemble: int = Field(
+        1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
+        "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."
+    )
     convergence_window: int = Field(
         3, ge=2, description="Epochs over which FQE's mean V(s0) must have settled (the convergence check)."
     )

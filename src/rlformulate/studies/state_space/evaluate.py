@@ -14,7 +14,7 @@ from pathlib import Path
 
 from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.data import LoggedDataset, to_mdp_dataset
-from rlformulate.ope.bootstrap import bootstrap_mean
+from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.plotting import plot_utilization
 from rlformulate.policies import ProjectedPolicy, RandomPolicy, save_policy
 from rlformulate.rollout import rollout
@@ -22,7 +22,7 @@ from rlformulate.spaces import StateSpace, offline_observations, projection_indi
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.plan import plan_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe, initial_state_values
+from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
 from rlformulate.utilization import state_utilization
 from rlformulate.version import __version__
 
@@ -78,17 +78,17 @@ def score_candidate(
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     init_obs = union_obs[dataset.initial_rows()]
     policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
-    fqe, curve = fit_fqe(
-        policy, to_mdp_dataset(union_obs, dataset, rewards), cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+    fqe, curve, fits = fit_fqe_ensemble(
+        policy, union_obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
         logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE",
-    )
+    )  # fits: V(s0) of each of the ope.fqe.ensemble fits, (K, n0)
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
     rec.metrics(convergence_metrics(convergence))
-    values = initial_state_values(fqe, init_obs, policy)
+    values = fits.mean(axis=0)
     boot = cfg.ope.bootstrap
-    est = bootstrap_mean(values, boot.n_resamples, boot.confidence, seed=cfg.seed)
+    est = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed)
     rec.metrics({f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
     LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d initial states", name,
              est.value, est.ci_low, est.ci_high, len(values))
