@@ -112,6 +112,7 @@ def _chromium():
 def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
+    from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.support.ui import WebDriverWait
 
     browser, driver = _chromium()
@@ -133,13 +134,22 @@ def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
                      "--no-first-run", "--window-size=2400,1000", f"--user-data-dir={tmp_path / 'chrome'}"):
             options.add_argument(flag)
         chrome = webdriver.Chrome(service=Service(driver), options=options)
+        page = "experiment_runs"
         try:
-            chrome.get(exp_url)
             text = lambda: chrome.find_element("tag name", "body").text  # noqa: E731
-            WebDriverWait(chrome, 90).until(lambda _: all(f"ui-tiny/{n}/0" in text() for n in ("S_orig", "S_more", "S_less")))
-            header = WebDriverWait(chrome, 30).until(lambda _: next(iter(
+            ope_header = lambda _: next(iter(  # noqa: E731
                 e for e in chrome.find_elements("xpath", "//*[normalize-space(text())='ope.fqe.value']")
-                if e.is_displayed() and e.rect["x"] > 0), None))
+                if e.is_displayed() and e.rect["x"] > 0), None)
+            for attempt in range(3):  # MLflow's UI applies a shared view's columns after the runs load, not always
+                chrome.get(exp_url)
+                WebDriverWait(chrome, 90).until(
+                    lambda _: all(f"ui-tiny/{n}/0" in text() for n in ("S_orig", "S_more", "S_less")))
+                try:
+                    header = WebDriverWait(chrome, 20).until(ope_header)
+                    break
+                except TimeoutException:
+                    if attempt == 2:
+                        raise
             time.sleep(1)
             chrome.save_screenshot(str(shots / "experiment_runs.png"))
             width = chrome.execute_script("return window.innerWidth")
@@ -147,12 +157,17 @@ def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
             page = text()
             assert "Send your first trace" not in page  # not the GenAI mode
             assert "Sort: ope.fqe.value" in page and "gt.discounted_mean" in page
+            page = "compare_candidates"
             chrome.get(compare)
             WebDriverWait(chrome, 90).until(lambda _: "Comparing 3 Runs" in text() and "ui-tiny/S_orig/0" in text())
             WebDriverWait(chrome, 30).until(lambda _: "cql.loss" in text())
             time.sleep(1)
             chrome.save_screenshot(str(shots / "compare_candidates.png"))
             assert "time_sample_batch" not in text()
+        except Exception:
+            chrome.save_screenshot(str(shots / f"{page}-failed.png"))  # what the browser showed
+            (shots / f"{page}-failed.txt").write_text(chrome.find_element("tag name", "body").text)
+            raise
         finally:
             chrome.quit()
     assert (shots / "experiment_runs.png").stat().st_size > 10_000
