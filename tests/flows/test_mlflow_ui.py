@@ -111,8 +111,8 @@ def _chromium():
 
 def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
     from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.support.ui import WebDriverWait
 
     browser, driver = _chromium()
