@@ -4,6 +4,10 @@ On the 4-state chain of tests/test_policies.py (exact value by dynamic programmi
 datasets are drawn; on each, FQE values the chain policy with ``ope.fqe.ensemble`` = 1 and = K, and
 we count how often the interval holds the truth. Prints a table and one JSON line.
 
+The chain is deterministic with one initial state: the datasets differ only in which transitions
+were logged, so the intervals are nearly 0 wide and mostly show FQE's truncation bias. A stochastic
+MDP is needed before these counts mean coverage.
+
     python bench/fqe_coverage.py [--datasets 20] [--ensemble 5] [--episodes 40] [--confidence 0.9]
 """
 
