@@ -193,7 +193,11 @@ def cmd_ui(args) -> int:
     out = _output_dir(args.output_dir)
     uri = _tracking_uri(args.tracking_uri, out)
     ui = f"http://127.0.0.1:{args.port}"
-    print(f"rlformulate: MLflow UI on {ui} (store {uri})", *_ui_urls(uri, ui), sep="\n", flush=True)
+    try:
+        urls = _ui_urls(uri, ui)
+    except Exception as exc:  # noqa: BLE001 - the links are a convenience; the UI starts regardless
+        urls = [f"(no study links: {type(exc).__name__}: {exc})"]
+    print(f"rlformulate: MLflow UI on {ui} (store {uri})", *urls, sep="\n", flush=True)
     cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", uri, "--host", "127.0.0.1",
            "--port", str(args.port)]
     if uri.startswith("sqlite:"):
