@@ -90,8 +90,9 @@ def serve_study(config: Path, overrides: list[str], output_dir: Path, tracking_u
     if cron is not None:
         try:
             CronSchedule(cron=cron)
-        except ValueError as exc:
-            raise ConfigError(f"--cron {cron!r}: not a valid cron schedule ({str(exc).splitlines()[-1].strip()})") from None
+        except ValueError as exc:  # pydantic's ValidationError: its first message says what is wrong
+            reason = exc.errors()[0]["msg"].removeprefix("Value error, ") if hasattr(exc, "errors") else str(exc)
+            raise ConfigError(f"--cron {cron!r}: not a valid cron schedule ({reason})") from None
     signal.signal(signal.SIGTERM, interrupt)
     parameters = {"config": str(config.resolve()), "overrides": list(overrides), "output_dir": str(output_dir),
                   "tracking_uri": tracking_uri}

@@ -169,3 +169,14 @@ def test_prefect_yaml_deploys_every_paper_scale_config(server):
         nightly = client.read_deployment_by_name("scheduled-study/lunarlander-state-space")
         assert [(s.schedule.cron, s.active) for s in nightly.schedules] == [("0 2 * * *", True)]
         assert client.read_deployment_by_name("scheduled-study/matb-reward").schedules == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--cron", "61 * * * *"], "--cron '61 * * * *': not a valid cron schedule (Invalid cron string"),
+    (["--interval", "-3"], "--interval -3: must be a positive number of seconds"),
+])
+def test_serve_rejects_a_bad_schedule_before_starting_anything(tmp_path, args, message):
+    proc = subprocess.run([sys.executable, "-m", "rlformulate.cli", "serve", str(QUICK), *args], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "outputs/.prefect/server.log").exists()  # no server was started
