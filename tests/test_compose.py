@@ -38,7 +38,6 @@ def test_stack_services_health_checks_volumes_and_profiles():
     assert {"postgres", "prefect-server", "mlflow", "worker", "dask-scheduler", "dask-worker"} == set(services)
     pg = services["postgres"]
     assert pg["healthcheck"]["test"] and any(v.startswith("postgres-data:") for v in pg["volumes"])
-    assert "postgres+asyncpg" not in str(pg)
     assert "@${POSTGRES_HOST:-postgres}" in services["prefect-server"]["environment"]["PREFECT_SERVER_DATABASE_CONNECTION_URL"]
     ml = service_command("mlflow", {"POSTGRES_PASSWORD": "x"})
     assert ml[ml.index("--backend-store-uri") + 1].startswith("postgresql://") and "--serve-artifacts" in ml

@@ -1,5 +1,9 @@
 """The live progress stages, read from run.json and a real MLflow store (runs made by hand, exact stages)."""
 
+import io
+
+from rich.console import Console
+
 from rlformulate import tracking
 from rlformulate.flows.progress import _view, stages
 from rlformulate.records import update_record
@@ -31,7 +35,10 @@ def test_stages_follow_the_child_runs(tmp_path):
     tracking.end_run(uri, orig, "FINISHED")
     current = stages(cfg, study)
     assert current["S_orig"] == "done"
-    assert _view(cfg, current) is not None
+    console = Console(record=True, width=100, file=io.StringIO())
+    console.print(_view(cfg, current))
+    drawn = console.export_text()
+    assert "failed" in drawn and "reused" in drawn and "3/3" in drawn  # every candidate ended
 
     update_record(study, status="complete")  # a finished execution is not the one in progress
     assert set(stages(cfg, study).values()) == {"collecting"}

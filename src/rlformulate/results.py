@@ -35,12 +35,18 @@ def open_record(result: dict, columns: list[str], order_by: str) -> tuple[str, s
     return uri, parent, failed
 
 
-def table_note(render, result: dict) -> str:
-    """The parent run's description (``mlflow.note.content``): the kind's printed table, as markdown."""
-    console = Console(record=True, width=160, file=io.StringIO())
+def recorded(render, result: dict, width: int = 160) -> Console:
+    """A console that has recorded ``render(result, console)`` without showing it (export_text / export_html)."""
+    console = Console(record=True, width=width, file=io.StringIO())
     render(result, console)
+    return console
+
+
+def table_note(render, result: dict, text: str | None = None) -> str:
+    """The parent run's description (``mlflow.note.content``): the kind's printed table (``text``), as markdown."""
+    text = recorded(render, result).export_text() if text is None else text
     return f"**{result['study']}** ({result['kind']}, selection `{result['selection_rule']}`)\n\n```\n" \
-           f"{console.export_text().rstrip()}\n```\n"
+           f"{text.rstrip()}\n```\n"
 
 
 def register_champion(result: dict) -> None:

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 from pathlib import Path
 
 import yaml
-from rich.console import Console
 
 from rlformulate import tracking
+from rlformulate.results import recorded
 from rlformulate.studies.registry import get
 
 _STYLE = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -25,9 +24,7 @@ dl{display:grid;grid-template-columns:max-content auto;gap:.2em 1em}dt{font-weig
 
 
 def _table_html(result: dict) -> str:
-    console = Console(record=True, width=160, file=io.StringIO())
-    get(result["kind"]).render(result, console)
-    return console.export_html(inline_styles=True, code_format="<pre class=\"table\">{code}</pre>")
+    return recorded(get(result["kind"]).render, result).export_html(inline_styles=True, code_format="<pre class=\"table\">{code}</pre>")
 
 
 def _figure(png: Path, root: Path) -> str:

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import csv
-import io
 from pathlib import Path
-
-from rich.console import Console
 
 from rlformulate import tracking
 from rlformulate.data import LoggedDataset
 from rlformulate.ope.estimators import get_estimator
 from rlformulate.ope.quality import METRICS, estimator_quality
 from rlformulate.plotting import plot_estimates_vs_truth
-from rlformulate.results import close_record, log_plot, log_training_curves, open_record, table_note
+from rlformulate.results import close_record, log_plot, log_training_curves, open_record, recorded, table_note
 from rlformulate.selection import (
     estimate_columns,
     ope_ties,
@@ -109,8 +106,7 @@ def record_quality(result: dict, out_dir: Path) -> dict:
     if any(e["status"] == "finished" and e.get("ground_truth") for e in result["candidates"]):
         log_plot(result, plot_estimates_vs_truth(result, out_dir / "estimates_vs_truth.png", TRUTH))
     log_training_curves(result, ["fqe.loss", "fqe.initial_value"], out_dir)
-    console = Console(record=True, width=200, file=io.StringIO())  # captured for the artifact, not shown
-    render_ope_quality(result, console)
-    (out_dir / "ope_quality.txt").write_text(console.export_text())
+    text = recorded(render_ope_quality, result, width=200).export_text()  # the artifact and the run's description
+    (out_dir / "ope_quality.txt").write_text(text)
     tracking.log_artifact(uri, parent, str(out_dir / "ope_quality.txt"))
-    return close_record(result, out_dir, failed, table_note(render_ope_quality, result))
+    return close_record(result, out_dir, failed, table_note(render_ope_quality, result, text))
