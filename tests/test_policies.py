@@ -1,15 +1,15 @@
 """The union-space FQE path against an exact answer: a tabular MDP solved by dynamic programming."""
 
 import numpy as np
-import pandas as pd
 import pytest
 import torch
 
-from rlformulate.config.sections import CandidateConfig, FQEConfig, TableSchemaConfig
-from rlformulate.data import LoggedDataset, fingerprint_frame, to_mdp_dataset, validate_frame
+from rlformulate.config.sections import CandidateConfig, FQEConfig
+from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.policies import ProjectedPolicy
 from rlformulate.spaces import build_space, offline_observations, projection_indices, union_space
 from rlformulate.train import fit_fqe, initial_state_values
+from tests.mdp import OneHotTablePolicy, logged_dataset
 
 GAMMA = 0.9
 N_STATES = 4  # chain s0 -> s1 -> s2 -> s3 (terminal); action 1 moves right, action 0 stays
@@ -33,21 +33,11 @@ def dp_value(s0=0):
     return v[s0]
 
 
-class TablePolicy:
-    """A fake d3rlpy algorithm: a lookup table over one-hot state features."""
-
-    observation_scaler = None
+class TablePolicy(OneHotTablePolicy):
+    """A fake d3rlpy algorithm: the chain's lookup table over its one-hot state features."""
 
     def __init__(self):
-        self.impl = self
-        self.seen_dims = set()
-
-    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:
-        self.seen_dims.add(x.shape[1])
-        return torch.as_tensor(TABLE)[x[:, :3].argmax(dim=1)] * (x[:, :3].sum(dim=1) > 0)
-
-    def predict(self, x: np.ndarray) -> np.ndarray:
-        return self.predict_best_action(torch.as_tensor(x)).numpy()
+        super().__init__(TABLE)
 
 
 def logged_chain(n_episodes=300, horizon=12, seed=0) -> LoggedDataset:
@@ -64,10 +54,7 @@ def logged_chain(n_episodes=300, horizon=12, seed=0) -> LoggedDataset:
             s = s2
             if done:
                 break
-    frame = pd.DataFrame(rows)
-    schema = TableSchemaConfig(features={"state": ["s0", "s1", "s2"]}, reward_components=["task"], action_size=2)
-    validate_frame(frame, schema, "chain")
-    return LoggedDataset(frame, schema, None, fingerprint_frame(frame, schema))
+    return logged_dataset(rows, ["s0", "s1", "s2"], 2, "chain")
 
 
 def test_projected_policy_routes_union_observations():

@@ -1,0 +1,163 @@
+"""Small MDPs with exact discounted values, logged into the project's LoggedDataset format.
+
+``logged_dataset`` turns logged rows into a validated LoggedDataset (the chain of
+tests/test_policies.py and ``DiscountedMDP.log`` both use it); ``OneHotTablePolicy`` is a fake
+d3rlpy algorithm that looks its action up in a table over one-hot state features.
+
+``DiscountedMDP`` is the coverage benchmark's MDP (bench/fqe_coverage.py, tests/ope/test_fqe_coverage.py):
+S states, A actions, stochastic transitions with an absorbing terminal state, Gaussian rewards
+around r(s, a), and initial states drawn from a known distribution d0. Its value is the
+infinite-horizon discounted one, J(pi) = sum_s d0(s) V^pi(s) with V^pi = (I - gamma P_pi)^-1 r_pi,
+the *population* estimand: a new dataset draws new initial states. Logged episodes are cut at
+``horizon`` steps, long enough (every step ends the episode with probability >= 0.2) that the
+cut almost never happens; a cut episode is marked ``truncated`` and FQE bootstraps past it.
+Features are one-hot columns s0..s{S-1}.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import torch
+
+from rlformulate.config.sections import TableSchemaConfig
+from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
+
+
+def logged_dataset(rows: list[dict], features: list[str], action_size: int, name: str) -> LoggedDataset:
+    """A validated LoggedDataset of ``rows`` (episode, step, features, action, r.task, terminal, truncated, behavior_prob)."""
+    frame = pd.DataFrame(rows)
+    schema = TableSchemaConfig(features={"state": features}, reward_components=["task"], action_size=action_size)
+    validate_frame(frame, schema, name)
+    return LoggedDataset(frame, schema, None, fingerprint_frame(frame, schema))
+
+
+class OneHotTablePolicy:
+    """A fake d3rlpy algorithm: action = table[argmax of the first len(table) one-hot features] (0 on all-zero rows)."""
+
+    observation_scaler = None
+
+    def __init__(self, table: np.ndarray):
+        self.table = torch.as_tensor(np.asarray(table, dtype=np.int64))
+        self.impl = self
+        self.seen_dims = set()
+
+    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B,)
+        self.seen_dims.add(x.shape[1])
+        one_hot = x[:, :len(self.table)]
+        return self.table[one_hot.argmax(dim=1)] * (one_hot.sum(dim=1) > 0)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return self.predict_best_action(torch.as_tensor(x)).numpy()
+
+
+@dataclass(frozen=True)
+class DiscountedMDP:
+    transitions: np.ndarray  # (S, A, S + 1); column S is the absorbing terminal state
+    reward_mean: np.ndarray  # (S, A) E[r | s, a]
+    reward_sd: float  # r = reward_mean[s, a] + reward_sd * N(0, 1)
+    initial: np.ndarray  # (S,) d0, the initial-state distribution
+    gamma: float
+
+    @property
+    def n_states(self) -> int:
+        return self.reward_mean.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.reward_mean.shape[1]
+
+    @property
+    def features(self) -> list[str]:
+        return [f"s{i}" for i in range(self.n_states)]
+
+    def state_values(self, pi: np.ndarray) -> np.ndarray:  # (S, A) -> (S,)
+        """V^pi(s) = E[sum_t gamma^t r_t | s_0 = s], solving the Bellman equation exactly."""
+        p_pi = np.einsum("sa,sat->st", pi, self.transitions[:, :, :-1])  # (S, S), terminal dropped (V = 0)
+        r_pi = np.sum(pi * self.reward_mean, axis=1)
+        return np.linalg.solve(np.eye(self.n_states) - self.gamma * p_pi, r_pi)
+
+    def value(self, pi: np.ndarray) -> float:
+        """J(pi) = sum_s d0(s) V^pi(s): the population estimand over the initial-state distribution."""
+        return float(self.initial @ self.state_values(pi))
+
+    def log(self, mu: np.ndarray, n_episodes: int, seed: int, horizon: int = 50) -> LoggedDataset:
+        """``n_episodes`` episodes of behaviour policy ``mu`` (S, A), with its propensities."""
+        rng = np.random.default_rng(seed)
+        rows = []
+        for ep in range(n_episodes):
+            s = int(rng.choice(self.n_states, p=self.initial))
+            for t in range(horizon):
+                a = int(rng.choice(self.n_actions, p=mu[s]))
+                nxt = int(rng.choice(self.n_states + 1, p=self.transitions[s, a]))
+                done = nxt == self.n_states
+                rows.append({"episode": ep, "step": t, **{f: float(s == i) for i, f in enumerate(self.features)},
+                             "action": a, "r.task": self.reward_mean[s, a] + self.reward_sd * rng.standard_normal(),
+                             "terminal": done, "truncated": (t == horizon - 1) and not done,
+                             "behavior_prob": float(mu[s, a])})
+                if done:
+                    break
+                s = nxt
+        return logged_dataset(rows, self.features, self.n_actions, "mdp")
+
+
+def make_coverage_mdp() -> DiscountedMDP:
+    """6 states, 3 actions, gamma = 0.9; each (s, a) ends the episode w.p. 0.2-0.35; reward sd 1; d0 on 4 states."""
+    rng = np.random.default_rng(2027)
+    n_states, n_actions = 6, 3
+    p = rng.dirichlet(np.full(n_states, 0.7), size=(n_states, n_actions))  # (S, A, S)
+    stop = rng.uniform(0.2, 0.35, size=(n_states, n_actions, 1))
+    transitions = np.concatenate([(1 - stop) * p, stop], axis=2)
+    reward_mean = np.round(rng.uniform(-1.0, 2.0, size=(n_states, n_actions)), 1)
+    initial = np.array([0.4, 0.3, 0.2, 0.1, 0.0, 0.0])
+    return DiscountedMDP(transitions, reward_mean, reward_sd=1.0, initial=initial, gamma=0.9)
+
+
+# the coverage benchmark's behaviour policy (stochastic, every action at least 0.15) and target table
+COVERAGE_MU = np.array([[0.5, 0.3, 0.2], [0.2, 0.5, 0.3], [0.3, 0.2, 0.5],
+                        [0.4, 0.4, 0.2], [0.15, 0.35, 0.5], [1 / 3, 1 / 3, 1 / 3]])
+COVERAGE_TABLE = np.array([1, 2, 0, 2, 1, 0])  # the evaluated deterministic policy, one action per state
+
+
+def fqe_initial_values(data: LoggedDataset, table: np.ndarray, cfg, gamma: float, seed: int) -> np.ndarray:
+    """V(s0) of each logged initial state under ``cfg.ensemble`` FQE fits of the table policy, (K, n0)."""
+    from rlformulate.config.sections import CandidateConfig
+    from rlformulate.policies import ProjectedPolicy
+    from rlformulate.spaces import build_space, offline_observations, projection_indices
+    from rlformulate.train import fit_fqe_ensemble
+
+    features = data.schema.features["state"]
+    space = build_space(CandidateConfig(name="S", features=features), data.schema.features, 0)
+    obs = offline_observations(space, data.frame, seed=0)
+    policy = ProjectedPolicy(OneHotTablePolicy(table), projection_indices(space, space))
+    rewards = data.frame["r.task"].to_numpy()
+    return fit_fqe_ensemble(policy, obs, data, rewards, cfg, gamma, seed, obs[data.initial_rows()])[2]
+
+
+def coverage_runs(mdp: DiscountedMDP, mu: np.ndarray, table: np.ndarray, cfg, ensembles: list[int], n_datasets: int,
+                  n_episodes: int, confidence: float, seed: int = 1000, on_dataset=None) -> dict[int, dict]:
+    """FQE intervals of the table policy's value on ``n_datasets`` fresh datasets, for each ensemble size.
+
+    Returns, per K: ``value``, ``low``, ``high`` (``bootstrap_ensemble_mean`` of the K fits' V(s0)) and
+    ``logged_truth`` (the DP value averaged over that dataset's logged initial states), each (n_datasets,),
+    and ``fits``, the list of each dataset's (K, n0) V(s0).
+    Dataset d is logged with seed ``seed + d``; its fits use seed d (fit k of an ensemble: d + k).
+    """
+    from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+
+    v_true = mdp.state_values(np.eye(mdp.n_actions)[table])
+    out = {k: {key: [] for key in ("value", "low", "high", "logged_truth", "fits")} for k in ensembles}
+    for d in range(n_datasets):
+        data = mdp.log(mu, n_episodes, seed=seed + d)
+        s0 = data.frame.loc[data.initial_rows(), mdp.features].to_numpy().argmax(axis=1)
+        for k in ensembles:
+            fits = fqe_initial_values(data, table, cfg.model_copy(update={"ensemble": k}), mdp.gamma, d)
+            est = bootstrap_ensemble_mean(fits, 2000, confidence, seed=d)
+            for key, x in (("value", est.value), ("low", est.ci_low), ("high", est.ci_high),
+                           ("logged_truth", v_true[s0].mean()), ("fits", fits)):
+                out[k][key].append(x)
+        if on_dataset is not None:
+            on_dataset(d)
+    return {k: {key: x if key == "fits" else np.array(x) for key, x in r.items()} for k, r in out.items()}
