@@ -40,4 +40,15 @@ def test_ensemble_interval_is_the_plain_bootstrap_for_one_fit_and_holds_the_fits
     one = bootstrap_mean(x, 4000, 0.9, seed=3)
     assert est.value == pytest.approx(x.mean())
     assert est.ci_high - est.ci_low > 3.0 > 5 * (one.ci_high - one.ci_low)  # the fits' spread dominates
-    assert est.ci_low == pytest.approx(x.mean() - 2.0, abs=0.3) and est.ci_high == pytest.approx(x.mean() + 2.0, abs=0.3)
+    # Student-t with ~K - 1 = 4 degrees of freedom: t_{4, 0.95} = 2.132, s_fit = sd(offsets) = sqrt(2.5)
+    half = 2.132 * np.sqrt(2.5 + x.var(ddof=1) / 200)
+    assert est.ci_low == pytest.approx(x.mean() - half, abs=0.01) and est.ci_high == pytest.approx(x.mean() + half, abs=0.01)
+
+
+def test_ensemble_interval_of_identical_fits_is_the_units_t_interval():
+    from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+
+    x = np.random.default_rng(1).normal(0.0, 1.0, size=50)
+    est = bootstrap_ensemble_mean(np.stack([x, x, x]), confidence=0.9)
+    half = 1.677 * x.std(ddof=1) / np.sqrt(50)  # no spread between fits: t with n - 1 = 49 degrees of freedom
+    assert (est.ci_high - est.value) == pytest.approx(half, rel=1e-3) and est.value == pytest.approx(x.mean())
