@@ -14,7 +14,7 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 
 from rlformulate import sources
-from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.flows.runtime import for_workers, gather, run_study_flow
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig, build_quality_result, plan_quality_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
@@ -29,6 +29,8 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
     behavior = prepare_behavior(config, dataset_path, str(study_dir))
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
                                  parent_run_id)
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
     names = [p.name for p in config.policies]
     evaluate = evaluate_policy.with_options(
@@ -40,7 +42,6 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
     )
     wait(futures)
 
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     entries = gather(names, futures, session, config, "policy")
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}

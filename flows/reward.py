@@ -14,7 +14,7 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 
 from rlformulate import sources
-from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.flows.runtime import for_workers, gather, run_study_flow
 from rlformulate.studies.reward import RewardStudyConfig, build_reward_result, plan_reward_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
@@ -29,6 +29,8 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
     names = [r.name for r in config.rewards]
     evaluate = evaluate_reward.with_options(
@@ -40,7 +42,6 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     )
     wait(futures)
 
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     plan = plan_reward_study(config, dataset)
     entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 

@@ -9,13 +9,15 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from prefect.exceptions import ExternalSignal
+from prefect.exceptions import ExternalSignal, UnfinishedRun
+from prefect.settings import PREFECT_API_URL, temporary_settings
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
 from rlformulate.child_runs import CandidateFailed, failed_entry
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
-from rlformulate.session import attach_reused
+from rlformulate.remote_workers import localize_policy, publish_dataset
+from rlformulate.session import attach_reused, end_stale_children
 
 _SERVERS: list = []  # local API servers started by this process
 
@@ -87,26 +89,48 @@ def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, arti
     )
 
 
+def for_workers(config, dataset, session: dict, artifact_root: str | None) -> dict:
+    """The session the candidate tasks get. On Dask it also names the dataset published by content
+    (``rlformulate.remote_workers``): workers that do not see the flow's path fetch it from MLflow."""
+    if config.runtime.task_runner != "dask":
+        return session
+    return {**session, "dataset": publish_dataset(dataset, session["tracking_uri"], artifact_root)}
+
+
 def gather(names: list[str], futures, session: dict, config, what: str,
-           space_of: Callable[[str], object] = lambda name: None) -> list[dict]:
+           space_of: Callable[[str], object] = lambda name: None, study_dir: str | None = None) -> list[dict]:
     """Fan in, in the order of ``names``: each finished task's entry, and a failed entry for each failure.
 
     An entry reused from an earlier execution (a ``Cached`` state) is attached to this one. A
     failure never raises here: its error, and the MLflow run it left behind, go into its entry.
+    A policy saved on a worker that shares no disk with the flow is downloaded into ``study_dir``.
     """
-    entries = []
+    entries, stale = [], end_stale_children(session)
     for name, future in zip(names, futures):
         state = future.state
         if state.is_completed():
             entry = future.result()
+            if study_dir:
+                entry = localize_policy(entry, Path(study_dir), session["tracking_uri"])
             entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
             continue
-        exc = state.result(raise_on_failure=False)
-        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else None
+        try:
+            exc = state.result(raise_on_failure=False)
+        except UnfinishedRun:  # never ran to an end: its Dask worker died (KilledWorker), or it could not be loaded
+            exc = _lost(future, state)
+        run_id = exc.mlflow_run_id if isinstance(exc, CandidateFailed) else stale.get(name)
         error = exc.error if isinstance(exc, CandidateFailed) else f"{type(exc).__name__}: {exc}"
         print(f"{what} {name} failed: {error}")
         entries.append(failed_entry(name, error, run_id, space_of(name)))
     return entries
+
+
+def _lost(future, state) -> Exception:
+    """Why a task has no final state: the Dask future's own error (e.g. ``KilledWorker``), else the state it stopped in."""
+    wrapped = getattr(future, "wrapped_future", None)
+    if wrapped is not None and wrapped.status == "error":
+        return wrapped.exception()
+    return RuntimeError(f"the task stopped in state {state.type.value}: {state.message or 'no message'}")
 
 
 def _ignore_sigint() -> None:
@@ -132,7 +156,9 @@ def local_api(needed: bool = True) -> Iterator[str | None]:
     os.environ["PREFECT_API_URL"] = server.api_url
     _SERVERS.append(server)
     try:
-        yield server.api_url
+        # also in Prefect's settings context: prefect-dask sends that context to Dask workers, which inherit no env
+        with temporary_settings(updates={PREFECT_API_URL: server.api_url}):
+            yield server.api_url
     finally:
         _flush_api_logs()  # otherwise the log handler retries against the stopped server at exit
         os.environ.pop("PREFECT_API_URL", None)

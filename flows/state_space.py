@@ -14,7 +14,7 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 
 from rlformulate import sources
-from rlformulate.flows.runtime import gather, run_study_flow
+from rlformulate.flows.runtime import for_workers, gather, run_study_flow
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.state_space import evaluate_candidate, open_study, record_selection
@@ -27,6 +27,8 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     study_dir = out / config.name
     dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     session = open_study(config, dataset_path, tracking_uri, artifact_root, str(study_dir), parent_run_id)
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
     names = [c.name for c in config.candidates]
     evaluate = evaluate_candidate.with_options(
@@ -38,9 +40,9 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     )
     wait(futures)
 
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     plan = plan_study(config, dataset)
-    entries = gather(names, futures, session, config, "candidate", space_of=lambda name: plan.spaces[name])
+    entries = gather(names, futures, session, config, "candidate", space_of=lambda name: plan.spaces[name],
+                     study_dir=str(study_dir))
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     result = build_result(config, entries, dataset, info, session["prefect"], plan.union.columns)

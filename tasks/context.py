@@ -1,9 +1,13 @@
-"""What the tasks read from Prefect's runtime context, as plain data for the library."""
+"""What the tasks read from Prefect's runtime context and from the machine they run on, as plain data for the library."""
 
 from __future__ import annotations
 
+import os
+import socket
+
 from prefect.runtime import deployment, flow_run
 
+from rlformulate.child_runs import TrackingHandle
 from rlformulate.session import FlowRun
 
 
@@ -14,3 +18,19 @@ def current_flow_run() -> FlowRun:
     deployment context reaches it, so ``deployment`` names the deployment there too.
     """
     return FlowRun(str(flow_run.id or ""), flow_run.name or "", deployment.name)
+
+
+def current_worker() -> str:
+    """Who runs this task: the Dask worker's address (``tcp://host:port``) on Dask, else ``host:pid``."""
+    try:
+        from distributed import get_worker
+
+        return get_worker().address
+    except (ImportError, ValueError):  # not on a Dask worker
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def tracking_handle(session_info: dict) -> TrackingHandle:
+    """The candidate's MLflow handle; its child run is tagged ``rlformulate.worker`` with :func:`current_worker`."""
+    return TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"],
+                          tags=(("rlformulate.worker", current_worker()),))

@@ -9,11 +9,11 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.child_runs import TrackingHandle
+from rlformulate.remote_workers import open_worker_dataset, worker_dir
 from rlformulate.studies import ope_quality
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import open_quality_session
-from rlformulate.tasks.context import current_flow_run
+from rlformulate.tasks.context import current_flow_run, tracking_handle
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -47,9 +47,9 @@ def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_
     torch.set_num_threads(config.runtime.torch_threads)  # per worker process
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
-    return ope_quality.evaluate_policy(config, name, dataset, behavior, handle, Path(study_dir), key)
+    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    handle = tracking_handle(session_info)
+    return ope_quality.evaluate_policy(config, name, dataset, behavior, handle, worker_dir(study_dir), key)
 
 
 @task(name="record-ope-quality", cache_policy=NO_CACHE)

@@ -9,11 +9,11 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.child_runs import TrackingHandle
+from rlformulate.remote_workers import open_worker_dataset, worker_dir
 from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.reward.plan import open_reward_session
-from rlformulate.tasks.context import current_flow_run
+from rlformulate.tasks.context import current_flow_run, tracking_handle
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -48,9 +48,9 @@ def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path
     torch.set_num_threads(config.runtime.torch_threads)  # per worker process
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
-    return reward.evaluate_reward(config, name, dataset, policies, handle, Path(work_dir), key)
+    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    handle = tracking_handle(session_info)
+    return reward.evaluate_reward(config, name, dataset, policies, handle, worker_dir(work_dir), key)
 
 
 @task(name="record-reward-selection", cache_policy=NO_CACHE)

@@ -9,11 +9,11 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.child_runs import TrackingHandle
+from rlformulate.remote_workers import open_worker_dataset, worker_dir
 from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
-from rlformulate.tasks.context import current_flow_run
+from rlformulate.tasks.context import current_flow_run, tracking_handle
 from rlformulate.train import quiet_d3rlpy_logs
 
 
@@ -40,9 +40,9 @@ def evaluate_candidate(name: str, key: str, config: StudyConfig, dataset_path: s
     torch.set_num_threads(config.runtime.torch_threads)  # per worker process
     logging.getLogger("rlformulate").setLevel(logging.INFO)  # epoch lines reach Prefect's handlers
     quiet_d3rlpy_logs()
-    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"])
-    return state_space.evaluate_candidate(config, name, dataset, handle, Path(work_dir), key)
+    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    handle = tracking_handle(session_info)
+    return state_space.evaluate_candidate(config, name, dataset, handle, worker_dir(work_dir), key)
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)

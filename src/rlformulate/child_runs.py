@@ -21,6 +21,7 @@ class TrackingHandle:
     tracking_uri: str
     experiment_id: str
     parent_run_id: str
+    tags: tuple[tuple[str, str], ...] = ()  # extra tags of the child run, e.g. the worker that ran it
 
 
 class CandidateFailed(RuntimeError):
@@ -46,7 +47,7 @@ def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset
     uri = handle.tracking_uri
     run_id = tracking.start_run(
         uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
-        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key},
+        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key, **dict(handle.tags)},
         parent_run_id=handle.parent_run_id,
     )
     try:

@@ -11,6 +11,7 @@ from rlformulate.tracking.models import download_policy
 from rlformulate.tracking.recorder import MLflowRecorder, NullRecorder
 from rlformulate.tracking.registry import PolicyModel, register_policy
 from rlformulate.tracking.runs import (
+    artifact_location,
     child_runs,
     copy_run,
     download_artifacts,
@@ -27,14 +28,15 @@ from rlformulate.tracking.runs import (
     log_params,
     metric_histories,
     reopen_run,
+    runs_tagged,
     set_tags,
     start_run,
 )
 from rlformulate.tracking.views import compare_url, experiment_url, share_view, study_experiments
 
 __all__ = [
-    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "child_runs", "copy_run", "end_run",
+    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "artifact_location", "child_runs", "copy_run", "end_run",
     "download_policy", "compare_url", "experiment_url", "share_view", "log_dataset", "study_experiments", "download_artifacts", "metric_histories",
     "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
-    "log_metrics", "log_params", "register_policy", "reopen_run", "set_tags", "start_run",
+    "log_metrics", "log_params", "register_policy", "reopen_run", "runs_tagged", "set_tags", "start_run",
 ]  # fmt: skip

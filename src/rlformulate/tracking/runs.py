@@ -178,6 +178,20 @@ def child_runs(
             return out
 
 
+def artifact_location(tracking_uri: str, experiment_id: str) -> str:
+    """Where the experiment's artifacts go (``mlflow-artifacts:/...`` when the server proxies them)."""
+    return _client(tracking_uri).get_experiment(experiment_id).artifact_location
+
+
+def runs_tagged(tracking_uri: str, experiment_id: str, tags: Mapping[str, str], status: str | None = None) -> list[str]:
+    """Ids of the runs of ``experiment_id`` carrying all of ``tags`` (and in ``status``, if given), oldest first."""
+    query = " and ".join(f"tags.`{k}` = '{v}'" for k, v in tags.items())
+    if status is not None:
+        query += f" and attributes.status = '{status}'"
+    runs = _client(tracking_uri).search_runs([experiment_id], query, order_by=["attributes.start_time ASC"])
+    return [r.info.run_id for r in runs]
+
+
 def get_run_info(tracking_uri: str, run_id: str) -> dict[str, Any]:
     """``{run_id, experiment_id, status, tags, params, metrics}`` of one run."""
     run = _client(tracking_uri).get_run(run_id)
