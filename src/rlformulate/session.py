@@ -116,6 +116,18 @@ def attach_reused(entry: dict, session: dict, cfg: StudyBase) -> dict:
     return entry
 
 
+def end_stale_children(session: dict) -> dict[str, str]:
+    """At fan-in, when no task runs any more: children still RUNNING lost their worker (a killed Dask worker
+    or process). They end KILLED, with the error; returns ``{candidate: run_id}`` of those runs."""
+    uri, out = session["tracking_uri"], {}
+    for run in tracking.child_runs(uri, session["experiment_id"], session["parent_run_id"], status="RUNNING"):
+        worker = run["tags"].get("rlformulate.worker", "its worker")
+        tracking.set_tags(uri, run["run_id"], {"rlformulate.error": f"interrupted: {worker} stopped during the run"})
+        tracking.end_run(uri, run["run_id"], "KILLED")
+        out[run["tags"].get("rlformulate.candidate", "")] = run["run_id"]
+    return out
+
+
 def interrupt_session(study_dir: Path) -> None:
     """Ctrl-C: the parent and any child still RUNNING end KILLED; the record says so."""
     record = load_record(study_dir)
