@@ -166,3 +166,61 @@ def postgres_cluster():
     finally:
         run(str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop", check=False)
         shutil.rmtree(base, ignore_errors=True)
+
+
+@contextmanager
+def mlflow_server(root: Path):
+    """``mlflow server --serve-artifacts`` on 127.0.0.1: SQLite and the artifacts under ``root``; yields its URI."""
+    root.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    cmd = ["mlflow", "server", "--host", "127.0.0.1", "--port", str(port), "--workers", "1",
+           "--backend-store-uri", f"sqlite:///{root / 'mlflow.db'}",
+           "--serve-artifacts", "--artifacts-destination", str(root / "artifacts")]
+    with service(cmd, {}, root / "server.log", cwd=root) as proc:
+        uri = f"http://127.0.0.1:{port}"
+        wait_http(f"{uri}/health", proc, root / "server.log")
+        yield uri
+
+
+@contextmanager
+def dask_scheduler(log: Path, env: dict[str, str] | None = None):
+    """``dask scheduler`` on 127.0.0.1 (the compose file's dask-scheduler service, on loopback); yields its address."""
+    port = free_port()
+    cmd = ["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port), "--dashboard-address", ":0"]
+    with service(cmd, env or {}, log):
+        yield f"tcp://127.0.0.1:{port}"
+
+
+@contextmanager
+def dask_worker(address: str, cwd: Path, env: dict[str, str], hide: list[Path] = ()):
+    """``dask worker`` (a nanny and one single-threaded worker process) started in ``cwd``.
+
+    ``hide``: directories this worker must not see, each covered by an empty tmpfs in a mount
+    namespace of its own (``unshare``), as on a machine that shares no disk with them.
+    """
+    cwd.mkdir(parents=True, exist_ok=True)
+    cmd = [str(BIN / "dask"), "worker", address, "--nworkers", "1", "--nthreads", "1", "--dashboard-address", ":0"]
+    if hide:
+        mounts = " && ".join(f"mount -t tmpfs tmpfs {shlex.quote(str(d))}" for d in hide)
+        cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", f'{mounts} && exec "$@"', "sh", *cmd]
+    with service(cmd, env, cwd / "worker.log", cwd=cwd) as proc:
+        yield proc
+
+
+def can_hide_directories() -> bool:
+    """Whether this machine lets a process mount over directories in its own mount namespace (root, or user namespaces)."""
+    if not shutil.which("unshare"):
+        return False
+    with tempfile.TemporaryDirectory() as tmp:
+        probe = subprocess.run(["unshare", "--mount", "--propagation", "private", "sh", "-c",
+                                f"mount -t tmpfs tmpfs {shlex.quote(tmp)}"], capture_output=True)
+    return probe.returncode == 0
+
+
+def wait_for_workers(address: str, n: int, timeout: float = 60) -> dict[str, dict]:
+    """The scheduler's workers once ``n`` have registered: ``{address: info}``."""
+    from distributed import Client
+
+    with Client(address, timeout=timeout) as client:
+        client.wait_for_workers(n, timeout=timeout)
+        return client.scheduler_info()["workers"]

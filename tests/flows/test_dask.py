@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import pytest
+from mlflow import MlflowClient
 
 from tests.flows.stack import free_port
 from tests.flows.tiny import QUICK, TINY
@@ -25,6 +26,11 @@ def test_candidates_run_on_a_local_dask_cluster(tmp_path):
     assert [c["status"] for c in result["candidates"]] == ["finished"] * 3
     assert result["config"]["runtime"]["task_runner"] == "dask"
     assert "LocalCluster" in proc.stdout + proc.stderr  # prefect-dask reports the cluster it started
+    client = MlflowClient(f"sqlite:///{tmp_path / 'outputs/mlflow.db'}")
+    kids = client.search_runs([result["mlflow"]["experiment_id"]],
+                              f"tags.mlflow.parentRunId = '{result['mlflow']['parent_run_id']}'")
+    workers = {r.data.tags["rlformulate.worker"] for r in kids}  # the Dask worker that ran each candidate
+    assert len(kids) == 3 and 1 <= len(workers) <= 2 and all(w.startswith("tcp://127.0.0.1:") for w in workers)
     assert "Starting temporary server" not in proc.stdout + proc.stderr  # the Dask workers shared the CLI's API
 
 
