@@ -51,9 +51,13 @@ def publish_dataset(dataset: LoggedDataset, tracking_uri: str, artifact_root: st
         run_id = found[0]
     else:
         run_id = tracking.start_run(tracking_uri, exp, run_name=dataset.name, tags={**tags, "rlformulate.dataset": dataset.name})
-        tracking.log_artifact(tracking_uri, run_id, dataset.path, ARTIFACT_PATH)
-        if dataset.path.with_name("schema.json").is_file():
-            tracking.log_artifact(tracking_uri, run_id, dataset.path.with_name("schema.json"), ARTIFACT_PATH)
+        try:
+            tracking.log_artifact(tracking_uri, run_id, dataset.path, ARTIFACT_PATH)
+            if dataset.path.with_name("schema.json").is_file():
+                tracking.log_artifact(tracking_uri, run_id, dataset.path.with_name("schema.json"), ARTIFACT_PATH)
+        except BaseException:
+            tracking.end_run(tracking_uri, run_id, "FAILED")  # never found by the next publish
+            raise
         tracking.end_run(tracking_uri, run_id, "FINISHED")
     return {"fingerprint": dataset.fingerprint, "run_id": run_id, "file": dataset.path.name,
             "tracking_uri": tracking_uri}
