@@ -174,3 +174,30 @@ def test_expected_value_fqe_of_a_stochastic_policy_matches_dynamic_programming()
     actions = torch.randint(2, (64,))
     expected = fqe.impl.compute_target(batch, torch.nn.functional.one_hot(actions, 2).float())
     torch.testing.assert_close(expected, super(ExpectedDiscreteFQEImpl, fqe.impl).compute_target(batch, actions))
+
+
+def test_expected_value_fqe_of_an_epsilon_soft_target_matches_dynamic_programming():
+    """DR and WDR's Q: FQE of pi_eps with the expected target equals DP's V(pi_eps), not the greedy value."""
+    from rlformulate.policies import EpsilonSoftPolicy
+    from tests.mdp import COVERAGE_MU, COVERAGE_TABLE, OneHotTablePolicy, make_coverage_mdp
+
+    mdp, eps = make_coverage_mdp(), 0.5
+    greedy_pi = np.eye(mdp.n_actions)[COVERAGE_TABLE]
+    soft_pi = eps / mdp.n_actions + (1 - eps) * greedy_pi
+    data = mdp.log(COVERAGE_MU, n_episodes=3000, seed=7)
+    cand = build_space(CandidateConfig(name="S", features=mdp.features), data.schema.features, 0)
+    obs = offline_observations(cand, data.frame, seed=0)
+    init = obs[data.initial_rows()]
+    s0 = init.argmax(axis=1)
+    truth_soft, truth_greedy = mdp.state_values(soft_pi)[s0].mean(), mdp.state_values(greedy_pi)[s0].mean()
+    assert abs(truth_soft - truth_greedy) > 0.3  # the two targets differ by far more than the tolerance below
+    soft = EpsilonSoftPolicy(ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(cand, cand)),
+                             mdp.n_actions, eps)
+    probs = soft.target_action_probs(torch.as_tensor(init[:3]))
+    np.testing.assert_allclose(probs.numpy(), soft_pi[s0[:3]], rtol=1e-6)
+    cfg = FQEConfig(n_steps=3000, n_steps_per_epoch=1000, learning_rate=1e-3, batch_size=128,
+                    target_update_interval=100, hidden_units=[64, 64])
+    fqe, _ = fit_fqe(soft, to_mdp_dataset(obs, data, data.frame["r.task"].to_numpy()), cfg, mdp.gamma, seed=0,
+                     initial_observations=init)
+    estimate = initial_state_values(fqe, init, soft).mean()
+    assert estimate == pytest.approx(truth_soft, abs=0.1), (estimate, truth_soft, truth_greedy)

@@ -75,6 +75,13 @@ class EpsilonSoftPolicy:
         explore = self._rng.random(len(greedy)) < self.epsilon
         return np.where(explore, self._rng.integers(self.action_size, size=len(greedy)), greedy)
 
+    def target_action_probs(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, A)
+        """pi(. | s) for FQE's expected target (``rlformulate.expected_fqe``): the values DR and WDR need."""
+        greedy = self.policy.impl.predict_best_action(x).long().view(-1)
+        probs = torch.full((x.shape[0], self.action_size), self.epsilon / self.action_size, device=x.device)
+        probs[torch.arange(x.shape[0], device=x.device), greedy] += 1.0 - self.epsilon
+        return probs
+
 
 class RandomPolicy:
     """The uniform random baseline, shaped like a d3rlpy algorithm for FQE and rollouts."""

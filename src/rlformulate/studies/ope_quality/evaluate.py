@@ -22,6 +22,7 @@ import numpy as np
 
 from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import FQEQModel, get_estimator
 from rlformulate.ope.intervals import bootstrap_estimator
@@ -34,7 +35,7 @@ from rlformulate.spaces import offline_observations
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import QualityPlan, plan_quality_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import check_convergence, convergence_metrics, fit_fqe
+from rlformulate.train import check_convergence, convergence_metrics, fit_fqe, fit_fqe_ensemble
 from rlformulate.trained_policy import train_cql_policy
 from rlformulate.version import __version__
 
@@ -104,8 +105,31 @@ def episode_batch(dataset: LoggedDataset, observations: np.ndarray, rewards: np.
                                     f[s.episode].to_numpy(), s.action_size)
 
 
-def estimate_all(cfg: OPEQualityStudyConfig, batch: EpisodeBatch, greedy, soft, q_model) -> tuple[dict, dict]:
+def soft_q_model(cfg: OPEQualityStudyConfig, name: str, handle: PolicyHandle, policy, obs: np.ndarray,
+                 dataset: LoggedDataset, rewards: np.ndarray, init_obs: np.ndarray, rec, bars: bool):
+    """Q of the epsilon-soft target, for DR and WDR: FQE with the expected target over pi_eps(a'|s').
+
+    None when no configured estimator needs it (or the policy is the uniform one, whose greedy and
+    soft versions are the same policy).
+    """
+    needs = any(get_estimator(e).importance_weighted and get_estimator(e).needs_q_model for e in cfg.ope.estimators)
+    if not needs or handle.kind == "random" or cfg.ope.epsilon == 0:
+        return None
+    soft = EpsilonSoftPolicy(policy, dataset.schema.action_size, cfg.ope.epsilon, cfg.seed)
+    fqe, curve = fit_fqe(soft, to_mdp_dataset(obs, dataset, rewards), cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+                         logger_adapter=rec.adapter("fqe_soft"), show_progress=bars, label=f"{name} FQE (soft)")
+    for epoch, v in enumerate(curve, start=1):
+        rec.metrics({"fqe_soft.initial_value": v}, step=epoch)
+    rec.metrics(convergence_metrics(check_convergence(curve, cfg.ope.fqe, f"{name} FQE (soft)"), "fqe_soft"))
+    return _CachedQ(FQEQModel(fqe, dataset.schema.action_size))
+
+
+def estimate_all(cfg: OPEQualityStudyConfig, batch: EpisodeBatch, greedy, soft, q_model,
+                 q_soft=None) -> tuple[dict, dict]:
     """Every configured estimator with its bootstrap interval; ESS and max weight for the IS family.
+
+    ``q_model`` is the greedy target's FQE (dm); ``q_soft`` the epsilon-soft target's (dr, wdr), which
+    defaults to ``q_model``.
 
     Returns ``({estimator: {value, ci_low, ci_high[, ess, max_weight]}}, {estimator: error})``; an
     estimator whose importance weights overflow is reported as an error, not as a number.
@@ -116,7 +140,8 @@ def estimate_all(cfg: OPEQualityStudyConfig, batch: EpisodeBatch, greedy, soft, 
         est = get_estimator(name, clip=cfg.ope.clip)
         target = soft if est.importance_weighted else greedy
         try:
-            out = bootstrap_estimator(est, batch, target, cfg.gamma, q_model, boot.n_resamples, boot.confidence,
+            q = (q_soft or q_model) if est.importance_weighted else q_model
+            out = bootstrap_estimator(est, batch, target, cfg.gamma, q, boot.n_resamples, boot.confidence,
                                       seed=cfg.seed).to_dict()
             if est.importance_weighted:
                 if weights is None:  # every IS-family estimator shares the trajectory weights
@@ -137,7 +162,8 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
                  tracking_uri: str | None = None, recorder=None) -> dict:
     """Resolve (or train) the policy, fit FQE for it, run every estimator, roll it out.
 
-    Returns the policy's ``result.json`` entry (without MLflow ids). Pure library work.
+    FQE is fitted ``ope.fqe.ensemble`` times for the greedy target (dm's interval then holds the fits'
+    spread), and once more for the epsilon-soft target when dr or wdr is configured. Returns the policy's ``result.json`` entry (without MLflow ids). Pure library work.
     """
     rec = recorder or NullRecorder()
     started = time.perf_counter()
@@ -156,15 +182,20 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
     rewards = plan.reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
     init_obs = obs[dataset.initial_rows()]
-    fqe, curve = fit_fqe(policy, to_mdp_dataset(obs, dataset, rewards), cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-                         logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
+    fqe, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+                                        logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
     rec.metrics(convergence_metrics(convergence))
     batch = episode_batch(dataset, obs, rewards, np.load(behavior["path"]))
     greedy, soft = target_policies(handle, policy, action_size, cfg.ope.epsilon)
-    ope, errors = estimate_all(cfg, batch, greedy, soft, _CachedQ(FQEQModel(fqe, action_size)))
+    q_greedy = _CachedQ(FQEQModel(fqe, action_size))
+    q_soft = soft_q_model(cfg, name, handle, policy, obs, dataset, rewards, init_obs, rec, bars) or q_greedy
+    ope, errors = estimate_all(cfg, batch, greedy, soft, q_greedy, q_soft)
+    if fits.shape[0] > 1 and "dm" in ope:  # the ensemble's interval holds FQE's fitting error too
+        boot = cfg.ope.bootstrap
+        ope["dm"] = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
     rec.metrics({f"ope.{e}.{k}": v for e, d in ope.items() for k, v in d.items() if v is not None})
     for e, d in ope.items():
         ess = f", ESS {d['ess']:.1f} of {batch.n_episodes}" if "ess" in d else ""

@@ -15,18 +15,17 @@ from pathlib import Path
 
 from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.data import LoggedDataset, to_mdp_dataset
-from rlformulate.ope.bootstrap import bootstrap_mean
+from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.policies import ProjectedPolicy, save_policy
 from rlformulate.references import PolicyHandle, load_policy, policy_index
 from rlformulate.rollout import rollout
 from rlformulate.spaces import offline_observations
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.studies.reward.plan import ROLES, plan_reward_study
-from rlformulate.studies.reward.policies import policy_values
 from rlformulate.studies.reward.report import plot_separation
 from rlformulate.studies.reward.separation import separation
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe
+from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")
@@ -53,20 +52,20 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
     rewards = reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
     init_obs = obs[dataset.initial_rows()]
-    mdp = to_mdp_dataset(obs, dataset, rewards)
     boot = cfg.ope.bootstrap
     values, ope, convergence = {}, {}, {}
     for role in ROLES:
         handle = PolicyHandle.from_dict(policies[role]["handle"])
         policy = ProjectedPolicy(load_policy(handle, cfg.seed), policy_index(handle, space))
-        fqe, curve = fit_fqe(policy, mdp, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-                             logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars, label=f"{name} FQE {role}")
+        _, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+                                          logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars,
+                                          label=f"{name} FQE {role}")  # fits: V(s0) of each fit, (K, n0)
         for epoch, v in enumerate(curve, start=1):
             rec.metrics({f"fqe_{role}.initial_value": v}, step=epoch)
         convergence[role] = check_convergence(curve, cfg.ope.fqe, f"{name} FQE {role}")
         rec.metrics(convergence_metrics(convergence[role], f"fqe_{role}"))
-        values[role] = policy_values(fqe, policy, init_obs)
-        ope[f"fqe_{role}"] = bootstrap_mean(values[role], boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
+        values[role] = fits.mean(axis=0)  # per initial state, averaged over the ensemble's fits
+        ope[f"fqe_{role}"] = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
     s = cfg.separation
     sep = separation(values["good"], values["bad"], s.estimator, s.n_bins, s.smoothing, s.grid_points,
                      boot.n_resamples, boot.confidence, cfg.seed)
