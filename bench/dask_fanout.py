@@ -5,10 +5,11 @@ angle) and a smaller training budget, on the same already collected dataset, run
 line three times: ``runtime.task_runner=process`` with 2 workers, then ``dask`` on a
 ``distributed.LocalCluster`` of 1 and of 2 worker processes (one thread each). Each run has its
 own study name, so nothing is reused between them. Wall time is the whole ``rlformulate run``
-(Prefect API, cluster start, MLflow, champion registration). Prints a table, then one JSON line.
+(Prefect API, cluster start, MLflow, champion registration); the fan-out is the first candidate's
+start to the last one's end, from the child runs. Prints a table, then one JSON line.
 Targets (issue 16): Dask 2 workers >= 1.8x Dask 1 worker, and within 10% of the process runner.
 
-    python bench/dask_fanout.py [--config configs/lunarlander/state_space.quick.yaml] [--steps 4000]
+    python bench/dask_fanout.py [--config configs/lunarlander/state_space.quick.yaml] [--steps 8000]
 """
 
 from __future__ import annotations
@@ -56,10 +57,19 @@ def cli_run(config: Path, out: Path, name: str, sets: list[str]) -> tuple[float,
     return wall, json.loads((out / name / "result.json").read_text())
 
 
+def fanout_span(out: Path, result: dict) -> float:
+    """First candidate's start to last candidate's end (the child runs' times): the fan-out without the fixed costs."""
+    from mlflow import MlflowClient
+
+    runs = MlflowClient(f"sqlite:///{out / 'mlflow.db'}").search_runs(
+        [result["mlflow"]["experiment_id"]], f"tags.mlflow.parentRunId = '{result['mlflow']['parent_run_id']}'")
+    return (max(r.info.end_time for r in runs) - min(r.info.start_time for r in runs)) / 1000
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--config", type=Path, default=ROOT / "configs/lunarlander/state_space.quick.yaml")
-    p.add_argument("--steps", type=int, default=4000, help="CQL and FQE steps per candidate")
+    p.add_argument("--steps", type=int, default=8000, help="CQL and FQE steps per candidate")
     args = p.parse_args()
 
     from rlformulate import load_config, sources
@@ -73,19 +83,24 @@ def main() -> None:
         for i, (label, sets) in enumerate(MODES):
             wall, result = cli_run(config, out, f"bench-{i}", sets)
             cand = sum(c.get("wall_time_s", 0.0) for c in result["candidates"])
-            rows.append({"mode": label, "wall_s": round(wall, 1), "candidates_s": round(cand, 1)})
+            rows.append({"mode": label, "wall_s": round(wall, 1), "fanout_s": round(fanout_span(out, result), 1),
+                         "candidates_s": round(cand, 1)})
             print(f"  {label}: {wall:.1f} s", file=sys.stderr)
 
-    wall = {r["mode"]: r["wall_s"] for r in rows}
-    speedup = wall["dask, 1 worker"] / wall["dask, 2 workers"]
-    vs_process = wall["dask, 2 workers"] / wall["process, 2 workers"] - 1
-    print(f"{'runner':<20} {'wall (s)':>9} {'sum of candidates (s)':>22}")
+    figures = {}
+    for key in ("wall_s", "fanout_s"):
+        t = {r["mode"]: r[key] for r in rows}
+        figures[key] = {"speedup_2_vs_1": round(t["dask, 1 worker"] / t["dask, 2 workers"], 3),
+                        "dask_vs_process": round(t["dask, 2 workers"] / t["process, 2 workers"] - 1, 3)}
+    print(f"{'runner':<20} {'wall (s)':>9} {'fan-out (s)':>12} {'sum of candidates (s)':>22}")
     for r in rows:
-        print(f"{r['mode']:<20} {r['wall_s']:>9.1f} {r['candidates_s']:>22.1f}")
-    print(f"speedup, dask 2 vs 1 worker: {speedup:.2f}x (target >= 1.8x)")
-    print(f"dask vs process at 2 workers: {vs_process:+.1%} (target within 10%)")
+        print(f"{r['mode']:<20} {r['wall_s']:>9.1f} {r['fanout_s']:>12.1f} {r['candidates_s']:>22.1f}")
+    for key, label in (("wall_s", "wall"), ("fanout_s", "fan-out")):
+        f = figures[key]
+        print(f"{label}: dask 2 vs 1 worker {f['speedup_2_vs_1']:.2f}x (target >= 1.8x); "
+              f"dask vs process at 2 workers {f['dask_vs_process']:+.1%} (target within 10%)")
     print(json.dumps({"bench": "dask_fanout", "candidates": 4, "steps": args.steps, "cores": os.cpu_count(),
-                      "runs": rows, "speedup_2_vs_1": round(speedup, 3), "dask_vs_process": round(vs_process, 3)}))
+                      "runs": rows, **figures}))
 
 
 if __name__ == "__main__":
