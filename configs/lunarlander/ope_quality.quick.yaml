@@ -1,7 +1,8 @@
 # The paper's Lunar Lander OPE table ("Off-Policy Evaluation performance on Lunar Lander"), redone
 # and sized for CI: six policies with ground truth, every estimator with a bootstrap interval, and
 # each estimator's quality (Spearman, Kendall, regret@1, MAE, MRE) against the DISCOUNTED ground
-# truth. Same `dataset.collect` block as state_space.quick.yaml, so a stored dataset is reused.
+# truth. The data includes a tiny online DDQN, whose checkpoints are two of the six policies (the
+# quick state-space study logs the heuristic lander instead, so the two no longer share a dataset).
 # At this budget the DDQN checkpoints and CQL agents are weak and FQE is far from converged; read
 # the numbers as a smoke test of the method. The paper-scale study is ope_quality.yaml.
 name: lunarlander-ope-quality-quick

@@ -1,6 +1,6 @@
 # The paper's Lunar Lander reward study (table "Reward function selection via DM-FQE"), sized for
-# CI: the whole study in a few minutes on 2 cores. Same `dataset.collect` block as
-# state_space.quick.yaml, so a stored dataset is reused. At this budget FQE is far from converged;
+# CI: the whole study in a few minutes on 2 cores (a tiny DDQN, heuristic and random episodes;
+# the same `dataset.collect` block as ope_quality.quick.yaml, so a stored dataset is reused). At this budget FQE is far from converged;
 # read the numbers as a smoke test of the method, not as the paper's result (that is reward.yaml).
 name: lunarlander-reward-quick
 kind: reward

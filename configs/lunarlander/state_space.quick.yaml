@@ -1,7 +1,12 @@
 # The paper's Lunar Lander state-space study (table "State space selection via DM-FQE"),
 # sized for CI and `make demo`: the whole study in a few minutes on 2 cores.
-# At this budget the policies are weak and FQE is far from converged; the printed table says
-# how far OPE's pick is from the ground truth. The paper-scale study is state_space.yaml.
+#
+# The data replaces the paper's Double DQN checkpoints with gymnasium's heuristic lander at three
+# noise levels, plus random episodes: the paper-scale study (state_space.yaml) trains DDQN online
+# for 38 minutes, which a demo cannot. At this budget CQL learns to land from S_orig and S_more,
+# and S_less (no position) hovers until the time limit: the ground truth puts it clearly last.
+# FQE's estimates are too high (it extrapolates into states the data does not cover); the table
+# shows them beside the rollouts. README "Quick demo, seed by seed" has the picks for seeds 0-4.
 name: lunarlander-state-space-quick
 kind: state_space
 seed: 0
@@ -12,21 +17,11 @@ dataset:
   collect:
     seed: 0
     max_episode_steps: 1000
-    ddqn:
-      n_steps: 3000
-      n_steps_per_epoch: 1000
-      update_start_step: 500
-      explore_decay_steps: 2500
-      target_update_interval: 500
-      eval_interval_steps: 1000
-      eval_episodes: 2
-      avg_checkpoint_step: 1000
-    behavior:
-      - {policy: random, episodes: 20}
-      - {policy: ddqn_avg, epsilon: 0.3, episodes: 3}
-      - {policy: ddqn_best, epsilon: 0.1, episodes: 3}
-      - {policy: heuristic, epsilon: 0.1, episodes: 25}
-      - {policy: heuristic, epsilon: 0.3, episodes: 25}
+    behavior:                        # about 36k transitions, collected in seconds
+      - {policy: random, episodes: 40}
+      - {policy: heuristic, epsilon: 0.05, episodes: 30}
+      - {policy: heuristic, epsilon: 0.25, episodes: 30}
+      - {policy: heuristic, epsilon: 0.7, episodes: 30}
 
 candidates:
   - name: S_orig
@@ -40,23 +35,25 @@ candidates:
     features: [vx, vy, angle, angular_velocity, left_leg, right_leg]
 
 train:
-  n_steps: 4000
-  n_steps_per_epoch: 1000
-  learning_rate: 5.0e-5
-  batch_size: 128
+  n_steps: 10000
+  n_steps_per_epoch: 2000
+  learning_rate: 3.0e-4
+  batch_size: 256
   target_update_interval: 1000
+  hidden_units: [128, 128]
 
 ope:
-  fqe:
-    n_steps: 4000
-    n_steps_per_epoch: 1000
-    learning_rate: 1.0e-4
-    batch_size: 128
-    target_update_interval: 100
+  fqe:                               # 150 target updates: with gamma 0.99 fewer leave V(s0) rising
+    n_steps: 30000
+    n_steps_per_epoch: 3000
+    learning_rate: 3.0e-4
+    batch_size: 256
+    target_update_interval: 200
+    hidden_units: [128, 128]
 
 ground_truth:
-  episodes: 10
-  n_envs: 10
+  episodes: 30
+  n_envs: 15
 
 runtime:
   max_workers: 2
