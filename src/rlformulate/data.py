@@ -55,13 +55,22 @@ class LoggedDataset:
         """A collected table is named by its directory (``lunarlander-<key>``), a user's file by its stem."""
         return self.path.parent.name if self.path.name == "dataset.parquet" else self.path.stem
 
+    @property
+    def action_labels(self) -> dict[str, int] | None:
+        """The label -> action index mapping of a file with labelled actions, else None."""
+        labels = self.schema.action_labels
+        return None if labels is None else {label: i for i, label in enumerate(labels)}
+
     def summary(self) -> dict:
-        return {
+        out = {
             "path": str(self.path),
             "fingerprint": self.fingerprint,
             "n_transitions": self.n_transitions,
             "n_episodes": self.n_episodes,
         }
+        if self.action_labels is not None:
+            out["action_labels"] = self.action_labels
+        return out
 
 
 def fingerprint_frame(frame: pd.DataFrame, schema: TableSchemaConfig) -> str:
@@ -84,7 +93,10 @@ def read_schema(path: Path) -> TableSchemaConfig:
 
 
 def load_dataset(path: str | Path, schema: TableSchemaConfig | None = None) -> LoggedDataset:
-    """Read a Parquet or CSV logged table and validate it against its schema."""
+    """Read a Parquet or CSV logged table in the canonical layout and validate it against its schema.
+
+    A user's own file, in whatever layout its column roles describe, is read by ``user_files.read_user_file``.
+    """
     path = Path(path)
     if not path.is_file():
         raise DatasetError(f"dataset.path: {path} does not exist")
@@ -104,6 +116,8 @@ def _first_bad_row(mask: np.ndarray) -> int:
 def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -> None:
     """Check columns, types and episode structure; name the column and row of the first problem."""
     s = schema
+    if s.action_size is None:
+        raise DatasetError(f"{where}: the schema gives no action_size")
     required = [s.episode, s.step, s.action, s.terminal, s.truncated]
     required += [c for cols in s.features.values() for c in cols]
     required += [s.component_prefix + c for c in s.reward_components]

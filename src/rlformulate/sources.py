@@ -7,7 +7,8 @@ import json
 from pathlib import Path
 
 from rlformulate.config.sections import DatasetConfig
-from rlformulate.data import LoggedDataset, load_dataset
+from rlformulate.data import LoggedDataset, load_dataset, read_schema
+from rlformulate.user_files import read_user_file
 
 COLLECTOR_VERSION = "1"  # bump when the collector's output for a given config changes
 
@@ -46,4 +47,8 @@ def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = T
 
 
 def open_dataset(cfg: DatasetConfig, path: Path) -> LoggedDataset:
-    return load_dataset(path, cfg.table_schema if cfg.source == "file" else None)
+    """The logged table of ``cfg`` at ``path``: a collected table as stored, a user's file checked and normalised."""
+    if cfg.source != "file":
+        return load_dataset(path)
+    schema = cfg.table_schema or read_schema(Path(path))
+    return read_user_file(path, schema, on_invalid=cfg.on_invalid, max_actions=cfg.max_actions)

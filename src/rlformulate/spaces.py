@@ -7,13 +7,14 @@ candidate's policy sees its projection of the union (``projection_indices``).
 
 from __future__ import annotations
 
+import itertools
 import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from rlformulate.config.load import ConfigError
-from rlformulate.config.sections import CandidateConfig, DerivedFeatureConfig
+from rlformulate.config.sections import CandidateConfig, DerivedFeatureConfig, GroupCandidatesConfig
 from rlformulate.transforms import Transform, build_transform
 
 
@@ -139,3 +140,28 @@ def offline_observations(space: StateSpace, frame, seed: int) -> np.ndarray:
     needed = set(space.base) | {c for d in space.derived for c in d.transform.inputs()}
     inputs = {c: frame[c].to_numpy() for c in needed} or {"_n": np.zeros(len(frame))}
     return observe(space, inputs, lambda d: np.random.default_rng([seed, d.seed_key()]))
+
+
+def group_candidates(spec: GroupCandidatesConfig, groups: list[str]) -> list[dict]:
+    """The candidate configs of ``candidates: {from_groups: ...}``, named after their groups (``task+physio``).
+
+    ``all_combinations``: every non-empty combination, smaller ones first, groups in the dataset's order.
+    Raises ConfigError naming an unknown or repeated group.
+    """
+    if spec.from_groups == "all_combinations":
+        combos = [list(c) for k in range(1, len(groups) + 1) for c in itertools.combinations(groups, k)]
+    else:
+        combos = spec.from_groups
+        for i, combo in enumerate(combos):
+            if not combo:
+                raise ConfigError(f"candidates.from_groups[{i}]: an empty list of groups")
+            for j, g in enumerate(combo):
+                if g not in groups:
+                    raise ConfigError(f"candidates.from_groups[{i}][{j}]: unknown feature group {g!r}; the dataset "
+                                      f"has groups {groups}")
+                if g in combo[:j]:
+                    raise ConfigError(f"candidates.from_groups[{i}][{j}]: group {g!r} is listed twice")
+    out = [{"name": "+".join(c), "groups": list(c)} for c in combos]
+    if spec.include_random:
+        out.append({"name": "random", "policy": "random"})
+    return out

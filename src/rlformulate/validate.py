@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rlformulate.collect.ddqn import POLICY_FILES
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import DatasetConfig, TableSchemaConfig
+from rlformulate.data import read_schema
 from rlformulate.references import handle_from_policy_dir, parse_reference, policy_index, study_candidate_dir
 from rlformulate.sources import open_dataset
 
@@ -32,6 +35,15 @@ def dataset_schema(dataset: DatasetConfig) -> tuple[TableSchemaConfig, str]:
         table = open_dataset(dataset, dataset.path)
         return table.schema, f"{table.n_transitions} rows, {table.n_episodes} episodes"
     return collector_schema(dataset.source), f"collected by '{dataset.source}'"
+
+
+def dataset_groups(dataset: DatasetConfig) -> list[str]:
+    """The feature groups of a study's dataset, in order, without reading the table itself."""
+    if dataset.table_schema is not None:
+        return list(dataset.table_schema.features)
+    if dataset.source == "file":
+        return list(read_schema(Path(dataset.path)).features)
+    return list(collector_schema(dataset.source).features)
 
 
 def check_reference(field: str, text: str, dataset: DatasetConfig, schema: TableSchemaConfig, space) -> None:

@@ -18,25 +18,66 @@ class StrictModel(BaseModel):
 
 
 class TableSchemaConfig(StrictModel):
-    """Column roles of a logged table. Built-in collectors write it as ``schema.json``."""
+    """Column roles of a logged table. Built-in collectors write it as ``schema.json``.
+
+    For your own file (``source: file``) the optional roles (``terminal``, ``truncated``,
+    ``propensity``, ``behavior_policy``) may be absent from the file unless the config names them.
+    """
 
     features: dict[str, list[str]] = Field(
-        description="Feature groups: group name -> feature columns, e.g. {state: [x, y]}."
+        description="Feature groups: group name -> feature columns, e.g. {task: [tracking_err], physio: [hr]}."
     )
     reward_components: list[str] = Field(
         min_length=1, description="Reward component names; column = component_prefix + name."
     )
-    component_prefix: str = Field("r.", description="Prefix of reward component columns.")
-    episode: str = Field("episode", description="Episode id column.")
-    step: str = Field("step", description="Step-within-episode column (0-based).")
-    action: str = Field("action", description="Discrete action column (integers 0..action_size-1).")
-    terminal: str = Field("terminal", description="True when the episode terminated after this step.")
-    truncated: str = Field("truncated", description="True when the episode was cut (time limit) after this step.")
+    component_prefix: str = Field("r.", description="Prefix of reward component columns; \"\" = named as they are.")
+    episode: str = Field("episode", description="Episode id column (any type; rows of an episode may interleave).")
+    step: str = Field("step", description="Step-within-episode column: strictly increasing within an episode.")
+    order_by: str | None = Field(
+        None, description="Instead of `step`: any sortable column (e.g. a timestamp) that orders an episode's rows "
+        "(source: file)."
+    )
+    action: str = Field(
+        "action", description="Action column: integers 0..action_size-1, or labels (mapped to 0..K-1 in sorted "
+        "order, or in `action_labels` order; the mapping is recorded with the fingerprint)."
+    )
+    action_labels: list[str] | None = Field(
+        None, description="The action labels in index order. Default: the labels found, sorted (source: file)."
+    )
+    terminal: str = Field(
+        "terminal", description="True when the episode terminated after this step. If the file has no such "
+        "column, an episode's last step is a timeout."
+    )
+    truncated: str = Field(
+        "truncated", description="True when the episode was cut (time limit) after this step. If absent, an "
+        "episode's last step that is not terminal is truncated."
+    )
     propensity: str | None = Field(
         "behavior_prob", description="Behaviour policy's probability of the logged action, if known."
     )
     behavior_policy: str | None = Field("behavior_policy", description="Behaviour policy id column, if any.")
-    action_size: int = Field(ge=2, description="Number of discrete actions.")
+    action_size: int | None = Field(
+        None, ge=2, description="Number of discrete actions. Default: inferred (the labels, or largest action + 1); "
+        "an error if a given value disagrees with the data."
+    )
+
+    @model_validator(mode="after")
+    def _roles_distinct(self) -> TableSchemaConfig:
+        if self.order_by is not None and "step" in self.model_fields_set:
+            raise ValueError("give either schema.step or schema.order_by, not both")
+        if self.action_labels is not None and len(set(self.action_labels)) != len(self.action_labels):
+            raise ValueError("schema.action_labels: a label is listed twice")
+        seen: dict[str, str] = {}
+        roles = [("features." + g, c) for g, cols in self.features.items() for c in cols]
+        roles += [("reward_components", self.component_prefix + c) for c in self.reward_components]
+        roles += [(r, getattr(self, r)) for r in ("episode", "order_by", "action", "propensity")]
+        for role, column in roles:
+            if column is None:
+                continue
+            if column in seen:
+                raise ValueError(f"schema: column {column!r} is named twice, by {seen[column]} and by {role}")
+            seen[column] = role
+        return self
 
 
 def _collector_of(value) -> str:
@@ -59,6 +100,13 @@ class DatasetConfig(StrictModel):
         None,
         alias="schema",
         description="Column roles (source: file). Defaults to the schema.json next to the file.",
+    )
+    on_invalid: Literal["fail", "drop_episodes"] = Field(
+        "fail", description="Non-numeric or non-finite feature or reward values (source: file): 'fail' rejects the "
+        "file; 'drop_episodes' drops the episodes that have them."
+    )
+    max_actions: int = Field(
+        50, ge=2, description="Most distinct actions (labels) a file may have (source: file): more is rejected."
     )
 
     model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
@@ -95,6 +143,17 @@ class CandidateConfig(StrictModel):
     train: dict[str, Any] = Field(
         default_factory=dict, description="Overrides of the study's `train` settings for this candidate only."
     )
+
+
+class GroupCandidatesConfig(StrictModel):
+    """``candidates: {from_groups: ...}``: one candidate state space per combination of feature groups."""
+
+    from_groups: Literal["all_combinations"] | list[list[str]] = Field(
+        description="'all_combinations': every non-empty combination of the dataset's feature groups; or a list of "
+        "group lists, e.g. [[task], [task, physio]]: exactly those. Each candidate is named after its groups "
+        "(task+physio)."
+    )
+    include_random: bool = Field(False, description="Also the uniform-random baseline, named 'random'.")
 
 
 class RewardConfig(StrictModel):

@@ -6,17 +6,51 @@ from typing import Literal
 
 from pydantic import Field, ValidationError, model_validator
 
-from rlformulate.config.sections import CandidateConfig, CQLConfig, RewardConfig, SelectionConfig, StudyBase
+from rlformulate.config.sections import (
+    CandidateConfig,
+    CQLConfig,
+    DatasetConfig,
+    GroupCandidatesConfig,
+    RewardConfig,
+    SelectionConfig,
+    StudyBase,
+)
+from rlformulate.spaces import group_candidates
+from rlformulate.validate import dataset_groups
 
 
 class StudyConfig(StudyBase):
     """A state-space selection study (``kind: state_space``)."""
 
     kind: Literal["state_space"] = Field(description="Study kind; see the README for the kinds.")
-    candidates: list[CandidateConfig] = Field(min_length=1, description="Candidate state spaces.")
+    candidates: list[CandidateConfig] = Field(
+        min_length=1, description="Candidate state spaces: a list, or {from_groups: all_combinations / [[task], "
+        "[task, physio]], include_random: false}, one candidate per combination of feature groups, named after its "
+        "groups (task+physio)."
+    )
     reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
     train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
     selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _candidates_from_groups(cls, data):
+        """``candidates: {from_groups: ...}`` becomes the list of candidates it stands for."""
+        if not isinstance(data, dict) or not isinstance(data.get("candidates"), dict):
+            return data
+        try:
+            spec = GroupCandidatesConfig.model_validate(data["candidates"])
+        except ValidationError as err:
+            first = err.errors()[0]
+            if first["loc"][0] == "from_groups":
+                raise ValueError("candidates.from_groups: expected 'all_combinations' or a list of group lists, "
+                                 "e.g. [[task], [task, physio]]") from None
+            raise ValueError(f"candidates.{'.'.join(map(str, first['loc']))}: {first['msg']}") from None
+        try:
+            dataset = DatasetConfig.model_validate(data.get("dataset"))
+        except ValidationError:
+            return data  # the dataset's own errors are reported; candidates cannot be resolved without it
+        return {**data, "candidates": group_candidates(spec, dataset_groups(dataset))}
 
     @model_validator(mode="after")
     def _unique_names(self) -> StudyConfig:
