@@ -45,7 +45,7 @@ def read_user_file(path: str | Path, schema: TableSchemaConfig, *, on_invalid: s
     single = first & last
     if single.any():
         raise DatasetError(f"{where}: {int(single.sum())} episode(s) have a single step, e.g. episode "
-                           f"{episode[single][0]!r} at {rows.name(frame.index[single])}; an episode needs at least "
+                           f"{_plain(episode[single][0])!r} at {rows.name(frame.index[single])}; an episode needs at least "
                            f"two steps. Remove them, or check schema.episode ({schema.episode!r}).")
     terminal = _flags(frame, roles.get("terminal"), where, rows)
     truncated = _flags(frame, roles.get("truncated"), where, rows)
@@ -215,8 +215,8 @@ def _ordered(frame: pd.DataFrame, s: TableSchemaConfig, roles: dict, where: str,
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise DatasetError(f"{where}: column {key_col!r}: {what}; {int(bad.sum())} offending row(s), first at "
-                           f"{rows.name(frame.index[bad])}: episode {frame[s.episode].iloc[i]!r} has {k[i]!r} after "
-                           f"{previous[i]!r} at {rows.name(frame.index[i - 1:i])}.")
+                           f"{rows.name(frame.index[bad])}: episode {_plain(frame[s.episode].iloc[i])!r} has "
+                           f"{_plain(k[i])!r} after {_plain(previous[i])!r} at {rows.name(frame.index[i - 1:i])}.")
     return frame
 
 
@@ -265,7 +265,7 @@ def _actions(values: pd.Series, s: TableSchemaConfig, max_actions: int, where: s
         actions = text.map({label: i for i, label in enumerate(labels)}).to_numpy(dtype=np.int64)
         inferred = len(labels)
     if len(found) < 2:
-        raise DatasetError(f"{where}: column {col!r}: every row has the same action {values.iloc[0]!r}; with a single "
+        raise DatasetError(f"{where}: column {col!r}: every row has the same action {_plain(values.iloc[0])!r}; with a single "
                            f"action there is no decision to learn (check schema.action)")
     if inferred > max_actions:
         kind = f"{len(found)} distinct labels" if labels is not None else f"actions up to {inferred - 1}"
@@ -298,6 +298,11 @@ def _put(frame: pd.DataFrame, column: str, values: np.ndarray) -> None:
         if old.dtype.kind == values.dtype.kind and np.array_equal(old, values):
             return
     frame[column] = values
+
+
+def _plain(value):
+    """A numpy scalar as the Python value it holds (so that messages read 3, not np.int64(3))."""
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def _free(name: str, taken) -> str:
