@@ -38,3 +38,17 @@ def test_own_logs_example_runs_from_the_csv_to_the_ranked_groups(tmp_path):
     # the file really is as a user's logger wrote it: labels, no r. prefix, no terminal column
     head = pd.read_csv(ROOT / "configs/examples/own_logs.csv", nrows=5)
     assert not pd.api.types.is_numeric_dtype(head["automation"]) and "terminal" not in head and not any(c.startswith("r.") for c in head)
+
+
+def test_the_issue_s_config_runs_on_a_generated_file(tmp_path):
+    from tests.own_logs import sessions_frame, write_config
+
+    config = write_config(tmp_path, sessions_frame(n_sessions=6, n_steps=12))
+    sets = [a for s in TINY for a in ("--set", s)]
+    proc = subprocess.run([sys.executable, "-m", "rlformulate.cli", "run", str(config), *sets, "--output-dir",
+                           str(tmp_path / "outputs")], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    result = json.loads((tmp_path / "outputs/my-study/result.json").read_text())
+    assert [c["name"] for c in result["candidates"]] == ["task", "physio", "task+physio"]
+    assert result["selected"] in ("task", "physio", "task+physio")
+    assert result["dataset"]["action_labels"] == {"auto": 0, "manual": 1, "off": 2}
