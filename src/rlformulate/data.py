@@ -61,6 +61,10 @@ class LoggedDataset:
         labels = self.schema.action_labels
         return None if labels is None else {label: i for i, label in enumerate(labels)}
 
+    def label_params(self) -> dict[str, str]:
+        """The label map as a parent-run param (``dataset.action_labels``, JSON); nothing for integer actions."""
+        return {} if self.action_labels is None else {"dataset.action_labels": json.dumps(self.action_labels)}
+
     def summary(self) -> dict:
         out = {
             "path": str(self.path),

@@ -107,17 +107,24 @@ class RandomPolicy:
         return torch.full((x.shape[0], self.action_size), 1.0 / self.action_size, device=x.device)
 
 
-def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path) -> Path:
-    """A self-describing policy: ``policy.d3`` plus the features it expects, in order."""
+def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path,
+                action_labels: list[str] | None = None) -> Path:
+    """A self-describing policy: ``policy.d3`` plus the features it expects, in order.
+
+    ``action_labels`` (a user's file with labelled actions: label of index 0, 1, ...) go into
+    ``policy.json`` too, so the registered pyfunc answers in the user's labels.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
+    labels = {} if action_labels is None else {"action_labels": list(action_labels)}
     if isinstance(algo, RandomPolicy):
-        (out_dir / "policy.json").write_text(json.dumps({"policy": "random", "action_size": action_size}))
+        (out_dir / "policy.json").write_text(json.dumps({"policy": "random", "action_size": action_size, **labels}))
         return out_dir
     algo.save(str(out_dir / "policy.d3"))
     meta = {
         "features": space.columns,
         "derived": [d.spec.model_dump() for d in space.derived],
         "action_size": action_size,
+        **labels,
     }
     (out_dir / "policy.json").write_text(json.dumps(meta, indent=2))
     return out_dir

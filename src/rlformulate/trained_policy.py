@@ -63,7 +63,7 @@ def train_cql_policy(name: str, dataset: LoggedDataset, space: StateSpace, state
                  source["episodes"], 100 * data_fraction)
         algo = fit_cql(to_mdp_dataset(obs, sub, reward.relabel(sub)), train_cfg, gamma, seed, label=f"{label} CQL")
         tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-        save_policy(algo, space, dataset.schema.action_size, tmp)
+        save_policy(algo, space, dataset.schema.action_size, tmp, dataset.schema.action_labels)
         shutil.rmtree(out, ignore_errors=True)
         os.replace(tmp, out)
     return handle_from_policy_dir(f"train:{name}", "train", out, dataset.schema.action_size, source)

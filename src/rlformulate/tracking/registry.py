@@ -26,9 +26,10 @@ _EXISTS = {ErrorCode.Name(RESOURCE_ALREADY_EXISTS), ErrorCode.Name(ALREADY_EXIST
 class PolicyModel(mlflow.pyfunc.PythonModel):
     """Pyfunc wrapper of a d3rlpy policy saved as ``policy_dir/policy.d3``.
 
-    ``policy_dir/policy.json`` holds ``{"features": [names...], "action_size": int}``.
-    ``predict`` takes a DataFrame with (at least) those columns, in any order,
-    and returns the greedy actions, shape (n,), int64.
+    ``policy_dir/policy.json`` holds ``{"features": [names...], "action_size": int}`` and, for a
+    user's file with labelled actions, ``"action_labels": [label of action 0, 1, ...]``.
+    ``predict`` takes a DataFrame with (at least) those columns, in any order, and returns the
+    greedy actions, shape (n,): int64 indices, or the original labels (object) when there are labels.
     """
 
     def load_context(self, context: Any) -> None:
@@ -38,6 +39,8 @@ class PolicyModel(mlflow.pyfunc.PythonModel):
         spec = json.loads((policy_dir / "policy.json").read_text())
         self.features: list[str] = list(spec["features"])
         self.action_size = int(spec["action_size"])
+        labels = spec.get("action_labels")
+        self.action_labels = None if labels is None else np.asarray(labels, dtype=object)  # (action_size,)
         self.algo = d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device=None)
 
     # A DataFrame type hint turns off MLflow's input validation (no signature is
@@ -50,7 +53,8 @@ class PolicyModel(mlflow.pyfunc.PythonModel):
                 f"{self.features} (extra columns are ignored)"
             )
         x = model_input[self.features].to_numpy(dtype=np.float32)  # (n, n_features)
-        return np.asarray(self.algo.predict(x), dtype=np.int64)  # (n,)
+        actions = np.asarray(self.algo.predict(x), dtype=np.int64)  # (n,)
+        return actions if self.action_labels is None else self.action_labels[actions]
 
 
 # mlflow.pyfunc warnings that do not apply: PolicyModel is ours and has no signature on purpose.

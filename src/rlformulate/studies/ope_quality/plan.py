@@ -83,7 +83,7 @@ def describe_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, t
     keys = {p.name: policy_key(cfg, p.name, dataset.fingerprint, behavior, tracking_uri) for p in cfg.policies}
     params = {"state": ",".join(plan.space.columns), "candidates": ",".join(keys),
               "estimators": ",".join(cfg.ope.estimators), "ope.epsilon": cfg.ope.epsilon, "ope.clip": cfg.ope.clip,
-              "behavior.source": behavior["source"]}
+              "behavior.source": behavior["source"], **dataset.label_params()}
     return keys, params
 
 

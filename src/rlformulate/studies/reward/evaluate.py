@@ -100,7 +100,7 @@ def _validate_reward(cfg, name, dataset, plan, obs, rewards, work_dir, rec, bars
              gt.return_std)
     rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
     policy_dir = Path(work_dir) / "policies" / f"validation-{name}"
-    save_policy(algo, plan.space, dataset.schema.action_size, policy_dir)
+    save_policy(algo, plan.space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
     rec.artifact(str(policy_dir), artifact_path="policy")
     return {"ground_truth": gt.to_dict(), "policy_dir": str(policy_dir)}
 

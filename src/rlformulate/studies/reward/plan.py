@@ -77,7 +77,7 @@ def describe_reward_study(cfg: RewardStudyConfig, dataset: LoggedDataset, tracki
     plan = plan_reward_study(cfg, dataset)
     keys = {n: reward_key(cfg, n, dataset.fingerprint, policies, tracking_uri) for n in plan.rewards}
     params = {"state": ",".join(plan.space.columns), "candidates": ",".join(plan.rewards), "good": cfg.good,
-              "bad": cfg.bad, "separation.estimator": cfg.separation.estimator}
+              "bad": cfg.bad, "separation.estimator": cfg.separation.estimator, **dataset.label_params()}
     return keys, params
 
 

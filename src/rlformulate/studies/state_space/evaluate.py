@@ -110,7 +110,7 @@ def score_candidate(
         entry["state_utilization"] = su
         rec.metrics({f"su.{g}": v for g, v in su["groups"].items()})
         rec.figure(plot_utilization(su, name), "state_utilization.png")
-    save_policy(algo, space, dataset.schema.action_size, policy_dir)
+    save_policy(algo, space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
     rec.artifact(str(policy_dir), artifact_path="policy")
     entry["policy_dir"] = str(policy_dir)
     entry["wall_time_s"] = round(time.perf_counter() - started, 2)

@@ -66,7 +66,8 @@ def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri:
     """Candidate keys and parent-run params of a state-space study."""
     plan = plan_study(cfg, dataset)
     keys = {name: candidate_key(cfg, name, dataset.fingerprint, tracking_uri) for name in plan.spaces}
-    return keys, {"union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces)}
+    return keys, {"union_features": ",".join(plan.union.columns), "candidates": ",".join(plan.spaces),
+                  **dataset.label_params()}
 
 
 def open_state_space_session(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str, artifact_root: str | None,
