@@ -19,6 +19,8 @@ from rlformulate.config.load import ConfigError
 from rlformulate.flows.settings import configure_prefect, tracking_uri
 
 EXIT_OK, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
+NO_REUSE_HELP = ("recompute every candidate: ignore results persisted by earlier runs and policies saved by them "
+                 "(keys already change with the package's source; this forces it without a code change)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -31,11 +33,13 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a config value (repeatable), e.g. --set train.n_steps=5000")
     run.add_argument("--output-dir", type=Path, default=None, help="default: $RLFORMULATE_OUTPUT_DIR or ./outputs")
     run.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
+    run.add_argument("--no-reuse", action="store_true", help=NO_REUSE_HELP)
 
     rer = sub.add_parser("rerun", help="retrain only the candidates that did not finish, under the same parent run")
     rer.add_argument("target", help="a study directory (outputs/<study>) or an MLflow parent run id")
     rer.add_argument("--output-dir", type=Path, default=None)
     rer.add_argument("--tracking-uri", default=None)
+    rer.add_argument("--no-reuse", action="store_true", help=NO_REUSE_HELP)
 
     val = sub.add_parser("validate", help="check a config and its dataset without training")
     val.add_argument("config", type=Path)
@@ -89,7 +93,15 @@ def cmd_run(args) -> int:
     cfg = load_config(args.config, args.overrides)
     validate(cfg)
     out = _output_dir(args.output_dir)
+    _no_reuse(args)
     return _execute(cfg, out, _tracking_uri(args.tracking_uri, out))
+
+
+def _no_reuse(args) -> None:
+    """``--no-reuse``: before Prefect is imported, refresh its task cache; the library skips saved policies."""
+    if args.no_reuse:
+        os.environ["PREFECT_TASKS_REFRESH_CACHE"] = "true"
+        os.environ["RLFORMULATE_NO_REUSE"] = "1"
 
 
 def cmd_rerun(args) -> int:
@@ -106,6 +118,7 @@ def cmd_rerun(args) -> int:
         uri = _tracking_uri(args.tracking_uri, out)
         parent, config = args.target, _config_of_run(uri, args.target)
     cfg = parse_config(config, f"config of {args.target}")
+    _no_reuse(args)
     return _execute(cfg, out, uri, parent_run_id=parent)
 
 

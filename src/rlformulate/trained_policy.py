@@ -26,7 +26,7 @@ from rlformulate.references import PolicyHandle, handle_from_policy_dir
 from rlformulate.rewards import RewardFunction
 from rlformulate.spaces import StateSpace, offline_observations
 from rlformulate.train import fit_cql
-from rlformulate.version import __version__
+from rlformulate.version import cache_version, reuse_saved
 
 LOG = logging.getLogger("rlformulate")
 
@@ -50,13 +50,13 @@ def train_cql_policy(name: str, dataset: LoggedDataset, space: StateSpace, state
     """
     payload = {"dataset": dataset.fingerprint, "state": space.columns, "state_spec": state_spec.model_dump(),
                "reward": reward.weights, "train": train_cfg.model_dump(), "fraction": data_fraction,
-               "gamma": gamma, "seed": seed, "version": __version__}
+               "gamma": gamma, "seed": seed, "version": cache_version()}
     key = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:12]
     out = Path(study_dir) / "policies" / f"train-{name}-{key}"
     mask = episode_subset(dataset, data_fraction, [seed, zlib.crc32(name.encode())])
     source = {"train": train_cfg.model_dump(), "data_fraction": data_fraction,
               "episodes": int(dataset.frame.loc[mask, dataset.schema.episode].nunique()), "reward": reward.name}
-    if not (out / "policy.d3").is_file():
+    if not (out / "policy.d3").is_file() or not reuse_saved():
         sub = dataclasses.replace(dataset, frame=dataset.frame[mask].reset_index(drop=True))
         obs = offline_observations(space, dataset.frame, seed)[mask]
         LOG.info("policy %s: CQL %d steps on %d episodes (%.0f%% of the data)", label, train_cfg.n_steps,

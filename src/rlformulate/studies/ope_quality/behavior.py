@@ -14,7 +14,7 @@ from rlformulate.ope.behavior import behavior_probs
 from rlformulate.spaces import offline_observations
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import _behavior_source, _digest, plan_quality_study
-from rlformulate.version import __version__
+from rlformulate.version import cache_version, reuse_saved
 
 LOG = logging.getLogger("rlformulate")
 
@@ -40,11 +40,11 @@ def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_d
     source = _behavior_source(cfg, dataset.schema)
     b = cfg.ope.behavior
     columns = list(dataset.feature_names) if b.features == "all" else plan.space.columns
-    key = _digest({"dataset": dataset.fingerprint, "source": source, "version": __version__,
+    key = _digest({"dataset": dataset.fingerprint, "source": source, "version": cache_version(),
                    **({"model": b.model_dump(), "features": columns, "seed": cfg.seed} if source == "model" else {})})
     path = Path(study_dir) / "behavior" / f"mu-{key}.npy"
     meta = path.with_suffix(".json")
-    if path.is_file() and meta.is_file():
+    if path.is_file() and meta.is_file() and reuse_saved():
         return json.loads(meta.read_text())
     s, frame = dataset.schema, dataset.frame
     obs = frame[columns].to_numpy(dtype=np.float32) if b.features == "all" else \

@@ -21,7 +21,7 @@ from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, study_space
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.validate import check_reference, dataset_schema
-from rlformulate.version import __version__
+from rlformulate.version import cache_version
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def policy_key(cfg: OPEQualityStudyConfig, name: str, fingerprint: str, behavior
         "study": cfg.name, "dataset": fingerprint, "policy": spec.model_dump(mode="json"),
         "train": cfg.train_for(name).model_dump() if spec.train else None, "state": cfg.state.model_dump(),
         "reward": cfg.reward.model_dump(), "ope": cfg.ope.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
-        "ground_truth": cfg.ground_truth.model_dump(), "behavior": behavior["key"], "version": __version__,
+        "ground_truth": cfg.ground_truth.model_dump(), "behavior": behavior["key"], "version": cache_version(),
         "tracking_uri": tracking_uri,
     }
     return _digest(payload)

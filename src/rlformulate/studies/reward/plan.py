@@ -20,7 +20,7 @@ from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, study_space
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.validate import check_reference, dataset_schema
-from rlformulate.version import __version__
+from rlformulate.version import cache_version
 
 ROLES = ("good", "bad")
 
@@ -67,7 +67,7 @@ def reward_key(cfg: RewardStudyConfig, name: str, fingerprint: str, policies: di
         "policies": {r: [p["handle"]["reference"], p["handle"]["fingerprint"]] for r, p in policies.items()},
         "validation": [cfg.validation.model_dump(), cfg.train.model_dump(), cfg.ground_truth.model_dump()]
         if cfg.validation.enabled else None,
-        "version": __version__, "tracking_uri": tracking_uri,
+        "version": cache_version(), "tracking_uri": tracking_uri,
     }
     return _digest(payload)
 

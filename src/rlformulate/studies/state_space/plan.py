@@ -17,7 +17,7 @@ from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, build_space, union_space
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.validate import dataset_schema
-from rlformulate.version import __version__
+from rlformulate.version import cache_version
 
 
 @dataclass(frozen=True)
@@ -47,7 +47,7 @@ def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: s
     payload = {
         "study": cfg.name, "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
         "ope": cfg.ope.model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
-        "ground_truth": cfg.ground_truth.model_dump(), "version": __version__, "tracking_uri": tracking_uri,
+        "ground_truth": cfg.ground_truth.model_dump(), "version": cache_version(), "tracking_uri": tracking_uri,
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
 
