@@ -49,3 +49,19 @@ def write_config(tmp: Path, frame: pd.DataFrame | None, name: str = "sessions.cs
     cfg = tmp / "study.yaml"
     cfg.write_text(yaml.safe_dump(study_config(data, **dataset), sort_keys=False))
     return cfg
+
+
+REWARDS = [{"name": "r1", "weights": {"task_error": 1.0, "idle_penalty": 1.0}}, {"name": "r2", "weights": {"bonus": 1.0}},
+           {"name": "r3", "weights": {"task_error": 1.0, "idle_penalty": 1.0, "bonus": 0.5}}]
+
+
+def write_kind_config(tmp: Path, frame: pd.DataFrame, kind: str, **keys) -> Path:
+    """The issue's dataset spec (``write_config``) under another study kind: ``keys`` replace its candidates."""
+    cfg = write_config(tmp, frame)
+    study = yaml.safe_load(cfg.read_text())
+    del study["candidates"]
+    if kind == "reward":
+        del study["reward"]
+    study.update(name=f"my-{kind.replace('_', '-')}", kind=kind, **keys)
+    cfg.write_text(yaml.safe_dump(study, sort_keys=False))
+    return cfg
