@@ -63,6 +63,15 @@ def _parser() -> argparse.ArgumentParser:
     srv.add_argument("--tracking-uri", default=None,
                      help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
 
+    swp = sub.add_parser("sweep", help="run a state-space study once per seed; how often is its pick right?")
+    swp.add_argument("config", type=Path)
+    swp.add_argument("--seeds", required=True, help="seeds, e.g. 0-9 or 0,3,5-7")
+    swp.add_argument("--vary-data", action="store_true",
+                     help="also set dataset.collect.seed per seed (one dataset per seed; default: one shared dataset)")
+    swp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    swp.add_argument("--output-dir", type=Path, default=None)
+    swp.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
+
     ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
     ui.add_argument("--output-dir", type=Path, default=None)
     ui.add_argument("--tracking-uri", default=None)
@@ -158,6 +167,22 @@ def cmd_serve(args) -> int:
                        args.interval)
 
 
+def cmd_sweep(args) -> int:
+    from rlformulate.studies import load_config, validate
+    from rlformulate.sweep import parse_seeds, varied_keys
+
+    seeds = parse_seeds(args.seeds)
+    cfg = load_config(args.config, args.overrides)
+    varied_keys(cfg, args.vary_data)
+    validate(cfg)
+    out = _output_dir(args.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    configure_prefect(out)
+    from rlformulate.flows.sweep import run_sweep
+
+    return run_sweep(args.config, args.overrides, seeds, args.vary_data, out, _tracking_uri(args.tracking_uri, out))
+
+
 def cmd_report(args) -> int:
     import tempfile
 
@@ -222,7 +247,7 @@ def cmd_ui(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "serve": cmd_serve,
-               "ui": cmd_ui}[args.command]
+               "sweep": cmd_sweep, "ui": cmd_ui}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:
