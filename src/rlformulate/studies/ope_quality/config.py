@@ -130,6 +130,27 @@ class QualityMetricsConfig(StrictModel):
     )
 
 
+class GivenTruthConfig(StrictModel):
+    """Each policy's true value, measured outside the logs (its deployment, an A/B test): the truth of a
+    system without a simulator. Give ``values`` or a ``file``; policies without a value are not graded."""
+
+    values: dict[str, float] | None = Field(
+        None, description="Policy name -> its true discounted value (in the units of the study's reward and gamma)."
+    )
+    file: str | None = Field(
+        None, description="A .csv or .parquet file with one row per policy: its name in `policy_column`, its true "
+        "discounted value in `value_column` (a relative path is taken from the working directory, as dataset.path).",
+    )
+    policy_column: str = Field("policy", description="Column of `file` holding the policy names.")
+    value_column: str = Field("value", description="Column of `file` holding the true values.")
+
+    @model_validator(mode="after")
+    def _one_source(self) -> GivenTruthConfig:
+        if (self.values is None) == (self.file is None):
+            raise ValueError("truth: give exactly one of `values` or `file`")
+        return self
+
+
 class OPEQualityStudyConfig(StudyBase):
     """An OPE-quality study (``kind: ope_quality``)."""
 
@@ -145,6 +166,10 @@ class OPEQualityStudyConfig(StudyBase):
     ope: QualityOPEConfig = Field(default_factory=QualityOPEConfig, description="Off-policy evaluation.")
     selection: QualitySelectionConfig = Field(default_factory=QualitySelectionConfig, description="Selection rule.")
     quality: QualityMetricsConfig = Field(default_factory=QualityMetricsConfig, description="Quality metrics.")
+    truth: GivenTruthConfig | None = Field(
+        None, description="The policies' true values given, instead of ground-truth rollouts (your own system, "
+        "no simulator): the estimators are graded against them. Needs ground_truth.enabled: false.",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> OPEQualityStudyConfig:
@@ -163,6 +188,14 @@ class OPEQualityStudyConfig(StudyBase):
         for key in ("policy", "train"):
             if key in self.state.model_fields_set:
                 raise ValueError(f"state.{key}: does not apply to an ope_quality study (see `policies`)")
+        if self.truth is not None:
+            if self.ground_truth.enabled:
+                raise ValueError("truth: the policies' values are given, so there is nothing to roll out; "
+                                 "set ground_truth.enabled: false")
+            unknown = sorted(set(self.truth.values or {}) - seen)
+            if unknown:
+                raise ValueError(f"truth.values: {unknown} are not policies of the study; its policies are "
+                                 f"{[p.name for p in self.policies]}")
         if self.selection.estimator not in self.ope.estimators:
             raise ValueError(f"selection.estimator: {self.selection.estimator!r} is not in ope.estimators "
                              f"{self.ope.estimators}")

@@ -20,6 +20,7 @@ from rlformulate.rewards import RewardFunction, build_reward
 from rlformulate.session import FlowRun, open_session
 from rlformulate.spaces import StateSpace, study_space
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
+from rlformulate.studies.ope_quality.truth import read_given_truth
 from rlformulate.validate import check_reference, dataset_schema
 from rlformulate.version import cache_version
 
@@ -56,8 +57,11 @@ def validate_ope_quality(cfg: OPEQualityStudyConfig) -> str:
     for i, p in enumerate(cfg.policies):
         if p.reference:
             check_reference(f"policies[{i}].reference", p.reference, cfg.dataset, schema, plan.space)
+    given = read_given_truth(cfg)
+    truth = "" if given is None else f"; true values given for {list(given)}"
     return (f"dataset {where}; state {plan.space.name} {plan.space.columns}; {len(cfg.policies)} policies "
-            f"{[p.name for p in cfg.policies]}; estimators {cfg.ope.estimators}; behaviour probabilities {source}")
+            f"{[p.name for p in cfg.policies]}; estimators {cfg.ope.estimators}; behaviour probabilities {source}"
+            f"{truth}")
 
 
 def _digest(payload: dict, n: int = 24) -> str:

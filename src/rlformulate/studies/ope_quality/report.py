@@ -37,13 +37,19 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
     for e in entries:
         table.add_column(e["name"] + (" *" if e["name"] == result["selected"] else ""), justify="right")
     gts = [e.get("ground_truth") for e in entries]
-    table.add_row("GT discounted", *[_num(g and g[TRUTH], "{:.2f}") for g in gts])
+    given = any(e.get("given_truth") for e in entries)  # `truth`: values given, not rolled out
+    if given:
+        table.add_row("truth (given)", *[_num((e.get("given_truth") or {}).get(TRUTH), "{:.2f}") for e in entries],
+                      end_section=not any(gts))
+    if any(gts) or not given:
+        table.add_row("GT discounted", *[_num(g and g[TRUTH], "{:.2f}") for g in gts])
     if any(e.get("ground_truth_soft") for e in entries):  # the truth of the IS family's epsilon-soft targets
         eps = (result.get("target_policy") or {}).get("epsilon")
         table.add_row(f"GT discounted, {eps}-soft", *[_num((e.get("ground_truth_soft") or {}).get(TRUTH), "{:.2f}")
                                                       for e in entries])
-    table.add_row("GT undiscounted (sd)",
-                  *[f"{g['return_mean']:.1f} ({g['return_std']:.1f})" if g else "-" for g in gts], end_section=True)
+    if any(gts) or not given:
+        table.add_row("GT undiscounted (sd)",
+                      *[f"{g['return_mean']:.1f} ({g['return_std']:.1f})" if g else "-" for g in gts], end_section=True)
     for est in result["estimators"]:
         label = "dm (FQE)" if est == "dm" else est
         table.add_row(label, *[_cell((e.get("ope") or {}).get(est), e["status"]) for e in entries])
@@ -53,7 +59,8 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
         table.add_row(f"ESS, IS family (n={n})", *[_num(x, "{:.1f}") for x in ess], end_section=True)
     console.print(table)
 
-    q = Table(title=f"estimator quality against the discounted ground truth ({len(entries)} policies)")
+    against = "the given truth" if given else "the discounted ground truth"
+    q = Table(title=f"estimator quality against {against} ({len(entries)} policies)")
     for col in ("estimator", "Spearman", "Kendall", "regret@1", "MAE", "MRE", "top pick", "n"):
         q.add_column(col, justify="left" if col in ("estimator", "top pick") else "right")
     for est, m in result["quality"].items():
@@ -80,4 +87,5 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
     console.print(f"selected: [bold]{result['selected']}[/bold]  ({result['selection_rule']}; ranking "
                   f"{', '.join(result['ranking'])})")
     if result.get("ground_truth_selected"):
-        console.print(f"ground-truth best (discounted return): {result['ground_truth_selected']}; {verdict_text(result)}")
+        best = "given truth's best" if given else "ground-truth best (discounted return)"
+        console.print(f"{best}: {result['ground_truth_selected']}; {verdict_text(result)}")

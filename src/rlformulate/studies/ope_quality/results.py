@@ -22,6 +22,7 @@ from rlformulate.selection import (
 )
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.report import TRUTH, render_ope_quality
+from rlformulate.studies.ope_quality.truth import attach_given_truth, graded_entries
 
 
 def quality_summary(entries: list[dict], estimators: list[str], relative_error_floor: float = 1.0) -> dict:
@@ -52,11 +53,17 @@ def quality_summary(entries: list[dict], estimators: list[str], relative_error_f
 def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], dataset: LoggedDataset, mlflow_info: dict,
                          prefect_info: dict, state_features: list[str], behavior: dict) -> dict:
     est, rule = cfg.selection.estimator, cfg.selection.rule
+    entries = attach_given_truth(cfg, entries)
+    graded = graded_entries(entries)  # a given truth (``truth``) is graded against as rollouts would be
     ranking = rank(entries, est, rule)
-    gt_ranking = rank_by_ground_truth(entries, TRUTH)
+    gt_ranking = rank_by_ground_truth(graded, TRUTH)
     selected = ranking[0] if ranking else None
     gt_selected = gt_ranking[0] if gt_ranking else None
-    quality = quality_summary(entries, cfg.ope.estimators, cfg.quality.relative_error_floor)
+    quality = quality_summary(graded, cfg.ope.estimators, cfg.quality.relative_error_floor)
+    judged = verdict(graded, selected, cfg.ope.bootstrap.confidence, TRUTH)
+    if cfg.truth is not None:
+        quality = {e: {**q, "against": f"given_truth.{TRUTH}"} for e, q in quality.items()}
+        judged = judged and {**judged, "truth": f"given_truth.{TRUTH}"}
     return {
         "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
         "prefect": prefect_info, "gamma": cfg.gamma,
@@ -68,10 +75,11 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
         "candidates": entries, "ranking": ranking, "selected": selected, "selection_rule": selection_rule(est, rule),
         "ground_truth_ranking": gt_ranking, "ground_truth_selected": gt_selected,
         "selection_matches_ground_truth": (selected == gt_selected) if gt_selected and selected else None,
-        "verdict": verdict(entries, selected, cfg.ope.bootstrap.confidence, TRUTH),
+        "verdict": judged,
         "ope_ties": ope_ties(entries, est, rule),
         "quality": quality,
         "quality_against": {est: q["against"] for est, q in quality.items()},
+        **({"truth": cfg.truth.model_dump(mode="json")} if cfg.truth is not None else {}),
         "config": cfg.model_dump(mode="json", by_alias=True),
     }
 
@@ -103,8 +111,9 @@ def record_quality(result: dict, out_dir: Path) -> dict:
     tracking.log_dict(uri, parent, {"quality": result["quality"], "ranking": result["ranking"],
                                     "ground_truth_ranking": result["ground_truth_ranking"]}, "quality.json")
     tracking.log_artifact(uri, parent, str(write_ope_table(result, out_dir / "ope_table.csv")))
-    if any(e["status"] == "finished" and e.get("ground_truth") for e in result["candidates"]):
-        log_plot(result, plot_estimates_vs_truth(result, out_dir / "estimates_vs_truth.png", TRUTH))
+    graded = {**result, "candidates": graded_entries(result["candidates"])}
+    if any(e["status"] == "finished" and e.get("ground_truth") for e in graded["candidates"]):
+        log_plot(result, plot_estimates_vs_truth(graded, out_dir / "estimates_vs_truth.png", TRUTH))
     log_training_curves(result, ["fqe.loss", "fqe.initial_value"], out_dir)
     text = recorded(render_ope_quality, result, width=200).export_text()  # the artifact and the run's description
     (out_dir / "ope_quality.txt").write_text(text)
