@@ -72,6 +72,12 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--output-dir", type=Path, default=None)
     swp.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
 
+    exp = sub.add_parser("export", help="write a study's (or a stored dataset's) logged table with its schema")
+    exp.add_argument("target", help="a study directory (outputs/<study>), its result.json, or a stored table with "
+                     "schema.json beside it (a collected dataset's directory)")
+    exp.add_argument("--to", required=True, choices=["parquet"], help="format: parquet (dataset.parquet + schema.json)")
+    exp.add_argument("--output", type=Path, default=None, help="directory to write (default: ./exports/<dataset name>)")
+
     ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
     ui.add_argument("--output-dir", type=Path, default=None)
     ui.add_argument("--tracking-uri", default=None)
@@ -227,6 +233,16 @@ def _ui_urls(uri: str, ui: str) -> list[str]:
           if exp["children"] else []))]
 
 
+def cmd_export(args) -> int:
+    from rlformulate.export import dataset_to_export, export_parquet
+
+    data = dataset_to_export(args.target)  # ConfigError before anything is written
+    path = export_parquet(data, (args.output or Path("exports") / data.name).resolve())
+    print(f"{args.target}: {data.n_transitions} transitions in {data.n_episodes} episodes -> {path} and "
+          f"{path.with_name('schema.json')} (fingerprint {data.fingerprint})")
+    return EXIT_OK
+
+
 def cmd_ui(args) -> int:
     out = _output_dir(args.output_dir)
     uri = _tracking_uri(args.tracking_uri, out)
@@ -247,7 +263,7 @@ def cmd_ui(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "serve": cmd_serve,
-               "sweep": cmd_sweep, "ui": cmd_ui}[args.command]
+               "sweep": cmd_sweep, "export": cmd_export, "ui": cmd_ui}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

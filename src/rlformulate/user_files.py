@@ -136,7 +136,9 @@ def _columns_of(frame: pd.DataFrame, s: TableSchemaConfig, where: str) -> dict[s
         column = getattr(s, role)
         if column is None:
             continue
-        if role in s.model_fields_set:
+        # named explicitly, and not merely the default written out (a study's saved config, read again by
+        # rerun or export, has every field set): then the column must exist
+        if role in s.model_fields_set and column != type(s).model_fields[role].default:
             needed.append((role, column))
             roles[role] = column
         elif column in frame.columns and column not in taken:
