@@ -19,7 +19,7 @@ def _collect_cache_key(context, parameters) -> str | None:
     if not path.is_file():
         return None
     # a key is a file name in Prefect's result storage: a user's table is named by a digest of its path
-    name = sources.collect_key(cfg) if cfg.source != "file" else f"file-{hashlib.sha256(str(path).encode()).hexdigest()[:16]}"
+    name = sources.collect_key(cfg) if cfg.source not in ("file", "minari") else f"file-{hashlib.sha256(str(path).encode()).hexdigest()[:16]}"
     return f"{name}-{path.stat().st_mtime_ns}"
 
 

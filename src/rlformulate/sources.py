@@ -8,6 +8,7 @@ from pathlib import Path
 
 from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import LoggedDataset, load_dataset, read_schema
+from rlformulate.minari_source import read_minari
 from rlformulate.user_files import read_user_file
 
 COLLECTOR_VERSION = "1"  # bump when the collector's output for a given config changes
@@ -24,15 +25,17 @@ def collect_key(cfg: DatasetConfig) -> str:
 
 def dataset_path(cfg: DatasetConfig, cache_root: Path) -> Path:
     """Path of the table this config reads (collected tables live under ``cache_root``)."""
-    if cfg.source == "file":
+    if cfg.source == "file" or (cfg.source == "minari" and Path(cfg.path).is_dir()):
         return Path(cfg.path).resolve()
+    if cfg.source == "minari":
+        return Path(cfg.path)  # a local dataset id, looked up by minari
     return (cache_root / collect_key(cfg) / "dataset.parquet").resolve()
 
 
 def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = True) -> Path:
     """Collect the dataset unless a stored one with the same collect config exists."""
     path = dataset_path(cfg, cache_root)
-    if cfg.source == "file" or path.is_file():
+    if cfg.source in ("file", "minari") or path.is_file():
         return path
     if cfg.source == "lunarlander":
         from rlformulate.collect import collect_lunarlander
@@ -48,6 +51,8 @@ def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = T
 
 def open_dataset(cfg: DatasetConfig, path: Path) -> LoggedDataset:
     """The logged table of ``cfg`` at ``path``: a collected table as stored, a user's file checked and normalised."""
+    if cfg.source == "minari":
+        return read_minari(path)
     if cfg.source != "file":
         return load_dataset(path)
     schema = cfg.table_schema or read_schema(Path(path))

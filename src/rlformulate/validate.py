@@ -31,7 +31,7 @@ def dataset_schema(dataset: DatasetConfig) -> tuple[TableSchemaConfig, str]:
     A ``file`` dataset is opened (and validated: DatasetError names the column or row); a built-in
     collector's schema is known in advance.
     """
-    if dataset.source == "file":
+    if dataset.source in ("file", "minari"):
         table = open_dataset(dataset, dataset.path)
         return table.schema, f"{table.n_transitions} rows, {table.n_episodes} episodes"
     return collector_schema(dataset.source), f"collected by '{dataset.source}'"
@@ -43,6 +43,8 @@ def dataset_groups(dataset: DatasetConfig) -> list[str]:
         return list(dataset.table_schema.features)
     if dataset.source == "file":
         return list(read_schema(Path(dataset.path)).features)
+    if dataset.source == "minari":
+        return ["obs"]
     return list(collector_schema(dataset.source).features)
 
 

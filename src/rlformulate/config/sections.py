@@ -88,14 +88,17 @@ def _collector_of(value) -> str:
 class DatasetConfig(StrictModel):
     """Where the logged table comes from: a built-in collector, or your own file."""
 
-    source: Literal["lunarlander", "matb", "file"] = Field(
-        description="'lunarlander' or 'matb' collect with a built-in collector; 'file' loads Parquet or CSV."
+    source: Literal["lunarlander", "matb", "file", "minari"] = Field(
+        description="'lunarlander' or 'matb' collect with a built-in collector; 'file' loads Parquet or CSV; "
+        "'minari' reads a local Minari dataset (features obs_0.., one reward component `reward`)."
     )
     collect: Annotated[
         Union[Annotated[CollectConfig, Tag("lunarlander")], Annotated[MATBCollectConfig, Tag("matb")]],
         Discriminator(_collector_of),
     ] | None = Field(None, description="Collector settings (source: lunarlander or matb); `env` names the simulator.")
-    path: Path | None = Field(None, description="Parquet or CSV file (source: file).")
+    path: Path | None = Field(
+        None, description="Parquet or CSV file (source: file); a local Minari dataset id or its directory (source: minari)."
+    )
     table_schema: TableSchemaConfig | None = Field(
         None,
         alias="schema",
@@ -117,8 +120,11 @@ class DatasetConfig(StrictModel):
             raise ValueError(f"dataset.collect is required when dataset.source is '{self.source}'")
         if self.collect is not None and _collector_of(self.collect) != self.source:
             raise ValueError(f"dataset.collect.env {self.collect.env!r} does not belong to source '{self.source}'")
-        if self.source == "file" and self.path is None:
-            raise ValueError("dataset.path is required when dataset.source is 'file'")
+        if self.source in ("file", "minari") and self.path is None:
+            raise ValueError(f"dataset.path is required when dataset.source is '{self.source}'")
+        if self.source == "minari" and self.table_schema is not None:
+            raise ValueError("dataset.schema: a Minari dataset's columns are fixed (obs_0.., action, reward); "
+                             "remove dataset.schema, or export it to parquet and use source: file")
         return self
 
 
