@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -74,3 +75,22 @@ def test_an_unknown_format_is_refused_by_the_parser(tmp_path, fmt):
     with pytest.raises(SystemExit) as exc:
         main(["export", str(tmp_path), "--to", fmt])
     assert exc.value.code == 2
+
+
+def test_a_study_exports_to_minari_with_its_reward_and_reads_back(tmp_path, monkeypatch, capsys):
+    from rlformulate.minari_source import read_minari
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    study, data = _study_dir(tmp_path, sessions_frame(n_sessions=3, n_steps=4))
+    assert main(["export", str(study), "--to", "minari", "--output", "test/my-study-v0"]) == 0
+    assert "-> Minari dataset test/my-study-v0" in capsys.readouterr().out
+    back, f = read_minari("test/my-study-v0").frame, data.frame
+    np.testing.assert_array_equal(back[[f"obs_{i}" for i in range(5)]].to_numpy(),
+                                  f[data.feature_names].to_numpy(dtype=np.float32).astype(np.float64))
+    assert back["action"].tolist() == f["automation"].tolist()
+    by_hand = f["task_error"] + f["idle_penalty"] + 0.5 * f["bonus"]  # the study's reward weights
+    np.testing.assert_allclose(back["reward"].to_numpy(), by_hand.to_numpy(), rtol=0, atol=1e-12)
+    assert back["terminal"].tolist() == f["done"].tolist() and back["truncated"].tolist() == f["truncated"].tolist()
+    # the id is taken now: refused before anything is written
+    assert main(["export", str(study), "--to", "minari", "--output", "test/my-study-v0"]) == 2
+    assert "a local Minari dataset with this id exists already" in capsys.readouterr().err

@@ -75,8 +75,10 @@ def _parser() -> argparse.ArgumentParser:
     exp = sub.add_parser("export", help="write a study's (or a stored dataset's) logged table with its schema")
     exp.add_argument("target", help="a study directory (outputs/<study>), its result.json, or a stored table with "
                      "schema.json beside it (a collected dataset's directory)")
-    exp.add_argument("--to", required=True, choices=["parquet"], help="format: parquet (dataset.parquet + schema.json)")
-    exp.add_argument("--output", type=Path, default=None, help="directory to write (default: ./exports/<dataset name>)")
+    exp.add_argument("--to", required=True, choices=["parquet", "minari"],
+                     help="parquet: dataset.parquet + schema.json; minari: a local Minari dataset")
+    exp.add_argument("--output", default=None, help="parquet: directory to write (default: ./exports/<dataset name>); "
+                     "minari: the dataset id (default: rlformulate/<dataset name>-v0)")
 
     ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
     ui.add_argument("--output-dir", type=Path, default=None)
@@ -234,10 +236,16 @@ def _ui_urls(uri: str, ui: str) -> list[str]:
 
 
 def cmd_export(args) -> int:
-    from rlformulate.export import dataset_to_export, export_parquet
+    from rlformulate.export import dataset_to_export, export_minari, export_parquet, reward_weights
 
     data = dataset_to_export(args.target)  # ConfigError before anything is written
-    path = export_parquet(data, (args.output or Path("exports") / data.name).resolve())
+    if args.to == "minari":
+        weights = reward_weights(args.target, data)
+        dataset_id = export_minari(data, args.output or f"rlformulate/{data.name}-v0", weights)
+        print(f"{args.target}: {data.n_transitions} transitions in {data.n_episodes} episodes -> Minari dataset "
+              f"{dataset_id} (reward {weights}; load it with minari.load_dataset({dataset_id!r}))")
+        return EXIT_OK
+    path = export_parquet(data, (Path(args.output) if args.output else Path("exports") / data.name).resolve())
     print(f"{args.target}: {data.n_transitions} transitions in {data.n_episodes} episodes -> {path} and "
           f"{path.with_name('schema.json')} (fingerprint {data.fingerprint})")
     return EXIT_OK

@@ -7,6 +7,10 @@ truncated columns, every other column kept), as ``dataset.parquet``, and its res
 as ``schema.json``. Labelled actions are written as their labels, with ``action_labels`` in the
 schema, so ``dataset.source: file`` on the export (no ``dataset.schema`` needed) reads back the same
 table, with the same fingerprint.
+
+``--to minari`` writes a local Minari dataset instead (``export_minari``): it holds one reward per
+step, so the components are summed (with the study's reward weights when the target is a study
+whose config has a ``reward``), and every feature, in schema order, becomes the observation.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from rlformulate.data import LoggedDataset, load_dataset
 from rlformulate.records import write_json_atomic
 from rlformulate.sources import open_dataset
 
-FORMATS = ("parquet",)
+FORMATS = ("parquet", "minari")
 
 
 def _from_study(result_path: Path) -> LoggedDataset:
@@ -73,3 +77,52 @@ def export_parquet(data: LoggedDataset, out_dir: Path) -> Path:
         Path(tmp).unlink(missing_ok=True)
     write_json_atomic(schema.model_dump(mode="json"), out_dir / "schema.json")
     return out_dir / "dataset.parquet"
+
+
+def reward_weights(target: str | Path, data: LoggedDataset) -> dict[str, float]:
+    """The study's reward weights when ``target`` is a study with a ``reward``; else every component, weight 1."""
+    target = Path(target)
+    result = target / "result.json" if target.is_dir() else target
+    if result.name == "result.json" and result.is_file():
+        weights = (json.loads(result.read_text()).get("config", {}).get("reward") or {}).get("weights")
+        if weights:
+            return {c: float(w) for c, w in weights.items()}
+    return {c: 1.0 for c in data.schema.reward_components}
+
+
+def export_minari(data: LoggedDataset, dataset_id: str, weights: dict[str, float]) -> str:
+    """Write ``data`` as the local Minari dataset ``dataset_id`` (under $MINARI_DATASETS_PATH); returns its id.
+
+    Observations (n + 1, D) per episode: the table has no observation after an episode's last step,
+    so its last row's is repeated there. Rewards are ``sum_c weights[c] * component_c``. Raises
+    ConfigError, before writing anything, when minari is missing or the id exists.
+    """
+    try:
+        import gymnasium as gym
+        import minari
+        from minari.data_collector.episode_buffer import EpisodeBuffer
+    except ImportError:
+        raise ConfigError("--to minari needs the minari package: pip install 'rlformulate[minari]' (minari==0.5.4)") \
+            from None
+    if dataset_id in minari.list_local_datasets():
+        raise ConfigError(f"--output {dataset_id}: a local Minari dataset with this id exists already; give another "
+                          f"id (namespace/name-vN) or delete it (minari delete {dataset_id})")
+    s, f = data.schema, data.frame
+    obs = f[data.feature_names].to_numpy(dtype=np.float32)  # (N, D)
+    reward = sum(w * f[data.component_column(c)].to_numpy(dtype=np.float64) for c, w in weights.items())  # (N,)
+    buffers = []
+    for i, (_, rows) in enumerate(f.groupby(s.episode, sort=False)):
+        idx = rows.index.to_numpy()
+        buffers.append(EpisodeBuffer(
+            id=i, observations=np.concatenate([obs[idx], obs[idx[-1:]]]), actions=rows[s.action].to_numpy(np.int64),
+            rewards=reward[idx].tolist(), terminations=rows[s.terminal].astype(bool).tolist(),
+            truncations=rows[s.truncated].astype(bool).tolist()))
+    labels = "" if s.action_labels is None else "; actions: " + ", ".join(
+        f"{i}={label}" for i, label in enumerate(s.action_labels))
+    minari.create_dataset_from_buffers(
+        dataset_id, buffers, algorithm_name="logged (rlformulate export)",
+        action_space=gym.spaces.Discrete(s.action_size),
+        observation_space=gym.spaces.Box(-np.inf, np.inf, (len(data.feature_names),), np.float32),
+        description=f"{data.name} (fingerprint {data.fingerprint}): observation = {data.feature_names}; reward = "
+                    + " + ".join(f"{w:g}*{c}" for c, w in weights.items()) + labels)
+    return dataset_id
