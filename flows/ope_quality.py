@@ -15,6 +15,7 @@ from prefect.futures import wait
 
 from rlformulate import sources
 from rlformulate.flows.runtime import for_workers, gather, run_study_flow
+from rlformulate.records import contained
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig, build_quality_result, plan_quality_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
@@ -24,7 +25,7 @@ from rlformulate.tasks.ope_quality import evaluate_policy, open_quality_study, p
 def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_uri: str,
                       artifact_root: str | None = None, parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
-    study_dir = out / config.name
+    study_dir = contained(out, config.name)
     dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     behavior = prepare_behavior(config, dataset_path, str(study_dir))
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),

@@ -15,6 +15,7 @@ from prefect.futures import wait
 
 from rlformulate import sources
 from rlformulate.flows.runtime import for_workers, gather, run_study_flow
+from rlformulate.records import contained
 from rlformulate.studies.reward import RewardStudyConfig, build_reward_result, plan_reward_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
@@ -24,7 +25,7 @@ from rlformulate.tasks.reward import evaluate_reward, open_reward_study, prepare
 def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, artifact_root: str | None = None,
                  parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
-    study_dir = out / config.name
+    study_dir = contained(out, config.name)
     dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),

@@ -15,6 +15,7 @@ from prefect.futures import wait
 
 from rlformulate import sources
 from rlformulate.flows.runtime import for_workers, gather, run_study_flow
+from rlformulate.records import contained
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.state_space import evaluate_candidate, open_study, record_selection
@@ -24,7 +25,7 @@ from rlformulate.tasks.state_space import evaluate_candidate, open_study, record
 def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, artifact_root: str | None = None,
                       parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
-    study_dir = out / config.name
+    study_dir = contained(out, config.name)
     dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
     session = open_study(config, dataset_path, tracking_uri, artifact_root, str(study_dir), parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))

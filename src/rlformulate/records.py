@@ -15,6 +15,19 @@ from pathlib import Path
 RECORD = "run.json"
 
 
+def contained(root: Path, *parts: str) -> Path:
+    """``root / parts...`` (as given), once its resolved form is checked to lie inside ``root``. Raises ValueError.
+
+    Every name a config gives (study, candidate, reward, policy) already has a pattern; this is the
+    check on the path itself, against ``..``, absolute parts and symbolic links that lead out.
+    """
+    base = Path(root).resolve()
+    path = base.joinpath(*parts).resolve()
+    if path != base and base not in path.parents:
+        raise ValueError(f"{Path(root).joinpath(*parts)}: resolves to {path}, outside {base}")
+    return Path(root).joinpath(*parts)
+
+
 def write_json_atomic(obj: dict, path: Path) -> Path:
     """Write JSON so that readers never see a half-written file."""
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ import numpy as np
 from rlformulate.config.sections import CandidateConfig, CQLConfig
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.policies import save_policy
+from rlformulate.records import contained
 from rlformulate.references import PolicyHandle, handle_from_policy_dir
 from rlformulate.rewards import RewardFunction
 from rlformulate.spaces import StateSpace, offline_observations
@@ -52,7 +53,7 @@ def train_cql_policy(name: str, dataset: LoggedDataset, space: StateSpace, state
                "reward": reward.weights, "train": train_cfg.model_dump(), "fraction": data_fraction,
                "gamma": gamma, "seed": seed, "version": cache_version()}
     key = hashlib.sha256(json.dumps(payload, sort_keys=True, default=str).encode()).hexdigest()[:12]
-    out = Path(study_dir) / "policies" / f"train-{name}-{key}"
+    out = contained(study_dir, "policies", f"train-{name}-{key}")
     mask = episode_subset(dataset, data_fraction, [seed, zlib.crc32(name.encode())])
     source = {"train": train_cfg.model_dump(), "data_fraction": data_fraction,
               "episodes": int(dataset.frame.loc[mask, dataset.schema.episode].nunique()), "reward": reward.name}

@@ -17,6 +17,7 @@ from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.policies import ProjectedPolicy, save_policy
+from rlformulate.records import contained
 from rlformulate.references import PolicyHandle, load_policy, policy_index
 from rlformulate.rollout import rollout
 from rlformulate.spaces import offline_observations
@@ -99,7 +100,7 @@ def _validate_reward(cfg, name, dataset, plan, obs, rewards, work_dir, rec, bars
     LOG.info("%s validation: CQL with this reward returns %.1f (sd %.1f) in the task", name, gt.return_mean,
              gt.return_std)
     rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
-    policy_dir = Path(work_dir) / "policies" / f"validation-{name}"
+    policy_dir = contained(work_dir, "policies", f"validation-{name}")
     save_policy(algo, plan.space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
     rec.artifact(str(policy_dir), artifact_path="policy")
     return {"ground_truth": gt.to_dict(), "policy_dir": str(policy_dir)}

@@ -17,6 +17,7 @@ from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.plotting import plot_utilization
 from rlformulate.policies import ProjectedPolicy, RandomPolicy, save_policy
+from rlformulate.records import contained
 from rlformulate.rollout import rollout
 from rlformulate.spaces import StateSpace, offline_observations, projection_indices
 from rlformulate.studies.state_space.config import StudyConfig
@@ -127,6 +128,6 @@ def evaluate_candidate(
     key: str = "",
 ) -> dict:
     """``score_candidate`` inside its own MLflow child run of the study's parent run."""
-    policy_dir = work_dir / "policies" / (f"{name}-{key[:12]}" if key else name)
+    policy_dir = contained(work_dir, "policies", f"{name}-{key[:12]}" if key else name)
     return in_child_run(cfg, name, handle, key, lambda rec: score_candidate(cfg, name, dataset, policy_dir, rec),
                         dataset)
