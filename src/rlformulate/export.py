@@ -16,8 +16,6 @@ whose config has a ``reward``), and every feature, in schema order, becomes the 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +23,7 @@ import numpy as np
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import LoggedDataset, load_dataset
-from rlformulate.records import write_json_atomic
+from rlformulate.records import write_atomic, write_json_atomic
 from rlformulate.sources import open_dataset
 
 FORMATS = ("parquet", "minari")
@@ -68,13 +66,7 @@ def export_parquet(data: LoggedDataset, out_dir: Path) -> Path:
         frame[schema.action] = np.asarray(schema.action_labels, dtype=object)[frame[schema.action].to_numpy()]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".dataset.parquet.", suffix=".tmp")
-    os.close(fd)
-    try:
-        frame.to_parquet(tmp, index=False)
-        os.replace(tmp, out_dir / "dataset.parquet")
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_atomic(out_dir / "dataset.parquet", lambda fh: frame.to_parquet(fh, index=False))
     write_json_atomic(schema.model_dump(mode="json"), out_dir / "schema.json")
     return out_dir / "dataset.parquet"
 

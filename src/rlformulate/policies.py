@@ -10,11 +10,13 @@ algorithm's observation scaler, which its impl would otherwise skip, is applied 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from rlformulate.records import replace_dir, staging_dir, write_atomic
 from rlformulate.spaces import StateSpace
 
 
@@ -113,18 +115,26 @@ def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path,
 
     ``action_labels`` (a user's file with labelled actions: label of index 0, 1, ...) go into
     ``policy.json`` too, so the registered pyfunc answers in the user's labels.
+
+    The directory is written as one unit: into a new directory beside ``out_dir``, which then
+    replaces it. A reader (or a crash) never sees a ``policy.d3`` without its ``policy.json``.
     """
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir = Path(out_dir)
     labels = {} if action_labels is None else {"action_labels": list(action_labels)}
-    if isinstance(algo, RandomPolicy):
-        (out_dir / "policy.json").write_text(json.dumps({"policy": "random", "action_size": action_size, **labels}))
-        return out_dir
-    algo.save(str(out_dir / "policy.d3"))
-    meta = {
-        "features": space.columns,
-        "derived": [d.spec.model_dump() for d in space.derived],
-        "action_size": action_size,
-        **labels,
-    }
-    (out_dir / "policy.json").write_text(json.dumps(meta, indent=2))
-    return out_dir
+    staged = staging_dir(out_dir)
+    try:
+        if isinstance(algo, RandomPolicy):
+            meta = {"policy": "random", "action_size": action_size, **labels}
+        else:
+            algo.save(str(staged / "policy.d3"))
+            meta = {
+                "features": space.columns,
+                "derived": [d.spec.model_dump() for d in space.derived],
+                "action_size": action_size,
+                **labels,
+            }
+        write_atomic(staged / "policy.json", json.dumps(meta, indent=2))
+        return replace_dir(staged, out_dir)
+    except BaseException:
+        shutil.rmtree(staged, ignore_errors=True)
+        raise

@@ -1,4 +1,8 @@
-"""Record files on disk: JSON written atomically, and the execution record ``<study_dir>/run.json``.
+"""Record files on disk: files and directories written atomically, and the execution record ``<study_dir>/run.json``.
+
+``write_atomic`` is the one way a file is written: a temporary file beside the target, fsync,
+``os.replace``, the temporary file removed on any error, mode 0644. ``replace_dir`` puts a
+directory written beside its target in place as one unit.
 
 ``run.json`` records the execution in progress (parent run id, tracking URI, config, status);
 ``rlformulate.session`` resumes an execution from it. A leaf module: it imports nothing of ours.
@@ -6,11 +10,15 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import IO
 
 RECORD = "run.json"
 
@@ -28,14 +36,79 @@ def contained(root: Path, *parts: str) -> Path:
     return Path(root).joinpath(*parts)
 
 
-def write_json_atomic(obj: dict, path: Path) -> Path:
-    """Write JSON so that readers never see a half-written file."""
+FILE_MODE = 0o644
+
+
+def _fsync_dir(path: Path) -> None:
+    with contextlib.suppress(OSError):  # not every filesystem lets a directory be opened
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def write_atomic(path: Path, content: bytes | str | Callable[[IO[bytes]], object]) -> Path:
+    """Write ``path`` so that readers see the old file or the whole new one, never a part.
+
+    ``content`` is bytes, text (UTF-8) or a function that writes to a binary file object. The
+    temporary file (``.<name>.*.tmp`` beside the target) is fsynced, given mode 0644 and renamed
+    over the target; on any error it is removed and the target is left as it was.
+    """
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(obj, fh, indent=2)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            if callable(content):
+                content(fh)
+            else:
+                fh.write(content.encode() if isinstance(content, str) else content)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(path.parent)
     return path
+
+
+def write_json_atomic(obj: dict, path: Path) -> Path:
+    """JSON through ``write_atomic``."""
+    return write_atomic(path, json.dumps(obj, indent=2))
+
+
+def staging_dir(target: Path) -> Path:
+    """A new empty directory beside ``target`` (same filesystem), to be put in place by ``replace_dir``."""
+    target = Path(target)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
+
+
+def replace_dir(staged: Path, target: Path) -> Path:
+    """Put the directory ``staged`` in place of ``target`` as one unit (the old one, if any, is removed).
+
+    Readers see the old directory or the new one; for a moment between the two renames, none.
+    """
+    staged, target = Path(staged), Path(target)
+    os.chmod(staged, 0o755)  # mkdtemp makes it 0700
+    old = None
+    if target.exists():
+        old = target.with_name(f".{target.name}.old{os.getpid()}.{time.monotonic_ns()}")
+        os.replace(target, old)
+    try:
+        os.replace(staged, target)
+    except BaseException:
+        if old is not None:
+            os.replace(old, target)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+    _fsync_dir(target.parent)
+    return target
 
 
 def load_record(study_dir: Path) -> dict | None:

@@ -12,8 +12,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
-import shutil
 import zlib
 from pathlib import Path
 
@@ -63,8 +61,5 @@ def train_cql_policy(name: str, dataset: LoggedDataset, space: StateSpace, state
         LOG.info("policy %s: CQL %d steps on %d episodes (%.0f%% of the data)", label, train_cfg.n_steps,
                  source["episodes"], 100 * data_fraction)
         algo = fit_cql(to_mdp_dataset(obs, sub, reward.relabel(sub)), train_cfg, gamma, seed, label=f"{label} CQL")
-        tmp = out.with_name(out.name + f".tmp{os.getpid()}")
-        save_policy(algo, space, dataset.schema.action_size, tmp, dataset.schema.action_labels)
-        shutil.rmtree(out, ignore_errors=True)
-        os.replace(tmp, out)
+        save_policy(algo, space, dataset.schema.action_size, out, dataset.schema.action_labels)  # as one unit
     return handle_from_policy_dir(f"train:{name}", "train", out, dataset.schema.action_size, source)

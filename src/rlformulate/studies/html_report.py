@@ -13,6 +13,7 @@ from pathlib import Path
 import yaml
 
 from rlformulate import tracking
+from rlformulate.records import write_atomic
 from rlformulate.results import recorded
 from rlformulate.studies.registry import get
 
@@ -58,7 +59,7 @@ def html_report(result: dict, plots_dir: Path) -> str:
 
 def write_html_report(result: dict, plots_dir: Path, path: Path, log: bool = True) -> Path:
     """Write the report to ``path``; with ``log``, also as an artifact of the study's MLflow parent run."""
-    path.write_text(html_report(result, plots_dir), encoding="utf-8")
+    write_atomic(path, html_report(result, plots_dir))
     mlflow = result.get("mlflow") or {}
     if log and mlflow.get("parent_run_id"):
         tracking.log_artifact(mlflow["tracking_uri"], mlflow["parent_run_id"], str(path))

@@ -4,26 +4,19 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from pathlib import Path
 
 import numpy as np
 
 from rlformulate.data import LoggedDataset
 from rlformulate.ope.behavior import behavior_probs
+from rlformulate.records import write_atomic
 from rlformulate.spaces import offline_observations
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import _behavior_source, _digest, plan_quality_study
 from rlformulate.version import cache_version, reuse_saved
 
 LOG = logging.getLogger("rlformulate")
-
-
-def _write_atomic(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
 
 
 def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_dir: Path) -> dict:
@@ -64,10 +57,6 @@ def prepare_behavior(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, study_d
         LOG.info("behaviour model (%s on %d features, %d folds by episode): out-of-fold log-loss %.4f nats/step, "
                  "calibration error %.3f", b.model, len(columns), b.folds, probs.log_loss, info["calibration_ece"])
 
-    def save(tmp: Path) -> None:
-        with open(tmp, "wb") as fh:  # a file object: np.save would append ".npy" to a name
-            np.save(fh, probs.probs)
-
-    _write_atomic(path, save)
-    _write_atomic(meta, lambda tmp: tmp.write_text(json.dumps(info, indent=2)))
+    write_atomic(path, lambda fh: np.save(fh, probs.probs))  # a file object: np.save would append ".npy" to a name
+    write_atomic(meta, json.dumps(info, indent=2))
     return info

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 from pathlib import Path
 
 from rlformulate import tracking
@@ -10,6 +11,7 @@ from rlformulate.data import LoggedDataset
 from rlformulate.ope.estimators import get_estimator
 from rlformulate.ope.quality import METRICS, estimator_quality
 from rlformulate.plotting import plot_estimates_vs_truth
+from rlformulate.records import write_atomic
 from rlformulate.results import close_record, log_plot, log_training_curves, open_record, recorded, table_note
 from rlformulate.selection import (
     estimate_columns,
@@ -87,16 +89,15 @@ def build_quality_result(cfg: OPEQualityStudyConfig, entries: list[dict], datase
 def write_ope_table(result: dict, path: Path) -> Path:
     """The paper's table as CSV: one row per ground truth / estimator, one column per policy."""
     entries = result["candidates"]
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["row", "quantity"] + [e["name"] for e in entries])
-        for key, label in ((TRUTH, "ground truth (discounted)"), ("return_mean", "ground truth (undiscounted)")):
-            w.writerow([label, "value"] + [(e.get("ground_truth") or {}).get(key, "") for e in entries])
-        for est in result["estimators"]:
-            for q in ("value", "ci_low", "ci_high", "ess"):
-                w.writerow([est, q] + [(e.get("ope") or {}).get(est, {}).get(q, "") for e in entries])
-    return path
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(["row", "quantity"] + [e["name"] for e in entries])
+    for key, label in ((TRUTH, "ground truth (discounted)"), ("return_mean", "ground truth (undiscounted)")):
+        w.writerow([label, "value"] + [(e.get("ground_truth") or {}).get(key, "") for e in entries])
+    for est in result["estimators"]:
+        for q in ("value", "ci_low", "ci_high", "ess"):
+            w.writerow([est, q] + [(e.get("ope") or {}).get(est, {}).get(q, "") for e in entries])
+    return write_atomic(path, buf.getvalue())
 
 
 def record_quality(result: dict, out_dir: Path) -> dict:
@@ -116,6 +117,6 @@ def record_quality(result: dict, out_dir: Path) -> dict:
         log_plot(result, plot_estimates_vs_truth(graded, out_dir / "estimates_vs_truth.png", TRUTH))
     log_training_curves(result, ["fqe.loss", "fqe.initial_value"], out_dir)
     text = recorded(render_ope_quality, result, width=200).export_text()  # the artifact and the run's description
-    (out_dir / "ope_quality.txt").write_text(text)
+    write_atomic(out_dir / "ope_quality.txt", text)
     tracking.log_artifact(uri, parent, str(out_dir / "ope_quality.txt"))
     return close_record(result, out_dir, failed, table_note(render_ope_quality, result, text))
