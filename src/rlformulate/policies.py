@@ -9,6 +9,7 @@ algorithm's observation scaler, which its impl would otherwise skip, is applied 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -128,6 +129,7 @@ def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path,
         else:
             algo.save(str(staged / "policy.d3"))
             meta = {
+                "sha256": "sha256:" + hashlib.sha256((staged / "policy.d3").read_bytes()).hexdigest(),  # checked at load
                 "features": space.columns,
                 "derived": [d.spec.model_dump() for d in space.derived],
                 "action_size": action_size,

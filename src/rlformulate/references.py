@@ -94,6 +94,21 @@ def _sha256(path: Path) -> str:
     return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+PICKLE_NOTE = "policy files are pickles, so one is loaded only when it is the file that was saved"
+
+
+def _recorded_sha256(reference: str, d3: Path, recorded: str | None) -> str:
+    """The sha256 ``policy.json`` recorded when ``policy.d3`` was saved, checked against the file. Raises ConfigError."""
+    if not recorded:
+        raise ConfigError(f"policy reference {reference!r}: {d3.parent / 'policy.json'} records no sha256 of "
+                          f"policy.d3 (saved by an older version?); {PICKLE_NOTE}: run the study that made it again")
+    actual = _sha256(d3)
+    if actual != recorded:
+        raise ConfigError(f"policy reference {reference!r}: {d3} has {actual}, but {recorded} was recorded when it "
+                          f"was saved; the file has changed since, and {PICKLE_NOTE}")
+    return actual
+
+
 def random_handle(reference: str, action_size: int) -> PolicyHandle:
     return PolicyHandle(reference, "random", None, (), int(action_size))
 
@@ -129,7 +144,8 @@ def handle_from_policy_dir(reference: str, kind: Kind, policy_dir: Path, action_
     if not d3.is_file():
         raise ConfigError(f"policy reference {reference!r}: {d3} does not exist")
     handle = PolicyHandle(reference, kind, str(d3.resolve()), tuple(meta["features"]), int(meta["action_size"]),
-                          tuple(meta.get("derived", ())), _sha256(d3), dict(source or {}))
+                          tuple(meta.get("derived", ())), _recorded_sha256(reference, d3, meta.get("sha256")),
+                          dict(source or {}))
     if handle.action_size != action_size:
         raise ConfigError(f"policy reference {reference!r}: it has {handle.action_size} actions; "
                           f"the dataset has {action_size}")
@@ -198,6 +214,10 @@ def load_policy(handle: PolicyHandle, seed: int = 0):
         return RandomPolicy(handle.action_size, seed)
     import d3rlpy
 
+    actual = _sha256(Path(handle.path))  # checked before unpickling: the file may have changed since it was resolved
+    if actual != handle.fingerprint:
+        raise ConfigError(f"policy reference {handle.reference!r}: {handle.path} has {actual}, but it was resolved "
+                          f"as {handle.fingerprint}; {PICKLE_NOTE}")
     return d3rlpy.load_learnable(handle.path, device="cpu:0")
 
 
