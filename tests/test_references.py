@@ -118,7 +118,8 @@ def _study(tmp_path, candidates):
 
 def _policy_dir(path, features):
     saved_algo(path / "policy.d3", obs_dim=len(features))
-    (path / "policy.json").write_text(json.dumps({"features": features, "derived": [], "action_size": 4}))
+    (path / "policy.json").write_text(json.dumps({"features": features, "derived": [], "action_size": 4,
+                                                  "sha256": sha(path / "policy.d3")}))  # as save_policy records it
     return path
 
 
