@@ -39,11 +39,9 @@ def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
     record = load_record(study_dir)
     if not record or record.get("status") == "complete" or record.get("tracking_uri") != tracking_uri:
         return None
-    try:
-        tracking.get_run_info(tracking_uri, record["parent_run_id"])
-    except Exception:  # noqa: BLE001 - the store was reset or the run deleted: start afresh
-        return None
-    return record["parent_run_id"]
+    # only "run not found" (the store was reset, the run deleted) starts afresh; a locked store is
+    # retried, and an error that remains is raised: a new parent run would split the execution in two
+    return record["parent_run_id"] if tracking.run_exists(tracking_uri, record["parent_run_id"]) else None
 
 
 def open_session(

@@ -28,6 +28,8 @@ from rlformulate.tracking.runs import (
     log_params,
     metric_histories,
     reopen_run,
+    retry_locked,
+    run_exists,
     runs_tagged,
     set_tags,
     start_run,
@@ -35,7 +37,7 @@ from rlformulate.tracking.runs import (
 from rlformulate.tracking.views import compare_url, experiment_url, share_view, study_experiments
 
 __all__ = [
-    "MLflowAdapter", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "artifact_location", "child_runs", "copy_run", "end_run",
+    "MLflowAdapter", "retry_locked", "run_exists", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "artifact_location", "child_runs", "copy_run", "end_run",
     "download_policy", "compare_url", "experiment_url", "share_view", "log_dataset", "study_experiments", "download_artifacts", "metric_histories",
     "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
     "log_metrics", "log_params", "register_policy", "reopen_run", "runs_tagged", "set_tags", "start_run",

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import functools
 import json
+import logging
+import random
 import threading
 import time
 import warnings
@@ -15,7 +18,7 @@ import mlflow.pyfunc
 import numpy as np
 from mlflow.entities import DatasetInput, InputTag, Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
-from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
+from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, RESOURCE_DOES_NOT_EXIST, ErrorCode
 from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
 
 MAX_PARAM_VALUE_LENGTH = 6000  # mlflow.utils.validation.MAX_PARAM_VAL_LENGTH
@@ -32,8 +35,67 @@ _GLOBAL_URI_LOCK = threading.Lock()
 _EXISTS = {ErrorCode.Name(RESOURCE_ALREADY_EXISTS), ErrorCode.Name(ALREADY_EXISTS)}
 
 
+LOG = logging.getLogger("rlformulate")
+LOCKED_RETRIES = 8  # with LOCKED_BASE_DELAY_S doubling (capped at 4 s) and jitter: about 25 s at most
+LOCKED_BASE_DELAY_S = 0.1
+_LOCKED = ("database is locked", "database table is locked", "sqlite_busy")
+
+
+def is_locked(exc: BaseException) -> bool:
+    """A SQLite store busy with another writer: ``database is locked``, however MLflow/SQLAlchemy wrapped it."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if any(s in str(exc).lower() for s in _LOCKED):
+            return True
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def retry_locked(fn, *args, retries: int = LOCKED_RETRIES, base_delay: float = LOCKED_BASE_DELAY_S, **kwargs):
+    """``fn(*args, **kwargs)``, retried with exponential backoff (and jitter) while the store is locked.
+
+    SQLite waits out a busy store for its busy timeout, but it returns "database is locked" at once
+    when two writers would deadlock, and many worker processes writing per-epoch metrics meet that.
+    A locked write was rolled back, so trying it again is safe. Other errors are raised at once.
+    """
+    for attempt in range(retries + 1):
+        try:
+            return fn(*args, **kwargs)
+        except Exception as exc:
+            if attempt == retries or not is_locked(exc):
+                raise
+            delay = min(4.0, base_delay * 2 ** attempt) * (0.5 + random.random())
+            LOG.debug("tracking store locked (%s); retry %d in %.2f s", type(exc).__name__, attempt + 1, delay)
+            time.sleep(delay)
+
+
+class _RetryingClient:
+    """An ``MlflowClient`` whose calls are retried while a SQLite store is locked (``retry_locked``)."""
+
+    def __init__(self, client: mlflow.MlflowClient):
+        self._inner = client
+
+    def __getattr__(self, name: str):
+        attr = getattr(self._inner, name)
+        if not callable(attr) or name.startswith("_"):
+            return attr
+        return functools.partial(retry_locked, attr)
+
+
 def _client(tracking_uri: str) -> mlflow.MlflowClient:
-    return mlflow.MlflowClient(tracking_uri=tracking_uri, registry_uri=tracking_uri)
+    return _RetryingClient(mlflow.MlflowClient(tracking_uri=tracking_uri, registry_uri=tracking_uri))
+
+
+def run_exists(tracking_uri: str, run_id: str) -> bool:
+    """Whether the store has the run. Only "not found" is False: any other error (a locked store) is raised."""
+    try:
+        _client(tracking_uri).get_run(run_id)
+    except MlflowException as exc:
+        if exc.error_code == ErrorCode.Name(RESOURCE_DOES_NOT_EXIST):
+            return False
+        raise
+    return True
 
 
 def _log_batch(client: mlflow.MlflowClient, run_id: str, kind: str, entities: list) -> None:

@@ -1,0 +1,104 @@
+"""Issue 18, item 4 (library side): a locked SQLite store is retried, and a resume never hides an error.
+
+The locks here are real: a second SQLite connection holds an exclusive transaction on the file.
+"""
+
+import json
+import sqlite3
+import threading
+import time
+
+import pytest
+from mlflow.exceptions import MlflowException
+
+from rlformulate import tracking
+from rlformulate.session import resumable_parent
+from rlformulate.tracking.runs import is_locked
+
+
+def _hold_lock(path, seconds):
+    """An exclusive transaction on ``path`` for ``seconds``, in a thread; returns once it holds."""
+    held = threading.Event()
+
+    def hold():
+        con = sqlite3.connect(path, timeout=0, isolation_level=None)
+        con.execute("BEGIN EXCLUSIVE")
+        held.set()
+        time.sleep(seconds)
+        con.execute("COMMIT")
+        con.close()
+    thread = threading.Thread(target=hold)
+    thread.start()
+    held.wait(5)
+    return thread
+
+
+def _writer(path, attempts):
+    def write():
+        attempts.append(time.monotonic())
+        con = sqlite3.connect(path, timeout=0)  # no busy wait: "database is locked" at once, as in a deadlock
+        try:
+            with con:
+                con.execute("INSERT INTO metrics VALUES (1.0)")
+        finally:
+            con.close()
+    return write
+
+
+def test_a_locked_write_is_retried_with_backoff_until_it_succeeds(tmp_path):
+    path = tmp_path / "store.db"
+    with sqlite3.connect(path) as con:
+        con.execute("CREATE TABLE metrics (value REAL)")
+    attempts = []
+    thread = _hold_lock(path, 0.8)
+    with pytest.raises(sqlite3.OperationalError, match="database is locked"):
+        _writer(path, [])()  # the lock is real
+    tracking.retry_locked(_writer(path, attempts), base_delay=0.05)
+    thread.join()
+    assert len(attempts) >= 3
+    gaps = [b - a for a, b in zip(attempts, attempts[1:])]
+    assert gaps[-1] > gaps[0]  # backing off
+    with sqlite3.connect(path) as con:
+        assert con.execute("SELECT COUNT(*) FROM metrics").fetchone() == (1,)  # written once
+
+
+def test_only_locked_errors_are_retried(tmp_path):
+    calls = []
+
+    def broken():
+        calls.append(1)
+        raise MlflowException("RESOURCE_DOES_NOT_EXIST: Run with id=x not found")
+    with pytest.raises(MlflowException):
+        tracking.retry_locked(broken, base_delay=0.01)
+    assert calls == [1]
+    path = tmp_path / "s.db"
+    sqlite3.connect(path).execute("CREATE TABLE metrics (value REAL)").connection.close()
+    thread = _hold_lock(path, 0.3)
+    try:
+        _writer(path, [])()
+    except sqlite3.OperationalError as low:
+        wrapped = MlflowException("(sqlite3.OperationalError) see cause")  # as MLflow's SQL store wraps it
+        wrapped.__cause__ = low
+        assert is_locked(wrapped)
+    thread.join()
+
+
+def test_a_missing_parent_run_starts_afresh_but_a_broken_store_is_not_hidden(tmp_path):
+    out = tmp_path / "outputs"
+    uri = f"sqlite:///{out / 'mlflow.db'}"
+    exp = tracking.get_or_create_experiment(uri, "s")
+    study = out / "s"
+    study.mkdir()
+    (study / "run.json").write_text(json.dumps({"status": "running", "tracking_uri": uri, "parent_run_id": "0" * 32}))
+    assert resumable_parent(study, uri) is None  # not found: a new parent run
+    parent = tracking.start_run(uri, exp, run_name="s/run", tags={})
+    (study / "run.json").write_text(json.dumps({"status": "running", "tracking_uri": uri, "parent_run_id": parent}))
+    assert resumable_parent(study, uri) == parent
+
+    broken = tmp_path / "broken.db"
+    broken.write_bytes(b"not a database" * 100)
+    buri = f"sqlite:///{broken}"
+    (study / "run.json").write_text(json.dumps({"status": "running", "tracking_uri": buri, "parent_run_id": parent}))
+    with pytest.raises(Exception) as err:  # noqa: PT011 - whatever MLflow raises, it must reach the user
+        resumable_parent(study, buri)
+    assert "not found" not in str(err.value).lower()
