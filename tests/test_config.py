@@ -70,3 +70,15 @@ def test_readme_config_reference_is_current():
     from rlformulate.studies.config_reference import markdown
 
     assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.studies.config_reference"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_a_saved_config_parses_again(path):
+    """What ``rerun`` does: the config.json a study saved (every field set, defaults included) is a valid config."""
+    import json
+
+    from rlformulate.studies import load_config, parse_config
+
+    cfg = load_config(path)
+    saved = json.loads(json.dumps(cfg.model_dump(mode="json", by_alias=True)))
+    assert parse_config(saved, f"saved {path.name}") == cfg

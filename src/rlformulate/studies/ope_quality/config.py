@@ -186,7 +186,8 @@ class OPEQualityStudyConfig(StudyBase):
                     loc = "".join(f".{x}" for x in first["loc"])
                     raise ValueError(f"policies[{i}].train{loc}: {first['msg'].removeprefix('Value error, ')}") from None
         for key in ("policy", "train"):
-            if key in self.state.model_fields_set:
+            default = type(self.state).model_fields[key].get_default(call_default_factory=True)
+            if key in self.state.model_fields_set and getattr(self.state, key) != default:  # a saved config sets every field
                 raise ValueError(f"state.{key}: does not apply to an ope_quality study (see `policies`)")
         if self.truth is not None:
             if self.ground_truth.enabled:

@@ -111,7 +111,8 @@ class RewardStudyConfig(StudyBase):
                 raise ValueError(f"rewards[{i}].name: duplicate reward name {r.name!r}")
             seen.add(r.name)
         for key in ("policy", "train"):
-            if key in self.state.model_fields_set:
+            default = type(self.state).model_fields[key].get_default(call_default_factory=True)
+            if key in self.state.model_fields_set and getattr(self.state, key) != default:  # a saved config sets every field
                 raise ValueError(f"state.{key}: does not apply to a reward study (see `good`, `bad` and `policies`)")
         if self.good == self.bad:
             raise ValueError(f"good and bad are the same policy {self.good!r}; they must differ to separate")
