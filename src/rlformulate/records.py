@@ -11,6 +11,7 @@ directory written beside its target in place as one unit.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import IO
 
 RECORD = "run.json"
+EXECUTIONS = "executions"
 
 
 def contained(root: Path, *parts: str) -> Path:
@@ -95,28 +97,56 @@ def replace_dir(staged: Path, target: Path) -> Path:
     """
     staged, target = Path(staged), Path(target)
     os.chmod(staged, 0o755)  # mkdtemp makes it 0700
-    old = None
-    if target.exists():
-        old = target.with_name(f".{target.name}.old{os.getpid()}.{time.monotonic_ns()}")
-        os.replace(target, old)
+    olds = []
     try:
-        os.replace(staged, target)
+        for attempt in range(20):  # another writer may put its own copy in between: move that away too
+            if target.exists():
+                old = target.with_name(f".{target.name}.old{os.getpid()}.{time.monotonic_ns()}")
+                with contextlib.suppress(FileNotFoundError):
+                    os.replace(target, old)
+                    olds.append(old)
+            try:
+                os.replace(staged, target)
+                break
+            except OSError as exc:
+                if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST) or attempt == 19:
+                    raise
     except BaseException:
-        if old is not None:
-            os.replace(old, target)
+        if olds and not target.exists():
+            with contextlib.suppress(OSError):
+                os.replace(olds.pop(), target)
         raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
+    finally:
+        for old in olds:
+            shutil.rmtree(old, ignore_errors=True)
     _fsync_dir(target.parent)
     return target
 
 
-def load_record(study_dir: Path) -> dict | None:
-    path = Path(study_dir) / RECORD
+def execution_dir(study_dir: Path, parent_run_id: str) -> Path:
+    """``<study_dir>/executions/<parent run id>``: one execution's own ``run.json`` and ``result.json``."""
+    return contained(study_dir, EXECUTIONS, parent_run_id)
+
+
+def load_record(study_dir: Path, parent_run_id: str | None = None) -> dict | None:
+    """The latest execution's record (``<study_dir>/run.json``), or the record of execution ``parent_run_id``."""
+    path = (execution_dir(study_dir, parent_run_id) if parent_run_id else Path(study_dir)) / RECORD
     return json.loads(path.read_text()) if path.is_file() else None
 
 
 def update_record(study_dir: Path, **fields) -> dict:
-    record = {**(load_record(study_dir) or {}), **fields, "updated": time.time()}
+    """Update one execution's record, and point ``<study_dir>/run.json`` at it as the latest.
+
+    The execution is ``fields["parent_run_id"]``, else the one ``run.json`` names. Each execution
+    merges into its own ``executions/<id>/run.json``, so two executions of the same study at once
+    never mix their fields; ``run.json`` is a whole copy of the last one updated, with
+    ``"execution": "executions/<id>"``.
+    """
+    parent = fields.get("parent_run_id") or (load_record(study_dir) or {}).get("parent_run_id")
+    own = (load_record(study_dir, parent) if parent else None) or (load_record(study_dir) if not parent else None)
+    record = {**(own or {}), **fields, "updated": time.time()}
+    if parent:
+        record["execution"] = f"{EXECUTIONS}/{parent}"
+        write_json_atomic(record, execution_dir(study_dir, parent) / RECORD)
     write_json_atomic(record, Path(study_dir) / RECORD)
     return record

@@ -12,7 +12,7 @@ from rich.console import Console
 
 from rlformulate import tracking
 from rlformulate.plotting import plot_training_curves
-from rlformulate.records import update_record, write_json_atomic
+from rlformulate.records import execution_dir, update_record, write_json_atomic
 
 
 def open_record(result: dict, columns: list[str], order_by: str) -> tuple[str, str, list[str]]:
@@ -66,10 +66,11 @@ def close_record(result: dict, out_dir: Path, failed: list[str], note: str | Non
     uri, parent = result["mlflow"]["tracking_uri"], result["mlflow"]["parent_run_id"]
     if note:
         tracking.set_tags(uri, parent, {"mlflow.note.content": note})
-    write_json_atomic(result, out_dir / "result.json")
+    write_json_atomic(result, execution_dir(out_dir, parent) / "result.json")  # this execution's own
+    write_json_atomic(result, out_dir / "result.json")  # the latest
     tracking.log_artifact(uri, parent, str(out_dir / "result.json"))
     tracking.end_run(uri, parent, "FAILED" if failed else "FINISHED")
-    update_record(out_dir, status="incomplete" if failed else "complete")
+    update_record(out_dir, parent_run_id=parent, status="incomplete" if failed else "complete")
     return result
 
 

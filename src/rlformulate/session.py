@@ -9,6 +9,8 @@ are reused and only the rest are computed.
 
 from __future__ import annotations
 
+import os
+import socket
 from collections.abc import Callable
 from pathlib import Path
 from typing import NamedTuple
@@ -39,9 +41,25 @@ def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
     record = load_record(study_dir)
     if not record or record.get("status") == "complete" or record.get("tracking_uri") != tracking_uri:
         return None
+    if record.get("status") == "running" and _alive_elsewhere(record):
+        return None  # another execution of this study is running now: this one gets its own parent run
     # only "run not found" (the store was reset, the run deleted) starts afresh; a locked store is
     # retried, and an error that remains is raised: a new parent run would split the execution in two
     return record["parent_run_id"] if tracking.run_exists(tracking_uri, record["parent_run_id"]) else None
+
+
+def _alive_elsewhere(record: dict) -> bool:
+    """Whether the process that recorded ``record`` is another one, still running on this machine."""
+    pid = record.get("pid")
+    if not pid or pid == os.getpid() or record.get("host") != socket.gethostname():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def open_session(
@@ -81,7 +99,8 @@ def open_session(
         })
     tracking.log_dict(tracking_uri, parent, cfg.model_dump(mode="json", by_alias=True), "config.json")
     update_record(study_dir, study=cfg.name, status="running", parent_run_id=parent, experiment_id=exp,
-                  tracking_uri=tracking_uri, config=cfg.model_dump(mode="json", by_alias=True))
+                  tracking_uri=tracking_uri, config=cfg.model_dump(mode="json", by_alias=True),
+                  pid=os.getpid(), host=socket.gethostname())
     return {"tracking_uri": tracking_uri, "experiment_id": exp, "parent_run_id": parent, "keys": keys,
             "resumed": resumed, "prefect": flow_run.to_dict()}
 
@@ -129,10 +148,10 @@ def end_stale_children(session: dict) -> dict[str, str]:
 def interrupt_session(study_dir: Path) -> None:
     """Ctrl-C: the parent and any child still RUNNING end KILLED; the record says so."""
     record = load_record(study_dir)
-    if not record or record.get("status") != "running":
-        return
+    if not record or record.get("status") != "running" or _alive_elsewhere(record):
+        return  # nothing running, or the latest execution is another process's
     uri, exp, parent = record["tracking_uri"], record["experiment_id"], record["parent_run_id"]
     for run in tracking.child_runs(uri, exp, parent, status="RUNNING"):
         tracking.end_run(uri, run["run_id"], "KILLED")
     tracking.end_run(uri, parent, "KILLED")
-    update_record(study_dir, status="interrupted")
+    update_record(study_dir, parent_run_id=parent, status="interrupted")

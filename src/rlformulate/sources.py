@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import json
+import os
 from pathlib import Path
 
 from rlformulate.config.sections import DatasetConfig
@@ -37,16 +40,35 @@ def ensure_dataset(cfg: DatasetConfig, cache_root: Path, show_progress: bool = T
     path = dataset_path(cfg, cache_root)
     if cfg.source in ("file", "minari") or path.is_file():
         return path
-    if cfg.source == "lunarlander":
-        from rlformulate.collect import collect_lunarlander
+    with _collect_lock(path.parent):  # studies started at once collect it once; the others wait and reuse it
+        if path.is_file():
+            return path
+        if cfg.source == "lunarlander":
+            from rlformulate.collect import collect_lunarlander
 
-        collect_lunarlander(cfg.collect, path.parent, show_progress=show_progress)
-        return path
-    if cfg.source == "matb":
-        from rlformulate.collect.matb import collect_matb
+            collect_lunarlander(cfg.collect, path.parent, show_progress=show_progress)
+            return path
+        if cfg.source == "matb":
+            from rlformulate.collect.matb import collect_matb
 
-        return collect_matb(cfg.collect, path.parent, show_progress=show_progress)
+            return collect_matb(cfg.collect, path.parent, show_progress=show_progress)
     raise ValueError(f"unknown dataset source {cfg.source!r}")
+
+
+@contextlib.contextmanager
+def _collect_lock(out_dir: Path):
+    """An exclusive ``flock`` on the directory that holds the datasets, for one collection.
+
+    The directory itself is locked, so no lock file joins the stored datasets; collections of
+    different datasets started at once run one after the other.
+    """
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(out_dir.parent, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # closing releases the lock
 
 
 def open_dataset(cfg: DatasetConfig, path: Path) -> LoggedDataset:

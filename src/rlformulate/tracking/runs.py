@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import json
 import logging
+import os
 import random
 import threading
 import time
@@ -83,7 +85,35 @@ class _RetryingClient:
         return functools.partial(retry_locked, attr)
 
 
+_READY: set[str] = set()  # SQLite stores this process has seen created
+_READY_LOCK = threading.Lock()
+
+
+def _ensure_sqlite_store(tracking_uri: str) -> None:
+    """Create a new SQLite store under an exclusive lock on its directory, once per process.
+
+    MLflow creates a store's tables by running its migrations on first use; two processes doing
+    that at once on a new file fail ("duplicate column name"). The first one creates it, the
+    others wait and find it made.
+    """
+    if not tracking_uri.startswith("sqlite:///") or tracking_uri in _READY:
+        return
+    path = Path(tracking_uri.removeprefix("sqlite:///").split("?")[0])
+    with _READY_LOCK:
+        if tracking_uri in _READY:
+            return
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            retry_locked(mlflow.MlflowClient(tracking_uri=tracking_uri).search_experiments, max_results=1)
+        finally:
+            os.close(fd)  # releases the lock
+        _READY.add(tracking_uri)
+
+
 def _client(tracking_uri: str) -> mlflow.MlflowClient:
+    _ensure_sqlite_store(tracking_uri)
     return _RetryingClient(mlflow.MlflowClient(tracking_uri=tracking_uri, registry_uri=tracking_uri))
 
 
