@@ -60,3 +60,23 @@ def test_fqe_convergence_flag_on_synthetic_curves():
     near_zero = fqe_convergence([0.1, 0.2, 0.15], window=3, tolerance=0.05)  # |V| < 1: the floor keeps it sane
     assert near_zero["converged"] is False and near_zero["drift"] == pytest.approx(0.1)
     assert fqe_convergence([3.0, 4.0], window=3, tolerance=0.05)["converged"] is None
+
+
+def test_the_ties_line_names_only_what_has_ties():
+    """Without ground truth the printed ties line is OPE's alone (it said "the ground truth cannot tell [] apart")."""
+    from rich.console import Console
+
+    from rlformulate.studies.state_space.report import render_state_space
+
+    cands = [dict(entry(n, v, v - 2), features=["x"]) for n, v in (("A", 10), ("B", 9.5), ("C", 1))]
+    result = {"study": "s", "kind": "state_space", "selection_rule": "argmax:fqe", "ranking": ["A", "B", "C"],
+              "selected": "A", "ope_ties": ["A", "B"], "candidates": cands, "verdict": None,
+              "ground_truth_selected": None, "ope": {"bootstrap": {"confidence": 0.95}}}
+    console = Console(record=True, width=200)
+    render_state_space(result, console)
+    text = console.export_text()
+    assert "ties: OPE cannot tell ['A', 'B'] apart" in text and "ground truth cannot tell" not in text
+    result["verdict"] = {"ground_truth_ties": ["A", "C"]}
+    console = Console(record=True, width=200)
+    render_state_space(result, console)
+    assert "; the ground truth cannot tell ['A', 'C'] apart" in console.export_text()

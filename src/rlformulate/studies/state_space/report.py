@@ -43,9 +43,11 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
             ", ".join(w for w, ties in (("OPE", ope_ties), ("GT", gt_ties)) if e["name"] in ties and len(ties) > 1),
         )
     console.print(table)
-    if len(ope_ties) > 1 or len(gt_ties) > 1:
-        console.print(f"ties: OPE cannot tell {sorted(ope_ties)} apart (their {confidence_label(result)}s overlap the "
-                      f"top's); the ground truth cannot tell {sorted(gt_ties)} apart")
+    said = ([f"OPE cannot tell {sorted(ope_ties)} apart (their {confidence_label(result)}s overlap the top's)"]
+            if len(ope_ties) > 1 else []) + ([f"the ground truth cannot tell {sorted(gt_ties)} apart"]
+                                             if len(gt_ties) > 1 else [])
+    if said:
+        console.print("ties: " + "; ".join(said))
     for e in rows:
         conv = e.get("fqe_convergence") or {}
         if conv.get("converged") is False:
