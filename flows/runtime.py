@@ -5,6 +5,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -167,12 +168,17 @@ def local_api(needed: bool = True) -> Iterator[str | None]:
 
 
 def _flush_api_logs() -> None:
-    try:
-        from prefect.logging.handlers import APILogWorker
+    """Send the logs still queued for the Prefect API before its server stops.
 
+    A failure is said on stderr (the logs are also on the console), not swallowed.
+    """
+    from prefect.logging.handlers import APILogWorker
+
+    try:
         APILogWorker.drain_all(timeout=10)
-    except Exception:  # noqa: BLE001 - best effort: logs are also on the console
-        pass
+    except Exception as exc:  # noqa: BLE001 - the run's outcome does not depend on it; say so and go on
+        print(f"rlformulate: could not send the last log lines to the Prefect API: {type(exc).__name__}: {exc}",
+              file=sys.stderr)
 
 
 def terminate_workers() -> None:

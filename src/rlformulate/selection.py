@@ -4,14 +4,24 @@ from __future__ import annotations
 
 from scipy.stats import norm
 
+RULES = ("argmax", "lower_bound")
+
+
+def check_rule(rule: str) -> str:
+    """``rule`` if it is one of ``RULES``; an unknown rule raises ValueError (it is never taken as argmax)."""
+    if rule not in RULES:
+        raise ValueError(f"unknown selection rule {rule!r}; expected one of {list(RULES)}")
+    return rule
+
 
 def score(entry: dict, estimator: str, rule: str) -> float:
     est = entry["ope"][estimator]
-    return est["ci_low"] if rule == "lower_bound" else est["value"]
+    return est["ci_low"] if check_rule(rule) == "lower_bound" else est["value"]
 
 
 def rank(entries: list[dict], estimator: str = "fqe", rule: str = "argmax") -> list[str]:
     """Names of finished candidates, best first, by the OPE estimate (or its lower bound)."""
+    check_rule(rule)
     done = [e for e in entries if e["status"] == "finished" and estimator in e.get("ope", {})]
     return [e["name"] for e in sorted(done, key=lambda e: score(e, estimator, rule), reverse=True)]
 
@@ -22,12 +32,12 @@ def rank_by_ground_truth(entries: list[dict], key: str = "discounted_mean") -> l
 
 
 def selection_rule(estimator: str, rule: str) -> str:
-    return f"{rule}:{estimator}"
+    return f"{check_rule(rule)}:{estimator}"
 
 
 def selection_metric(estimator: str, rule: str) -> str:
     """The MLflow metric ``rank`` orders by: ``ope.<estimator>.value``, or ``.ci_low`` for the lower bound."""
-    return f"ope.{estimator}.{'ci_low' if rule == 'lower_bound' else 'value'}"
+    return f"ope.{estimator}.{'ci_low' if check_rule(rule) == 'lower_bound' else 'value'}"
 
 
 def estimate_columns(estimators: list[str]) -> list[str]:
