@@ -30,3 +30,17 @@ def test_runtime_swallows_no_exception_silently():
     silent = [i + 1 for i, line in enumerate(lines) if line.strip().startswith("except") and
               i + 1 < len(lines) and lines[i + 1].strip() == "pass"]
     assert silent == []
+
+
+def test_the_scikit_learn_floor_has_what_the_behaviour_model_uses():
+    """``ope/behavior.py`` uses ``sklearn.frozen`` (1.6) and ``CalibratedClassifierCV(method="temperature")`` (1.8)."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.version import Version
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    spec = next(Requirement(d).specifier for d in deps if Requirement(d).name == "scikit-learn")
+    assert not spec.contains(Version("1.7.2")) and spec.contains(Version("1.8.0"))
+    source = (ROOT / "src/rlformulate/ope/behavior.py").read_text()
+    assert "sklearn.frozen" in source and 'method="temperature"' in source  # what the floor is for
