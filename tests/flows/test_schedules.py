@@ -157,7 +157,8 @@ def test_prefect_yaml_deploys_every_paper_scale_config(server):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
     declared = yaml.safe_load((ROOT / "prefect.yaml").read_text())["deployments"]
-    paper_scale = sorted(str(p.relative_to(ROOT)) for p in ROOT.glob("configs/*/*.yaml") if ".quick." not in p.name)
+    paper_scale = sorted(str(p.relative_to(ROOT)) for p in ROOT.glob("configs/*/*.yaml")
+                         if ".quick." not in p.name and p.parent.name != "examples")  # examples: a user's own file
     assert sorted(d["parameters"]["config"] for d in declared if "quick" not in d["name"]) == paper_scale
     with temporary_settings(updates={PREFECT_API_URL: server}), get_client(sync_client=True) as client:
         for d in declared:
