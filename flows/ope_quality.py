@@ -14,7 +14,7 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 
 from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, run_study_flow
+from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
 from rlformulate.records import contained
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig, build_quality_result, plan_quality_study
 from rlformulate.tasks.dataset import collect_dataset
@@ -35,7 +35,8 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
 
     names = [p.name for p in config.policies]
     evaluate = evaluate_policy.with_options(
-        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds
+        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
+        retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
         names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),

@@ -19,6 +19,7 @@ from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
 from rlformulate.remote_workers import localize_policy, publish_dataset
 from rlformulate.session import attach_reused, end_stale_children
+from rlformulate.train import TrainingDiverged
 
 _SERVERS: list = []  # local API servers started by this process
 
@@ -165,6 +166,23 @@ def local_api(needed: bool = True) -> Iterator[str | None]:
         os.environ.pop("PREFECT_API_URL", None)
         server.stop()
         _SERVERS.remove(server)
+
+
+def retry_unless_diverged(task, task_run, state) -> bool:
+    """Prefect's ``retry_condition_fn`` of the candidate tasks: no retry for a diverged candidate.
+
+    ``TrainingDiverged`` is deterministic (same data, seed and config diverge again), so retrying
+    it only spends the budget; any other failure (a lost worker, a locked store) is retried.
+    """
+    exc = state.result(raise_on_failure=False) if state is not None else None
+    seen = set()
+    while isinstance(exc, BaseException) and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, TrainingDiverged) or (isinstance(exc, CandidateFailed)
+                                                 and exc.error.startswith(f"{TrainingDiverged.__name__}:")):
+            return False
+        exc = exc.__cause__ or exc.__context__
+    return True
 
 
 def _flush_api_logs() -> None:

@@ -14,7 +14,7 @@ from prefect import flow, unmapped
 from prefect.futures import wait
 
 from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, run_study_flow
+from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
 from rlformulate.records import contained
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
@@ -33,7 +33,8 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
 
     names = [c.name for c in config.candidates]
     evaluate = evaluate_candidate.with_options(
-        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds
+        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
+        retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
         names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
