@@ -1,6 +1,7 @@
 """End to end: the OPE-quality study's Prefect flow, real CQL, FQE, estimators, rollouts and MLflow store."""
 
 import json
+import math
 from pathlib import Path
 
 import jsonschema
@@ -14,8 +15,7 @@ from rlformulate.studies import render
 from tests.flows.tiny import TINY
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMA_PATH = ROOT.parent / "shared/result.schema.json"
-SCHEMA = json.loads(SCHEMA_PATH.read_text()) if SCHEMA_PATH.is_file() else None
+SCHEMA = json.loads((ROOT / "tests/data/result.schema.json").read_text())  # the repo's copy, always there
 QUICK = ROOT / "configs/lunarlander/ope_quality.quick.yaml"
 ESTIMATORS = ["dm", "is", "pdis", "wis", "wpdis", "dr", "wdr"]
 POLICIES = (
@@ -42,8 +42,7 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
     state = run_ope_quality_study(cfg, out, uri, artifacts)
     assert state.is_completed()
     result = json.loads((out / cfg.name / "result.json").read_text())
-    if SCHEMA:
-        jsonschema.validate(result, SCHEMA)
+    jsonschema.validate(result, SCHEMA)
     assert result["kind"] == "ope_quality" and result["selection_rule"] == "argmax:dm"
     by = {c["name"]: c for c in result["candidates"]}
     assert list(by) == FINISHED + ["broken"]
@@ -55,7 +54,12 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
         c = by[name]
         assert list(c["ope"]) == ESTIMATORS and c["ope_errors"] == {}
         for est, d in c["ope"].items():
-            assert d["ci_low"] <= d["value"] <= d["ci_high"] or est in ("wis", "wpdis", "wdr")  # ratio: may sit at an edge
+            assert math.isfinite(d["value"]) and d["ci_low"] <= d["ci_high"], (est, d)
+            if est in ("wis", "wpdis", "wdr"):  # a ratio: its point may sit just outside the bootstrap's percentiles
+                width = d["ci_high"] - d["ci_low"]
+                assert d["ci_low"] - width <= d["value"] <= d["ci_high"] + width, (est, d)
+            else:
+                assert d["ci_low"] <= d["value"] <= d["ci_high"], (est, d)
             assert ("ess" in d) == (est != "dm")
             if est != "dm":
                 assert 1.0 - 1e-9 <= d["ess"] <= n_episodes + 1e-9

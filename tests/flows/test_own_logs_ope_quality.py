@@ -39,8 +39,7 @@ def test_estimators_are_graded_against_the_given_values(tmp_path, form):
                           cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     result = json.loads((out / "my-ope-quality/result.json").read_text())
-    if SCHEMA:
-        jsonschema.validate(result, SCHEMA)
+    jsonschema.validate(result, SCHEMA)
     by = {c["name"]: c for c in result["candidates"]}
     assert all(c["status"] == "finished" and c["ground_truth"] is None for c in by.values())  # nothing rolled out
     source = "truth.values" if form == "values" else f"{truth['file']}:value"

@@ -15,8 +15,7 @@ from rlformulate.studies import render
 from tests.flows.tiny import TINY
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMA_PATH = ROOT.parent / "shared/result.schema.json"
-SCHEMA = json.loads(SCHEMA_PATH.read_text()) if SCHEMA_PATH.is_file() else None
+SCHEMA = json.loads((ROOT / "tests/data/result.schema.json").read_text())  # the repo's copy, always there
 REWARD_QUICK = ROOT / "configs/lunarlander/reward.quick.yaml"
 NAMES = ["f", "f_r1", "f_r2", "f_r3"]
 
@@ -43,8 +42,7 @@ def test_reward_flow_writes_separation_results_runs_and_winner(study):
     state = run_reward_study(cfg, out, uri, artifacts)
     assert state.is_completed()
     result = json.loads((out / cfg.name / "result.json").read_text())
-    if SCHEMA:
-        jsonschema.validate(result, SCHEMA)
+    jsonschema.validate(result, SCHEMA)
     assert result["kind"] == "reward" and result["selection_rule"] == "argmax:mean_difference"
     assert [c["name"] for c in result["candidates"]] == NAMES
     assert [c["status"] for c in result["candidates"]] == ["finished"] * 4

@@ -10,8 +10,7 @@ from mlflow import MlflowClient
 from rlformulate.flows.state_space import run_state_space_study
 from tests.flows.tiny import tiny_config
 
-SCHEMA = json.loads((Path(__file__).resolve().parents[3] / "shared/result.schema.json").read_text()) \
-    if (Path(__file__).resolve().parents[3] / "shared/result.schema.json").is_file() else None
+SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "data/result.schema.json").read_text())  # the repo's copy
 
 pytestmark = pytest.mark.slow
 
@@ -31,8 +30,7 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     state = run_state_space_study(cfg, out, uri, artifacts)
     assert state.is_completed()
     result = json.loads((out / cfg.name / "result.json").read_text())
-    if SCHEMA:
-        jsonschema.validate(result, SCHEMA)
+    jsonschema.validate(result, SCHEMA)
     assert [c["status"] for c in result["candidates"]] == ["finished"] * 3
     assert sorted(result["ranking"]) == ["S_less", "S_more", "S_orig"]
     assert result["selected"] == result["ranking"][0]
@@ -69,7 +67,7 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
         assert r.info.run_name == f"{cfg.name}/{name}/0"
     champion = client.get_model_version_by_alias(f"{cfg.name}-policy", "champion")
     winner_run = by_name[result["selected"]]["mlflow_run_id"]
-    assert champion.run_id == winner_run or champion.source.startswith("models:/")
+    assert champion.run_id == winner_run  # the winner's own run, not any registered model
     assert not (tmp_path / "d3rlpy_logs").exists()
     assert not (tmp_path / "mlruns").exists()
 
