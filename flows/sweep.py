@@ -32,15 +32,13 @@ from rlformulate.train import quiet_d3rlpy_logs
 SWEEP_FILE = "sweep.json"
 
 
-def _previous(sweep_dir: Path, identity: dict) -> dict:
-    """The entries of an earlier execution of the same sweep (same config, overrides, varied keys), by seed."""
+def _previous(sweep_dir: Path, identity: dict) -> tuple[str | None, dict[int, dict]]:
+    """(sweep run id, entries by seed) of an earlier execution of the same sweep (config, overrides, varied keys)."""
     path = sweep_dir / SWEEP_FILE
-    if not path.is_file():
-        return {}
-    old = json.loads(path.read_text())
-    if {k: old.get(k) for k in identity} != identity:
-        return {}
-    return {"sweep_run_id": old.get("sweep_run_id"), **{e["seed"]: e for e in old.get("entries", [])}}
+    old = json.loads(path.read_text()) if path.is_file() else {}
+    if not old or {k: old.get(k) for k in identity} != identity:
+        return None, {}
+    return old.get("sweep_run_id"), {e["seed"]: e for e in old.get("entries", [])}
 
 
 def _shared_datasets(out: Path, seed_out: Path) -> None:
@@ -77,9 +75,8 @@ def run_sweep(config: Path, overrides: list[str], seeds: list[int], vary_data: b
     sweep_dir = contained(out, f"{base.name}-sweep")
     identity = {"study": base.name, "config": str(Path(config).resolve()), "overrides": list(overrides),
                 "varies": keys}
-    previous = _previous(sweep_dir, identity)
+    sweep_run, previous = _previous(sweep_dir, identity)
     exp = tracking.get_or_create_experiment(uri, base.name, artifact_root(uri, out))
-    sweep_run = previous.get("sweep_run_id")
     if sweep_run:
         tracking.reopen_run(uri, sweep_run)
     else:

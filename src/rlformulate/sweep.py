@@ -88,7 +88,8 @@ def summarize(entries: list[dict]) -> dict:
     regrets = [e["regret"]["value"] for e in judged]
     rhos = [e["spearman"] for e in done if e["spearman"] is not None]
     return {
-        "seeds": len(entries), "finished": len(done), "failed_seeds": [e["seed"] for e in entries if e not in done],
+        "seeds": len(entries), "finished": len(done),
+        "failed_seeds": [e["seed"] for e in entries if e["status"] != "finished"],
         "picked": dict(sorted(picks.items(), key=lambda kv: -kv[1])),
         "within_noise": sum(e["verdict"] in ("matches", "within noise of the best") for e in judged),
         "matches": sum(e["verdict"] == "matches" for e in judged), "judged": len(judged),
