@@ -3,7 +3,8 @@
 Modules: ``tasks`` (the four MATB-II tasks), ``schedule`` (conditions, difficulty mapping,
 session plan), ``operator`` (traits, attention, latent workload, performance), ``physiology``
 (1 Hz signals, 30 s windows, workload estimate), ``rewards`` (the paper's r1/r2 terms),
-``env`` (``MATBEnv``) and ``rule_based`` (the paper's rule-based agent).
+``env`` (``MATBEnv``), ``rule_based`` (the paper's rule-based agent) and ``metrics`` (the
+paper's per-session task metrics, ``SessionMetrics``).
 
 Importing this package registers ``rlformulate/MATB-v0`` (once; importing again is harmless);
 ``gymnasium.make("rlformulate.envs.matb:rlformulate/MATB-v0")`` imports it on the way.
@@ -34,6 +35,7 @@ from rlformulate.envs.matb.env import (
     TASK_FEATURES,
     MATBEnv,
 )
+from rlformulate.envs.matb.metrics import METRICS, SessionMetrics
 from rlformulate.envs.matb.rewards import (
     R1_WEIGHTS,
     R2_WEIGHTS,
@@ -54,12 +56,14 @@ __all__ = [
     "FARTHEST_TASK",
     "FEATURES",
     "FEATURE_GROUPS",
+    "METRICS",
     "R1_WEIGHTS",
     "R2_WEIGHTS",
     "R3_PQ",
     "REWARD_COMPONENTS",
     "TASK_FEATURES",
     "MATBEnv",
+    "SessionMetrics",
     "make_env",
     "r3_weights",
     "rule_based_action",

@@ -17,7 +17,10 @@ current automation), ``physio`` (30 s window mean/sd/slope of seven signals, 5 s
 
 Reward: ``r3 = p * r1 + q * r2`` with the components and weights of ``rewards.py``;
 ``info["reward_components"]`` holds every component so any candidate can be relabelled.
-``info`` also carries ground truth: ``latent_workload``, ``condition``, ``performance``.
+``info`` also carries ground truth: ``latent_workload``, ``condition``, ``performance`` (the
+step's task counters; ``metrics.SessionMetrics`` turns a session of them into the paper's table:
+it reads the response times of the operator and of automation, ``resman_tank_s_out`` =
+tank-seconds A/B spent outside 2000-3000 in the step, and the hit/miss/timeout/error counts).
 """
 
 from __future__ import annotations
@@ -181,7 +184,7 @@ class MATBEnv(gymnasium.Env):
         self.physio.prime(self.op.W)
         self.estimator = WorkloadEstimator(self.rs)
         self.estimator.calibrate(self.physio.features())
-        self._t, self._auto, self._cursor = 0.0, -1, [0, 0, 0]
+        self._t, self._auto, self._cursor, self._tank_s_out = 0.0, -1, [0, 0, 0], 0.0
         demand = task_demand(self.sm, self.trk, self.rm, self.cm, 0.0)
         stats = {"err2": self.trk.error_px ** 2, "in_target": float(self.trk.error_px <= self.trk.target_radius_px),
                  "audio": 0.0, "engaged": [0.0] * 4, "idle": 0.0, "speaking": 0.0, "demand": demand}
@@ -205,6 +208,7 @@ class MATBEnv(gymnasium.Env):
         w, audio, engaged = [], [], [0.0] * 4
         err2 = in_target = idle = speaking = 0.0
         demand_sum = [0.0] * 4
+        self._tank_s_out = 0.0
         for _ in range(DECISION_S):
             s = self._second(self._t, auto, comp)
             self._t += 1.0
@@ -270,6 +274,7 @@ class MATBEnv(gymnasium.Env):
         err = (err2 / n_trk) ** 0.5
         ok = (cm.radio_ok + cm.freq_ok) / 2.0
         oor = rm.out_of_range(0) + rm.out_of_range(1)
+        self._tank_s_out += rm.tanks_out
         comp["sysmon_gauges_out"] -= sm.gauges_out
         comp["sysmon_lights_out"] -= sm.lights_out
         comp["track_error"] -= err
@@ -314,9 +319,11 @@ class MATBEnv(gymnasium.Env):
                 "track_rmse_px": float(st["err2"] ** 0.5),
                 "sysmon_hits": sm.hits, "sysmon_misses": sm.misses, "sysmon_false_alarms": sm.false_alarms,
                 "sysmon_auto_fixes": sm.auto_fixes, "sysmon_response_times": list(sm.response_times),
-                "resman_tanks_out": self.rm.tanks_out,
+                "sysmon_auto_response_times": list(sm.auto_response_times),
+                "resman_tanks_out": self.rm.tanks_out, "resman_tank_s_out": float(self._tank_s_out),
                 "comm_hits": cm.hits, "comm_auto_hits": cm.auto_hits, "comm_timeouts": cm.timeouts,
                 "comm_errors": cm.errors, "comm_false_responses": cm.false_responses,
                 "comm_response_times": list(cm.response_times),
+                "comm_auto_response_times": list(cm.auto_response_times),
             },
         }

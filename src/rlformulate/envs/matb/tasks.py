@@ -46,9 +46,11 @@ class SystemMonitoring:
 
     def reset_counters(self) -> None:
         """Zeroes the event counters (the env does at each decision step): operator ``hits``,
-        automation ``auto_fixes``, timed-out ``misses``, ``false_alarms``, hit response times (s)."""
+        automation ``auto_fixes``, timed-out ``misses``, ``false_alarms``, hit response times (s)
+        and automation's fix times (s from onset)."""
         self.hits = self.auto_fixes = self.misses = self.false_alarms = 0
         self.response_times: list[float] = []
+        self.auto_response_times: list[float] = []
 
     def set_automated(self, on: bool, t: float) -> None:
         if on and not self.automated:
@@ -91,6 +93,7 @@ class SystemMonitoring:
                 continue
             if self.automated and t - max(onset, self._auto_since) >= self.AUTO_DELAY_S - _EPS:
                 self.auto_fixes += 1
+                self.auto_response_times.append(t - onset)
                 self._stop(g)
             elif t - onset >= self.TIMEOUT_S - _EPS:
                 self.misses += 1
@@ -330,9 +333,10 @@ class Communications:
 
     def reset_counters(self) -> None:
         """Zeroes ``hits``, ``auto_hits``, ``errors`` (wrong setting confirmed),
-        ``false_responses``, ``timeouts`` and the operator's response times (s from onset)."""
+        ``false_responses``, ``timeouts``, the operator's response times and automation's (s from onset)."""
         self.hits = self.auto_hits = self.errors = self.false_responses = self.timeouts = 0
         self.response_times: list[float] = []
+        self.auto_response_times: list[float] = []
 
     def start_prompt(self, t: float, own: bool, radio: int, offset_tenths: int) -> None:
         """A prompt at ``t``; a new own prompt replaces (times out) a pending one."""
@@ -380,6 +384,7 @@ class Communications:
             return "error"
         if by_automation:
             self.auto_hits += 1
+            self.auto_response_times.append(t - onset)
         else:
             self.hits += 1
             self.response_times.append(t - onset)
