@@ -33,7 +33,7 @@ def test_separation_standardizes_together_not_separately():
     """The paper's Lunar Lander table (means ~1e-16) is what separate standardization gives."""
     separately = [(x - x.mean()) / x.std() for x in (GOOD, BAD)]
     assert abs(separately[0].mean() - separately[1].mean()) < 1e-12  # the bug: the difference is gone
-    sep = separation(GOOD, BAD, n_resamples=200)
+    sep = separation(GOOD, BAD, paired=True, n_resamples=200)
     assert sep.mean_good == pytest.approx(1.0 / POOLED_SD)
     assert sep.mean_bad == pytest.approx(-1.0 / POOLED_SD)
     assert sep.mean_difference == pytest.approx(2.0 / POOLED_SD)  # 1.5492
@@ -88,10 +88,10 @@ def test_estimators_recover_the_gaussian_kl_and_js(estimator, n):
     grid = np.linspace(-12, 14, 20001)
     pdf = lambda m, s: np.exp(-0.5 * ((grid - m) / s) ** 2) / s
     js_exact = js_divergence(pdf(0, 1), pdf(1, 1.5))  # 0.0993
-    sep = separation(good, bad, estimator, n_bins=60, smoothing=0.5, n_resamples=100)
+    sep = separation(good, bad, paired=False, estimator=estimator, n_bins=60, smoothing=0.5, n_resamples=100)
     assert sep.kl == pytest.approx(gaussian_kl(0, 1, 1, 1.5), rel=0.03)  # 0.3499
     assert sep.js == pytest.approx(js_exact, rel=0.03)
-    shifted = separation(100 + 7 * good, 100 + 7 * bad, estimator, n_bins=60, smoothing=0.5, n_resamples=100)
+    shifted = separation(100 + 7 * good, 100 + 7 * bad, paired=False, estimator=estimator, n_bins=60, smoothing=0.5, n_resamples=100)
     assert shifted.kl == pytest.approx(sep.kl) and shifted.js == pytest.approx(sep.js)
 
 
@@ -107,14 +107,14 @@ def test_cohens_d_by_hand():
     # means 4 and 2; variances (ddof 1) 4 and 1; pooled variance (2*4 + 2*1) / 4 = 2.5
     assert cohens_d([2.0, 4.0, 6.0], [1.0, 2.0, 3.0]) == pytest.approx(2 / math.sqrt(2.5))
     assert cohens_d([1.0, 2.0, 3.0], [2.0, 4.0, 6.0]) == pytest.approx(-2 / math.sqrt(2.5))
-    assert separation(GOOD, BAD, n_resamples=100).cohens_d == pytest.approx(2.0)  # pooled sd 1
+    assert separation(GOOD, BAD, paired=True, n_resamples=100).cohens_d == pytest.approx(2.0)  # pooled sd 1
 
 
 def test_bootstrap_interval_is_paired_and_brackets_the_value():
     rng = np.random.default_rng(1)
     values = rng.normal(size=50)
-    same = bootstrap_mean_difference(values, values.copy(), n_resamples=300)
+    same = bootstrap_mean_difference(values, values.copy(), paired=True, n_resamples=300)
     assert (same.value, same.ci_low, same.ci_high) == (0.0, 0.0, 0.0)  # paired: every resample differs by 0
-    est = bootstrap_mean_difference(values + 1.0, values, n_resamples=500, seed=2)
+    est = bootstrap_mean_difference(values + 1.0, values, paired=True, n_resamples=500, seed=2)
     assert est.ci_low < est.value < est.ci_high
-    assert est.value == pytest.approx(separation(values + 1.0, values, n_resamples=100).mean_difference)
+    assert est.value == pytest.approx(separation(values + 1.0, values, paired=True, n_resamples=100).mean_difference)

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -78,9 +79,27 @@ def write_atomic(path: Path, content: bytes | str | Callable[[IO[bytes]], object
     return path
 
 
+def json_safe(obj):
+    """``obj`` with every non-finite float (NaN, +-inf; numpy's too) replaced by None, numpy scalars made Python's.
+
+    JSON has no NaN or infinity: ``json.dumps`` writes ``NaN``, which strict readers (``jq``, browsers,
+    other languages) refuse. An undefined number (Cohen's d of two constant samples, the utilization
+    of an agent that uses no feature) is ``null`` in every record we write.
+    """
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if hasattr(obj, "item") and hasattr(obj, "dtype") and getattr(obj, "shape", None) == ():
+        obj = obj.item()  # a numpy scalar
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def write_json_atomic(obj: dict, path: Path) -> Path:
-    """JSON through ``write_atomic``."""
-    return write_atomic(path, json.dumps(obj, indent=2))
+    """JSON through ``write_atomic``; non-finite numbers become null (``json_safe``), never ``NaN``."""
+    return write_atomic(path, json.dumps(json_safe(obj), indent=2, allow_nan=False))
 
 
 def staging_dir(target: Path) -> Path:

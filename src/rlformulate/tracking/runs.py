@@ -212,8 +212,9 @@ def log_params(tracking_uri: str, run_id: str, params: Mapping[str, Any]) -> Non
 def log_metrics(
     tracking_uri: str, run_id: str, metrics: Mapping[str, float], step: int = 0
 ) -> None:
+    """Log ``metrics`` at ``step``; a None (an undefined value) is left out, NaN is kept (MLflow stores it)."""
     ts = int(time.time() * 1000)
-    entities = [Metric(k, float(v), ts, int(step)) for k, v in metrics.items()]
+    entities = [Metric(k, float(v), ts, int(step)) for k, v in metrics.items() if v is not None]
     _log_batch(_client(tracking_uri), run_id, "metrics", entities)
 
 

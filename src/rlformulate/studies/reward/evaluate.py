@@ -68,9 +68,11 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
         values[role] = fits.mean(axis=0)  # per initial state, averaged over the ensemble's fits
         ope[f"fqe_{role}"] = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
     s = cfg.separation
-    sep = separation(values["good"], values["bad"], s.estimator, s.n_bins, s.smoothing, s.grid_points,
-                     boot.n_resamples, boot.confidence, cfg.seed)
-    rec.metrics({f"sep.{k}": getattr(sep, k) for k in SEPARATION_METRICS})
+    # both policies are valued by FQE at the same initial states (init_obs): paired samples
+    sep = separation(values["good"], values["bad"], paired=True, estimator=s.estimator, n_bins=s.n_bins,
+                     smoothing=s.smoothing, grid_points=s.grid_points, n_resamples=boot.n_resamples,
+                     confidence=boot.confidence, seed=cfg.seed)
+    rec.metrics({f"sep.{k}": getattr(sep, k) for k in SEPARATION_METRICS})  # an undefined one (None) is left out
     rec.metrics({f"ope.{k}.{m}": v for k, est in ope.items() for m, v in est.items()})
     LOG.info("%s: mean good %.3f, mean bad %.3f, difference %.3f [%.3f, %.3f], JS %.4f, KL %.4f", name,
              sep.mean_good, sep.mean_bad, sep.mean_difference, sep.mean_difference_ci_low,

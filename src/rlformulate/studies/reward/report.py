@@ -72,7 +72,7 @@ def render_reward(result: dict, console: Console | None = None) -> None:
             elif key is None:
                 cells.append(f"[{sep['mean_difference_ci_low']:.2f}, {sep['mean_difference_ci_high']:.2f}]")
             else:
-                cells.append(fmt.format(sep[key]))
+                cells.append("undefined" if sep[key] is None else fmt.format(sep[key]))
         table.add_row(label.format(ci=confidence_label(result)), *cells)
     ope_row = lambda role: [f"{e['ope'][f'fqe_{role}']['value']:.2f}" if e.get("ope") else "-" for e in entries]  # noqa: E731
     table.add_row("FQE value π− (raw)", *ope_row("bad"))

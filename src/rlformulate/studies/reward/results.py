@@ -11,10 +11,23 @@ from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.studies.reward.report import render_reward
 
 
+def _defined(value) -> bool:
+    """A separation value that can be ranked: not None (undefined, e.g. Cohen's d of constant values), not NaN."""
+    return value is not None and value == value
+
+
 def rank_by_separation(entries: list[dict], metric: str = "mean_difference") -> list[str]:
-    """Names of finished reward candidates, most separating first."""
+    """Names of finished reward candidates, most separating first; those whose ``metric`` is undefined last."""
     done = [e for e in entries if e["status"] == "finished" and e.get("separation")]
-    return [e["name"] for e in sorted(done, key=lambda e: e["separation"][metric], reverse=True)]
+    defined = [e for e in done if _defined(e["separation"][metric])]
+    return [e["name"] for e in sorted(defined, key=lambda e: e["separation"][metric], reverse=True)] + \
+        [e["name"] for e in done if not _defined(e["separation"][metric])]
+
+
+def select_by_separation(entries: list[dict], ranking: list[str], metric: str) -> str | None:
+    """The first of ``ranking`` whose ``metric`` is defined: an undefined separation selects nothing."""
+    sep = {e["name"]: e["separation"] for e in entries if e.get("separation")}
+    return next((n for n in ranking if _defined(sep[n][metric])), None)
 
 
 def validation_summary(entries: list[dict], selected: str | None) -> dict:
@@ -30,7 +43,7 @@ def build_reward_result(cfg: RewardStudyConfig, entries: list[dict], dataset: Lo
                         prefect_info: dict, state_features: list[str], policies: dict) -> dict:
     metric = cfg.selection.metric
     ranking = rank_by_separation(entries, metric)
-    selected = ranking[0] if ranking else None
+    selected = select_by_separation(entries, ranking, metric)
     return {
         "study": cfg.name, "kind": cfg.kind, "dataset": dataset.summary(), "mlflow": mlflow_info,
         "prefect": prefect_info, "gamma": cfg.gamma,

@@ -14,7 +14,11 @@ paper's Lunar Lander table (means of about 1e-16) shows. On the standardized val
   densities (Scott's bandwidth per distribution) on a shared grid over the pooled range
   +- 3 bandwidths, floored at 1e-12 per grid point and renormalized;
 - ``cohens_d``: difference of the raw means over the pooled sd (ddof 1); unchanged by the
-  standardization.
+  standardization. None (``null`` in ``result.json``) where it is undefined: fewer than 3
+  values in all, or a pooled sd of 0.
+
+Whether ``good`` and ``bad`` are paired (both policies valued at the same initial states, so
+resampled together) is the caller's to say (``paired``), never guessed from their sizes.
 
 KL and JS are invariant under the shared affine map of pooled standardization (but not under
 separate standardization), so they equal the divergences of the raw value distributions.
@@ -77,18 +81,21 @@ def gaussian_kl(m1: float, s1: float, m2: float, s2: float) -> float:
     return float(np.log(s2 / s1) + (s1**2 + (m1 - m2) ** 2) / (2 * s2**2) - 0.5)
 
 
-def cohens_d(good, bad) -> float:
-    """(mean_g - mean_b) / s_pooled, s_pooled^2 = ((n_g-1) s_g^2 + (n_b-1) s_b^2) / (n_g + n_b - 2)."""
+def cohens_d(good, bad) -> float | None:
+    """(mean_g - mean_b) / s_pooled, s_pooled^2 = ((n_g-1) s_g^2 + (n_b-1) s_b^2) / (n_g + n_b - 2).
+
+    None when it is undefined: fewer than 3 values in all (no degree of freedom), or s_pooled = 0
+    (each sample constant), where the ratio would be 0/0 or +-inf.
+    """
     g, b = _as_1d(good), _as_1d(bad)
     dof = g.size + b.size - 2
     if dof <= 0:
-        raise ValueError("Cohen's d needs at least 3 samples in total")
+        return None
     var = ((g.size - 1) * (g.var(ddof=1) if g.size > 1 else 0.0)
            + (b.size - 1) * (b.var(ddof=1) if b.size > 1 else 0.0)) / dof
-    diff = float(g.mean() - b.mean())
-    if var <= 0:
-        return 0.0 if diff == 0 else float(np.copysign(np.inf, diff))
-    return diff / float(np.sqrt(var))
+    if not var > 0:
+        return None
+    return float(g.mean() - b.mean()) / float(np.sqrt(var))
 
 
 def histogram_distributions(zg, zb, n_bins: int = 20, smoothing: float = 0.5):
@@ -131,20 +138,23 @@ def kde_distributions(zg, zb, grid_points: int = 512):
 
 
 def bootstrap_mean_difference(
-    good, bad, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0
+    good, bad, *, paired: bool, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> Estimate:
     """Pooled-standardized mean difference with a percentile-bootstrap interval.
 
-    Each resample draws initial states with replacement and standardizes again. Samples of
-    equal length are taken as paired (both policies valued at the same initial states) and
-    resampled together; otherwise each is resampled on its own.
+    Each resample draws initial states with replacement and standardizes again. ``paired``:
+    ``good[i]`` and ``bad[i]`` belong to the same initial state (both policies valued there), so
+    they are resampled together, and the sizes must agree; unpaired samples are resampled each
+    on its own, whatever their sizes.
     """
     g, b = _as_1d(good), _as_1d(bad)
+    if paired and g.size != b.size:
+        raise ValueError(f"paired samples need equal sizes; got {g.size} good and {b.size} bad values")
     zg, zb, _, _ = pooled_standardize(g, b)
     value = float(zg.mean() - zb.mean())
     rng = np.random.default_rng(seed)
     ig = rng.integers(0, g.size, size=(n_resamples, g.size))
-    ib = ig if g.size == b.size else rng.integers(0, b.size, size=(n_resamples, b.size))
+    ib = ig if paired else rng.integers(0, b.size, size=(n_resamples, b.size))
     rg, rb = g[ig], b[ib]  # (R, n_g), (R, n_b)
     pooled = np.concatenate([rg, rb], axis=1)
     sd = pooled.std(axis=1)
@@ -163,7 +173,7 @@ class Separation:
     mean_difference_ci_high: float
     js: float
     kl: float  # KL(good || bad)
-    cohens_d: float
+    cohens_d: float | None  # None where undefined (see ``cohens_d``)
     estimator: str
     pooled_mean: float  # of the raw values
     pooled_sd: float
@@ -177,6 +187,8 @@ class Separation:
 def separation(
     good,  # (n_g,) values of pi+ (e.g. FQE's V(s0) per initial state)
     bad,  # (n_b,) values of pi-
+    *,
+    paired: bool,  # good[i] and bad[i] are values at the same initial state (so n_g == n_b)
     estimator: str = "histogram",
     n_bins: int = 20,
     smoothing: float = 0.5,
@@ -194,10 +206,10 @@ def separation(
         p, q, _ = kde_distributions(zg, zb, grid_points)
     else:
         raise ValueError(f"unknown divergence estimator {estimator!r}; expected 'histogram' or 'kde'")
-    diff = bootstrap_mean_difference(g, b, n_resamples, confidence, seed)
+    diff = bootstrap_mean_difference(g, b, paired=paired, n_resamples=n_resamples, confidence=confidence, seed=seed)
     return Separation(
         mean_good=float(zg.mean()), mean_bad=float(zb.mean()), mean_difference=diff.value,
         mean_difference_ci_low=diff.ci_low, mean_difference_ci_high=diff.ci_high,
-        js=js_divergence(p, q), kl=kl_divergence(p, q), cohens_d=cohens_d(g, b) if g.size + b.size > 2 else 0.0,
+        js=js_divergence(p, q), kl=kl_divergence(p, q), cohens_d=cohens_d(g, b),
         estimator=estimator, pooled_mean=mu, pooled_sd=sd, n_good=int(g.size), n_bad=int(b.size),
     )

@@ -75,5 +75,6 @@ def _render_utilization(rows: list[dict], console: Console) -> None:
     for g in groups:
         table.add_column(g, justify="right")
     for name, su in sus:
-        table.add_row(name, *[f"{su[g]:.1%}" if g in su else "-" for g in groups])
+        table.add_row(name, *[("undefined" if su[g] is None or su[g] != su[g] else f"{su[g]:.1%}")
+                              if g in su else "-" for g in groups])  # undefined: the agent uses no feature
     console.print(table)
