@@ -4,6 +4,7 @@ import pytest
 
 from rlformulate import ConfigError, load_config, parse_config
 from rlformulate.studies import registry
+from rlformulate.studies.online_eval import OnlineEvalConfig
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.state_space import StudyConfig
@@ -11,9 +12,10 @@ from tests.flows.tiny import QUICK
 
 
 def test_shipped_kinds_are_registered_with_their_models_and_flows():
-    assert registry.known_kinds() == ["ope_quality", "reward", "state_space"]
+    assert registry.known_kinds() == ["online_eval", "ope_quality", "reward", "state_space"]
     models = {k.name: k.config for k in registry.kinds()}
-    assert models == {"state_space": StudyConfig, "reward": RewardStudyConfig, "ope_quality": OPEQualityStudyConfig}
+    assert models == {"state_space": StudyConfig, "reward": RewardStudyConfig, "ope_quality": OPEQualityStudyConfig,
+                      "online_eval": OnlineEvalConfig}
     assert registry.get("reward").flow == "rlformulate.flows.reward:run_reward_study"
 
 

@@ -17,7 +17,7 @@ from rlformulate.studies.registry import StudyKind, get, known_kinds
 
 # isort: off
 # Each package registers its kind. The order of registration is the order of the README's config reference.
-from rlformulate.studies import state_space, reward, ope_quality  # noqa: E402, F401
+from rlformulate.studies import state_space, reward, ope_quality, online_eval  # noqa: E402, F401
 # isort: on
 
 

@@ -1,0 +1,66 @@
+"""Thin Prefect tasks of the online study. They pass handles (paths, ids, configs, dicts), never torch objects."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+
+from rlformulate import sources
+from rlformulate.references import resolve_reference
+from rlformulate.remote_workers import open_worker_dataset, worker_dir
+from rlformulate.studies import online_eval
+from rlformulate.studies.online_eval import OnlineEvalConfig, ParticipantSession
+from rlformulate.studies.online_eval.plan import check_policy_features, open_online_eval_session
+from rlformulate.tasks.context import current_flow_run, tracking_handle
+from rlformulate.train import quiet_d3rlpy_logs
+
+
+@task(name="resolve-rl-agent", cache_policy=NO_CACHE)
+def resolve_agent(config: OnlineEvalConfig, dataset_path: str, study_dir: str, tracking_uri: str) -> dict:
+    """The RL agent's policy (``agents.rl``), resolved once: a ConfigError (exit 2) names a bad reference."""
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    handle = resolve_reference(config.agents.rl, dataset, tracking_uri, Path(study_dir) / "references")
+    check_policy_features(handle)
+    return handle.to_dict()
+
+
+@task(name="open-online-study", cache_policy=NO_CACHE)
+def open_online_study(config: OnlineEvalConfig, dataset_path: str, policy: dict, tracking_uri: str,
+                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+    """Start (or resume) the MLflow parent run."""
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    return open_online_eval_session(config, dataset, policy, tracking_uri, artifact_root, Path(study_dir),
+                                    current_flow_run(), parent_run_id)
+
+
+def _session_cache_key(context, parameters) -> str:
+    """Persisted by the session's key: participant, agent, order, scenario, schedule, policy, fine-tuning, version."""
+    return f"online-session-{parameters['name']}-{parameters['key']}"
+
+
+@task(name="run-session", task_run_name="session-{name}", cache_key_fn=_session_cache_key, persist_result=True)
+def run_session(name: str, key: str, participant_session: dict, config: OnlineEvalConfig, dataset_path: str,
+                session_info: dict, policy: dict, work_dir: str) -> dict:
+    import torch
+
+    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
+    logging.getLogger("rlformulate").setLevel(logging.INFO)
+    quiet_d3rlpy_logs()
+    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    s = ParticipantSession(**participant_session)
+    return online_eval.evaluate_session(config, s, dataset, policy, tracking_handle(session_info),
+                                        worker_dir(work_dir), key)
+
+
+@task(name="record-online-study", cache_policy=NO_CACHE)
+def record_online_study(config: OnlineEvalConfig, entries: list[dict], dataset_path: str, session_info: dict,
+                        policy: dict, study_dir: str) -> dict:
+    """The long-format table and its analysis, recorded on the parent run; ``result.json``."""
+    dataset = sources.open_dataset(config.dataset, Path(dataset_path))
+    info = {k: session_info[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
+    result = online_eval.build_online_result(config, entries, dataset, info, session_info["prefect"], policy,
+                                             Path(study_dir))
+    return online_eval.record_online_result(result, Path(study_dir))
