@@ -8,6 +8,9 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 __all__ = ["BehaviorSpec", "CollectConfig", "DDQNConfig", "DDQN_POLICIES"]
 
+#: ``compile: auto`` compiles DDQN runs of at least this many steps (as for CQL and FQE).
+COMPILE_AUTO_MIN_STEPS = 30_000
+
 #: Behaviour policies that need a trained Double DQN.
 DDQN_POLICIES: tuple[str, ...] = ("ddqn_avg", "ddqn_best")
 
@@ -64,8 +67,35 @@ class DDQNConfig(BaseModel):
         ),
     )
 
+    trainer: Literal["fast", "d3rlpy"] = Field(
+        "fast",
+        description=(
+            "'fast': d3rlpy's DoubleDQN update with envs stepped in lockstep (gymnasium vector env), a "
+            "tensor replay and the compiled loss (rlformulate.fast.online); 'd3rlpy': stock fit_online."
+        ),
+    )
+    compile: bool | Literal["auto"] = Field(
+        "auto",
+        description=(
+            "torch.compile of d3rlpy's loss code (trainer 'fast' only): true, false, or 'auto' = when "
+            f"n_steps >= {COMPILE_AUTO_MIN_STEPS:,} (a cold compile costs about 15 s)."
+        ),
+    )
+    n_envs: int = Field(
+        4, ge=1, description="Envs stepped in lockstep (trainer 'fast' only); one gradient step per env step either way."
+    )
+
+    @property
+    def compiled(self) -> bool:
+        """Whether training runs compiled (``compile`` resolved against ``n_steps``)."""
+        if self.trainer != "fast":
+            return False
+        return self.n_steps >= COMPILE_AUTO_MIN_STEPS if self.compile == "auto" else self.compile
+
     @model_validator(mode="after")
     def _check_steps(self) -> DDQNConfig:
+        if self.compile is True and self.trainer != "fast":
+            raise ValueError("ddqn.compile: true needs ddqn.trainer: fast (stock d3rlpy compiles on CUDA only)")
         for name in ("n_steps_per_epoch", "eval_interval_steps", "avg_checkpoint_step"):
             value = getattr(self, name)
             if value > self.n_steps:
