@@ -80,6 +80,11 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--output", default=None, help="parquet: directory to write (default: ./exports/<dataset name>); "
                      "minari: the dataset id (default: rlformulate/<dataset name>-v0)")
 
+    ana = sub.add_parser("analyze", help="mean (sd) by agent x condition and Mann-Whitney U tests of a long-format "
+                         "table (an online study's table.csv, or real study logs)")
+    ana.add_argument("table", type=Path, help="CSV or Parquet with columns participant, agent, condition, metric, value")
+    ana.add_argument("--out", type=Path, default=None, help="also write summary.csv, tests.csv and plots/<metric>.png")
+
     ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
     ui.add_argument("--output-dir", type=Path, default=None)
     ui.add_argument("--tracking-uri", default=None)
@@ -251,6 +256,13 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
+def cmd_analyze(args) -> int:
+    from rlformulate.studies.online_eval.report import analyze_file
+
+    analyze_file(args.table, args.out)
+    return EXIT_OK
+
+
 def cmd_ui(args) -> int:
     out = _output_dir(args.output_dir)
     uri = _tracking_uri(args.tracking_uri, out)
@@ -271,7 +283,7 @@ def cmd_ui(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     handler = {"run": cmd_run, "rerun": cmd_rerun, "validate": cmd_validate, "report": cmd_report, "serve": cmd_serve,
-               "sweep": cmd_sweep, "export": cmd_export, "ui": cmd_ui}[args.command]
+               "sweep": cmd_sweep, "export": cmd_export, "analyze": cmd_analyze, "ui": cmd_ui}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

@@ -6,11 +6,14 @@ Used at the end of a run, by ``rlformulate report`` (from ``result.json``) and b
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from rlformulate.studies.online_eval.analysis import CONDITION_ORDER, in_order, summary_table
+from rlformulate.studies.online_eval.analysis import CONDITION_ORDER, analyze, in_order, read_table, summary_table
 
 
 def render_summary(summary: pd.DataFrame, console: Console, title: str = "") -> None:
@@ -76,3 +79,18 @@ def render_online_eval(result: dict, console: Console | None = None) -> None:
     table = result.get("table") or {}
     if table.get("csv"):
         console.print(f"long-format table: {table['csv']} (rlformulate analyze {table['csv']})")
+
+
+def analyze_file(path: Path, out_dir: Path | None = None, console: Console | None = None):
+    """``rlformulate analyze``: read a long-format table (CSV or Parquet), print its two tables, write the files.
+
+    Raises ConfigError naming a missing column or a bad row. Returns the ``Analysis``.
+    """
+    console = console or Console(width=None if sys.stdout.isatty() else 160)
+    result = analyze(read_table(path), out_dir, Path(path).stem)
+    render_summary(result.summary, console, f"{path}: mean (sd) over participants")
+    render_tests(result.tests, console)
+    if out_dir is not None:
+        console.print(f"written: {', '.join(str(p) for k, p in result.files.items() if not k.startswith('plot:'))} "
+                      f"and {sum(k.startswith('plot:') for k in result.files)} plots in {Path(out_dir) / 'plots'}")
+    return result
