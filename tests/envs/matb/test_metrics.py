@@ -52,20 +52,20 @@ def test_hand_made_session_gives_the_hand_computed_metrics():
     assert t[("UL", "tracking_rmse_px")] == pytest.approx(math.sqrt((9 + 16) / 2))
     assert t[("OL", "tracking_rmse_px")] == pytest.approx(math.sqrt((36 + 64 + 0) / 3))
     assert t[("overall", "tracking_rmse_px")] == pytest.approx(math.sqrt((9 + 16 + 36 + 64) / 5))
-    # sysmon: response over operator and automation fixes; failures = misses / (fixed + missed)
-    assert t[("UL", "sysmon_response_s")] == pytest.approx(1.5)
+    # sysmon: response over the operator's fixes; failures = misses / (fixed by anyone + missed)
+    assert t[("UL", "sysmon_response_s")] == pytest.approx(2.0)
     assert t[("UL", "sysmon_failure_pct")] == pytest.approx(100 / 3)
     assert t[("OL", "sysmon_response_s")] == pytest.approx(6.0)
     assert t[("OL", "sysmon_failure_pct")] == pytest.approx(50.0)
-    assert t[("overall", "sysmon_response_s")] == pytest.approx((2 + 1 + 5 + 7) / 4)
+    assert t[("overall", "sysmon_response_s")] == pytest.approx((2 + 5 + 7) / 3)
     assert t[("overall", "sysmon_failure_pct")] == pytest.approx(100 * 3 / 7)
     # resman: tank-seconds out of range over 2 tanks x 5 s per decision
     assert t[("UL", "resman_failure_pct")] == pytest.approx(100 * 1 / 20)
     assert t[("OL", "resman_failure_pct")] == pytest.approx(100 * 6 / 30)
     assert t[("overall", "resman_failure_pct")] == pytest.approx(100 * 7 / 50)
-    # comms: none in UL; OL has 2 correct (12 s, 9 s), a timeout and an error
+    # comms: none in UL; OL has 2 correct (the operator's at 12 s, automation's at 9 s), a timeout, an error
     assert math.isnan(t[("UL", "comms_response_s")]) and math.isnan(t[("UL", "comms_failure_pct")])
-    assert t[("OL", "comms_response_s")] == pytest.approx(10.5)
+    assert t[("OL", "comms_response_s")] == pytest.approx(12.0)
     assert t[("OL", "comms_failure_pct")] == pytest.approx(50.0)
     assert t[("overall", "comms_failure_pct")] == pytest.approx(50.0)
     # automation frequency: share of decisions automating each task

@@ -13,14 +13,15 @@ metric                      unit   definition (over the decisions of the conditi
 =========================== ====== ===================================================================
 tracking_rmse_px            px     root mean square cursor-centre distance: ``sqrt(mean_steps rmse^2)``
                                    of the per-step RMS error (every step lasts 5 s, so time-weighted)
-sysmon_response_s           s      mean time from failure onset to its fix, over every gauge or light
-                                   failure fixed by the team (the operator's key press or automation)
+sysmon_response_s           s      mean time from failure onset to the operator's key press, over the
+                                   failures the operator fixed (automation's fixed 1 s latency is not a
+                                   response time; its fixes count in the failure rate)
 sysmon_failure_pct          %      failures that timed out unfixed (misses), per 100 resolved failures
                                    (fixed by operator or automation, or missed); false alarms excluded
 resman_failure_pct          %      share of time a target tank (A or B) is outside 2000-3000, averaged
                                    over the two tanks (tank-seconds out of range / (2 x seconds))
-comms_response_s            s      mean time from an own-callsign prompt's onset to its correct
-                                   confirmation, by the operator or by automation
+comms_response_s            s      mean time from an own-callsign prompt's onset to the operator's
+                                   correct confirmation (automated answers excluded, as for sysmon)
 comms_failure_pct           %      own-callsign prompts not answered correctly (timed out, or a wrong
                                    radio/frequency confirmed), per 100 resolved own prompts; answers to
                                    another callsign's prompt are not counted
@@ -30,8 +31,9 @@ action_change_rate          share  share of decisions whose action differs from 
                                    (the session's first decision has none and is not counted)
 =========================== ====== ===================================================================
 
-A cell with nothing to measure is NaN: comms in ``UL`` (no prompts there), a response time with
-no fixed failure, the change rate of a condition whose only decision is the session's first.
+Response times are the operator's (the usual MATB-II measure); failure rates are the team's
+(an event automation handled did not fail). A cell with nothing to measure is NaN: comms in
+``UL`` (no prompts there), a response time with no operator response, the change rate of a condition whose only decision is the session's first.
 Response times are pooled over events, so ``overall`` weights conditions by their events (as the
 paper's ``Overall`` column, which sits near its ``Overload`` one, suggests).
 """
@@ -47,10 +49,10 @@ __all__ = ["CONDITION_ORDER", "METRICS", "SessionMetrics"]
 #: Metric name -> unit and meaning, in the paper's table order (then the figures').
 METRICS: dict[str, str] = {
     "tracking_rmse_px": "px: RMS cursor-centre distance",
-    "sysmon_response_s": "s: mean failure onset to fix (operator or automation)",
+    "sysmon_response_s": "s: mean failure onset to the operator's fix",
     "sysmon_failure_pct": "%: failures missed (timed out) per 100 resolved",
     "resman_failure_pct": "%: share of time a target tank is outside 2000-3000 (mean of A and B)",
-    "comms_response_s": "s: mean own-prompt onset to correct confirmation (operator or automation)",
+    "comms_response_s": "s: mean own-prompt onset to the operator's correct confirmation",
     "comms_failure_pct": "%: own prompts timed out or answered wrongly, per 100 resolved",
     "automation_freq_tracking": "share of decisions automating tracking",
     "automation_freq_sysmon": "share of decisions automating system monitoring",
@@ -114,10 +116,10 @@ class SessionMetrics:
             cond = str(info["condition"])
             perf = info["performance"]
             err = float(perf["track_rmse_px"])
-            sys_rts = [*perf["sysmon_response_times"], *perf["sysmon_auto_response_times"]]
+            sys_rts = list(perf["sysmon_response_times"])
             sys_hits, sys_auto, sys_miss = perf["sysmon_hits"], perf["sysmon_auto_fixes"], perf["sysmon_misses"]
             tank_s_out = float(perf["resman_tank_s_out"])
-            com_rts = [*perf["comm_response_times"], *perf["comm_auto_response_times"]]
+            com_rts = list(perf["comm_response_times"])
             com_ok = perf["comm_hits"] + perf["comm_auto_hits"]
             com_bad = perf["comm_timeouts"] + perf["comm_errors"]
         except KeyError as e:
