@@ -186,14 +186,32 @@ def test_bootstrap_of_a_mean_estimator_agrees_with_bootstrap_mean():
     assert (a.value, a.ci_low, a.ci_high) == pytest.approx((b.value, b.ci_low, b.ci_high), rel=1e-10)
 
 
+COVERAGE_DATASETS, COVERAGE_EPISODES, NOMINAL = 200, 1000, 0.95
+
+
+@pytest.fixture(scope="module")
+def coverage_datasets():
+    return MDP.datasets(MU, COVERAGE_DATASETS, COVERAGE_EPISODES, seed=7)
+
+
 @pytest.mark.parametrize("name", IMPORTANCE_WEIGHTED)
-def test_bootstrap_interval_covers_truth_near_nominal_rate(name):
-    datasets = MDP.datasets(MU, 200, 100, seed=7)
+def test_bootstrap_interval_covers_truth_near_nominal_rate(name, coverage_datasets):
+    """Coverage of the nominal-95% interval over 200 independent datasets, within 3 binomial SEs of 0.95.
+
+    SE = sqrt(0.95 * 0.05 / 200) = 0.0154, so the band is [0.904, 0.996], where the old band
+    0.85-0.99 let a 90% interval through: on these datasets a 90% interval covers is 0.900,
+    pdis 0.860, dr 0.905, wis 0.880, wpdis 0.910, wdr 0.900 (four of six fail the band; 200
+    datasets cannot tell the other two apart), the 95% one 0.935, 0.950, 0.955, 0.950, 0.955,
+    0.950. The datasets hold 1000 episodes each because the percentile bootstrap under-covers
+    on small samples of skewed importance weights: with 3000 datasets of 100 episodes (500
+    resamples), is 0.882, pdis 0.922, dr 0.938, wis 0.867, wpdis 0.911, wdr 0.936; with 1000
+    datasets of 1000 episodes, 0.933, 0.947, 0.944, 0.940, 0.950, 0.941.
+    """
     est, policy, q = get_estimator(name), MDP.policy(PI), noisy_q_for(name)
     covered = [
-        (e := bootstrap_estimator(est, b, policy, MDP.gamma, q, n_resamples=500, seed=i)).ci_low
+        (e := bootstrap_estimator(est, b, policy, MDP.gamma, q, n_resamples=300, confidence=NOMINAL, seed=i)).ci_low
         <= TRUE_VALUE <= e.ci_high
-        for i, b in enumerate(datasets)
+        for i, b in enumerate(coverage_datasets)
     ]
-    # nominal 0.95; the percentile bootstrap under-covers a little for skewed IS estimates
-    assert 0.85 <= np.mean(covered) <= 0.99
+    se = np.sqrt(NOMINAL * (1 - NOMINAL) / COVERAGE_DATASETS)
+    assert NOMINAL - 3 * se <= np.mean(covered) <= NOMINAL + 3 * se, (np.mean(covered), se)
