@@ -194,3 +194,40 @@ def test_config_errors_name_the_field():
     with pytest.raises(ValidationError):
         CollectConfig(behavior=[])
     assert BehaviorSpec(policy="random", episodes=1).epsilon == 1.0
+
+
+@pytest.mark.parametrize("trainer", ["d3rlpy", "fast"])
+def test_both_trainers_save_the_checkpoints(tmp_path, trainer):
+    """Stock fit_online and the fast path keep the same checkpoints: best of the eval curve, avg at its step."""
+    from rlformulate.collect.ddqn import train_ddqn
+
+    cfg = tiny_config()
+    cfg.ddqn.trainer = trainer
+    rec = train_ddqn(cfg, tmp_path, show_progress=False)
+    assert rec["trainer"] == trainer
+    assert sorted(p.name for p in (tmp_path / "policies").iterdir()) == ["ddqn_avg.d3", "ddqn_best.d3"]
+    curve = rec["eval_curve"]
+    assert [p["step"] for p in curve] == [200, 400, 600]
+    best = rec["checkpoints"]["ddqn_best"]
+    first_best = next(p for p in curve if p["return_mean"] == max(q["return_mean"] for q in curve))
+    assert (best["step"], best["return_mean"]) == (first_best["step"], first_best["return_mean"])
+    assert rec["checkpoints"]["ddqn_avg"]["step"] == 400
+    assert rec["checkpoints"]["ddqn_avg"]["return_mean"] == next(p["return_mean"] for p in curve if p["step"] == 400)
+    assert best["holdout_episodes"] == 2 and np.isfinite(best["holdout_return_mean"])
+    # the saved best model is the one that was evaluated: re-evaluating it gives its eval return
+    from rlformulate.collect.ddqn import evaluate_greedy, load_policy
+
+    again, _ = evaluate_greedy(load_policy(tmp_path / best["path"]), cfg, 2)
+    assert again == pytest.approx(best["return_mean"])
+    if trainer == "fast":
+        assert sum(p["episodes"] for p in rec["train_return_curve"]) == rec["train_episodes"] > 0
+
+
+def test_ddqn_options_that_need_the_fast_trainer():
+    base = dict(n_steps=1000, n_steps_per_epoch=100, eval_interval_steps=100, avg_checkpoint_step=100)
+    with pytest.raises(ValidationError, match="target_tau"):
+        DDQNConfig(**base, trainer="d3rlpy", target_tau=0.01)
+    with pytest.raises(ValidationError, match="compile"):
+        DDQNConfig(**base, trainer="d3rlpy", compile=True)
+    assert DDQNConfig(**base).trainer == "fast"
+    assert not DDQNConfig(**base).compiled and DDQNConfig(**{**base, "n_steps": 30_000}).compiled

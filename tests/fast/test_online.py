@@ -150,3 +150,28 @@ def test_fit_online_fast_trains_and_calls_back_every_step():
     # updates start once total_step > update_start_step and the replay holds more than batch_size
     assert record.grad_steps == algo.grad_step == 200
     assert not torch.equal(before[0], _params(algo)[0])
+
+
+def test_soft_target_is_polyak_averaging_and_replaces_hard_copies():
+    from rlformulate.fast.online import _SoftTarget
+
+    table = _filled_table()
+    algo = _algo(target_update_interval=2)
+    impl, m = algo.impl, algo.impl.modules
+    soft = _SoftTarget(impl, 0.25)
+    np.random.seed(5)
+    expected = None
+    for step in range(4):
+        impl.update(table.sample(16), step)
+        online = [p.detach().clone() for p in m.q_funcs.parameters()]
+        if step == 0:  # the impl's hard copy at grad step 0 still happens: target = online
+            expected = online
+        else:  # steps 1..3: no hard copy (step 2 would be one without soft updates), only Polyak averaging
+            expected = [0.75 * e + 0.25 * o for e, o in zip(expected, online)]
+        soft.step()
+        for e, t in zip(expected, m.targ_q_funcs.parameters()):
+            torch.testing.assert_close(t.detach(), e)
+    soft.remove()
+    assert impl._target_update_interval == 2
+    with pytest.raises(ValueError, match="target_tau"):
+        _SoftTarget(impl, 1.5)

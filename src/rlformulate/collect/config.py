@@ -19,8 +19,8 @@ class DDQNConfig(BaseModel):
     """Online Double DQN (d3rlpy ``DoubleDQN``) that provides the ``ddqn_*`` behaviours.
 
     The paper trained DDQN with soft target updates (tau = 0.01). d3rlpy's DoubleDQN
-    only has hard updates, so ``target_update_interval`` copies the online network into
-    the target network every that many gradient steps instead.
+    only has hard updates (``target_update_interval``: a copy every that many gradient
+    steps); the fast trainer adds soft updates with ``target_tau``.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -45,6 +45,16 @@ class DDQNConfig(BaseModel):
         description=(
             "Gradient steps between hard target-network copies. The paper used soft "
             "updates (tau=0.01); d3rlpy DoubleDQN only supports hard updates."
+        ),
+    )
+    target_tau: float | None = Field(
+        None,
+        gt=0,
+        le=1,
+        description=(
+            "Soft target updates, target <- (1 - tau) target + tau online after every gradient step "
+            "(d3rlpy's soft_sync), as the paper trained (tau=0.01); replaces the hard copies, so "
+            "target_update_interval is unused. null: d3rlpy DoubleDQN's hard copies. Trainer 'fast' only."
         ),
     )
     buffer_size: int = Field(100_000, ge=1, description="Capacity of the FIFO replay buffer (transitions).")
@@ -94,6 +104,8 @@ class DDQNConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check_steps(self) -> DDQNConfig:
+        if self.target_tau is not None and self.trainer != "fast":
+            raise ValueError("ddqn.target_tau needs ddqn.trainer: fast (d3rlpy's DoubleDQN has hard target copies only)")
         if self.compile is True and self.trainer != "fast":
             raise ValueError("ddqn.compile: true needs ddqn.trainer: fast (stock d3rlpy compiles on CUDA only)")
         for name in ("n_steps_per_epoch", "eval_interval_steps", "avg_checkpoint_step"):

@@ -202,7 +202,7 @@ def _fit_fast(algo: Any, explorer: Any, cfg: CollectConfig, checkpoints: _Checkp
         record = fit_online_fast(
             algo, envs, explorer, n_steps=d.n_steps, buffer_size=d.buffer_size,
             update_start_step=d.update_start_step, reset_seeds=_train_seeds(cfg, d.n_envs),
-            compile=d.compiled, callback=checkpoints, show_progress=show_progress,
+            compile=d.compiled, target_tau=d.target_tau, callback=checkpoints, show_progress=show_progress,
         )
     finally:
         envs.close()

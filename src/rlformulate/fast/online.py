@@ -37,7 +37,7 @@ import torch
 from d3rlpy.torch_utility import TorchMiniBatch
 from tqdm.auto import tqdm
 
-from rlformulate.fast.loop import CompiledLosses, FusedAdam
+from rlformulate.fast.loop import CompiledLosses, FusedAdam, _Attribute
 
 __all__ = ["OnlineEpisode", "OnlineRecord", "ReplayTable", "fit_online_fast"]
 
@@ -140,6 +140,7 @@ def fit_online_fast(
     reset_seeds: list[int] | None = None,
     compile: bool = False,
     fused_adam: bool = True,
+    target_tau: float | None = None,
     callback: Callable[[object, int], None] | None = None,
     show_progress: bool = False,
 ) -> OnlineRecord:
@@ -148,6 +149,10 @@ def fit_online_fast(
     Args:
         reset_seeds: One ``reset(seed=...)`` per env for the first episodes; later episodes continue
             each env's own generator (gymnasium's autoreset).
+        target_tau: Soft target updates instead of the impl's hard copies: after every gradient step
+            ``target <- (1 - tau) * target + tau * online`` with d3rlpy's ``soft_sync`` (as its SAC and
+            DDPG impls do), and the hard copy every ``target_update_interval`` steps is switched off.
+            ``None`` leaves d3rlpy's DoubleDQN update exactly as it is.
         callback: ``callback(algo, total_step)`` after every environment step (as ``fit_online``'s,
             without the epoch); the time it takes is reported apart.
     """
@@ -166,6 +171,7 @@ def fit_online_fast(
     table = ReplayTable(buffer_size, int(np.prod(single.observation_space.shape)), algo._device)
     compiled = CompiledLosses(impl, compile)
     fused = FusedAdam(impl.modules if fused_adam else None)
+    soft = _SoftTarget(impl, target_tau)
     record = OnlineRecord()
     bar = tqdm(total=n_steps, disable=not show_progress, desc="DDQN online", unit="step")
     start = time.perf_counter()
@@ -191,6 +197,7 @@ def fit_online_fast(
                     returns[i], lengths[i] = 0.0, 0
                 if total_step > update_start_step and table.size > batch_size:
                     loss = impl.update(table.sample(batch_size), algo.grad_step)
+                    soft.step()
                     algo.set_grad_step(algo.grad_step + 1)
                     record.grad_steps += 1
                     record.loss_sum += loss.get("loss", 0.0)
@@ -203,9 +210,38 @@ def fit_online_fast(
             bar.update(total_step - bar.n)
     finally:
         bar.close()
+        soft.remove()
         compiled.remove()
         fused.remove()
     record.steps = total_step
     record.seconds = time.perf_counter() - start
     record.replay = table
     return record
+
+
+class _SoftTarget:
+    """Polyak averaging of the target Q-functions after every update (``tau``); a no-op for ``tau=None``.
+
+    The impl's hard copy (``grad_step % target_update_interval == 0``) is switched off by setting
+    the interval past any grad step, except at grad step 0, where the copy of an identical target
+    changes nothing but the first step's update, as in stock. ``remove()`` restores the interval.
+    """
+
+    def __init__(self, impl, tau: float | None):
+        self._impl, self._tau, self._attribute = impl, tau, None
+        if tau is None:
+            return
+        if not 0.0 < tau <= 1.0:
+            raise ValueError(f"target_tau must be in (0, 1]; got {tau}")
+        self._attribute = _Attribute(impl, "_target_update_interval", 2**62)
+
+    def step(self) -> None:
+        if self._tau is not None:
+            from d3rlpy.torch_utility import soft_sync
+
+            soft_sync(self._impl.modules.targ_q_funcs, self._impl.modules.q_funcs, self._tau)
+
+    def remove(self) -> None:
+        if self._attribute is not None:
+            self._attribute.restore()
+            self._attribute = None
