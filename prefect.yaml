@@ -83,6 +83,14 @@ deployments:
     work_pool: *work_pool
     tags: [rlformulate, matb, reward]
 
+  - name: matb-online-eval
+    description: The paper's MATB-II online study (RB vs RL vs RLFT, 19 simulated participants); needs the matb-state-space champion.
+    entrypoint: flows/scheduled.py:scheduled_study
+    parameters: {config: configs/matb/online_eval.yaml, overrides: [], <<: *output}
+    concurrency_limit: 1
+    work_pool: *work_pool
+    tags: [rlformulate, matb, online_eval]
+
   - name: lunarlander-state-space-quick
     description: The quick Lunar Lander study of `make demo`, for a smoke run of a stack (no schedule).
     entrypoint: flows/scheduled.py:scheduled_study
