@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -12,9 +13,24 @@ from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_val
 from rlformulate.collect.config import CollectConfig
 from rlformulate.collect.matb import MATBCollectConfig
 
+MAX_SEED = 2**32 - 1  # d3rlpy.seed seeds numpy's legacy generator, which takes 0 .. 2**32 - 1
+PositiveInt = Annotated[int, Field(ge=1)]
+
 
 class StrictModel(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def non_finite_path(data: Any, prefix: str = "") -> tuple[str, float] | None:
+    """The dotted path and value of the first NaN or infinite number in a config mapping, if any."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return prefix, data
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list | tuple) else ()
+    for key, value in items:
+        found = non_finite_path(value, f"{prefix}.{key}" if prefix else str(key))
+        if found:
+            return found
+    return None
 
 
 class TableSchemaConfig(StrictModel):
@@ -214,7 +230,7 @@ class CQLConfig(_FitSettings):
     batch_size: int = Field(128, ge=1, description="Mini-batch size.")
     alpha: float = Field(1.0, ge=0, description="Weight of the conservative (logsumexp) term.")
     target_update_interval: int = Field(2_000, ge=1, description="Hard target-network update period, in steps.")
-    hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+    hidden_units: list[PositiveInt] = Field([256, 256], min_length=1, description="MLP hidden layer sizes (ReLU).")
     trainer: Literal["fast", "d3rlpy"] = Field(
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
@@ -229,7 +245,7 @@ class FQEConfig(_FitSettings):
     learning_rate: float = Field(1e-4, gt=0, description="Adam learning rate.")
     batch_size: int = Field(128, ge=1, description="Mini-batch size.")
     target_update_interval: int = Field(100, ge=1, description="Hard target-network update period, in steps.")
-    hidden_units: list[int] = Field([256, 256], description="MLP hidden layer sizes (ReLU).")
+    hidden_units: list[PositiveInt] = Field([256, 256], min_length=1, description="MLP hidden layer sizes (ReLU).")
     trainer: Literal["fast", "d3rlpy"] = Field(
         "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
     )
@@ -265,7 +281,7 @@ class GroundTruthConfig(StrictModel):
     episodes: int = Field(30, ge=1, description="Rollout episodes per candidate.")
     n_envs: int = Field(8, ge=1, description="Environments stepped in lockstep (batched inference).")
     max_episode_steps: int = Field(1000, ge=1, description="Time limit per episode.")
-    seed: int = Field(10_000, description="Seed of the rollout episodes (distinct from the data's).")
+    seed: int = Field(10_000, ge=0, le=MAX_SEED, description="Seed of the rollout episodes (distinct from the data's).")
 
 
 class SelectionConfig(StrictModel):
@@ -318,9 +334,18 @@ class StudyBase(StrictModel):
     """What every study kind has: a name, the data, OPE, ground truth and runtime settings."""
 
     name: str = Field(pattern=NAME_PATTERN, description="Study name (MLflow experiment, output dir).")
-    seed: int = Field(0, description="Seed of training, FQE and derived features.")
+    seed: int = Field(0, ge=0, le=MAX_SEED, description="Seed of training, FQE and derived features.")
     gamma: float = Field(0.99, gt=0, le=1, description="Discount used by CQL, FQE and discounted ground truth.")
     dataset: DatasetConfig = Field(description="The logged data.")
     ope: OPEConfig = Field(default_factory=OPEConfig, description="Off-policy evaluation.")
     ground_truth: GroundTruthConfig = Field(default_factory=GroundTruthConfig, description="Ground truth.")
     runtime: RuntimeConfig = Field(default_factory=RuntimeConfig, description="Parallelism and display.")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _finite_numbers(cls, data: Any) -> Any:
+        """No NaN or infinity anywhere, in sections of ours or not (collector, transform params)."""
+        found = non_finite_path(data)
+        if found:
+            raise ValueError(f"{found[0]}: {found[1]} is not a finite number")
+        return data
