@@ -25,7 +25,7 @@ from rlformulate.studies import load_config, parse_config, validate
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p for p in (ROOT / "configs").rglob("*.yaml"))
-FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 
 names = st.text(st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=12)
 scalars = (st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.sampled_from([0, -1, 1, 2**63, -(2**63)])
@@ -157,11 +157,12 @@ def test_a_mutated_shipped_config_loads_or_is_a_config_error_naming_a_field(case
         os.chdir(cwd)
 
 
-@pytest.mark.parametrize("source", SHIPPED, ids=lambda p: p.relative_to(ROOT / "configs").as_posix())
+LISTED = [p for p in SHIPPED if isinstance(_shipped(p).get("candidates"), list)]  # not from_groups
+
+
+@pytest.mark.parametrize("source", LISTED, ids=lambda p: p.relative_to(ROOT / "configs").as_posix())
 def test_duplicate_and_empty_candidate_lists_are_rejected_naming_candidates(source):
     data = _shipped(source)
-    if not isinstance(data.get("candidates"), list):
-        pytest.skip("candidates are generated (from_groups) or the kind has none")
     for candidates in ([], [data["candidates"][0], copy.deepcopy(data["candidates"][0])]):
         with pytest.raises(ConfigError, match="candidates"):
             parse_config({**data, "candidates": candidates}, str(source))

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from pandas.api.types import is_numeric_dtype
 
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import TableSchemaConfig
@@ -117,6 +118,37 @@ def _first_bad_row(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
 
+def _numbers(values: pd.Series) -> np.ndarray:  # (N,) float, NaN where a value is not a number
+    """Numbers as floats; anything else (text, even "1.5", None, booleans: True is no step) becomes NaN.
+
+    A canonical table is written by our collectors or read from Parquet/CSV with its types: a
+    text or boolean value in a numeric column is a damaged table, not something to coerce.
+    """
+    if values.dtype == bool:
+        return np.full(len(values), np.nan)
+    if values.dtype == object or isinstance(values.dtype, pd.CategoricalDtype) or not is_numeric_dtype(values):
+        values = values.astype(object).map(
+            lambda v: v if isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_)
+            else np.nan)
+    return pd.to_numeric(values, errors="coerce").to_numpy(dtype=float)
+
+
+def _flag_values(frame: pd.DataFrame, column: str, where: str) -> np.ndarray:  # (N,) bool
+    """A terminal/truncated column as booleans: bool values, or the numbers 0 and 1; anything else is refused.
+
+    ``astype(bool)`` would make the text "False", NaN and 0.5 all true: an episode end nobody logged.
+    """
+    values = frame[column]
+    if values.dtype == bool:
+        return values.to_numpy()
+    is_flag = values.map(lambda v: isinstance(v, bool | np.bool_)
+                         or (isinstance(v, int | float | np.integer | np.floating) and v in (0, 1))).to_numpy(dtype=bool)
+    if not is_flag.all():
+        row = _first_bad_row(~is_flag)
+        raise DatasetError(f"{where}: column {column!r}, row {row}: {values.iloc[row]!r} is not true/false (or 1/0)")
+    return values.astype(bool).to_numpy()
+
+
 def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -> None:
     """Check columns, types and episode structure; name the column and row of the first problem."""
     s = schema
@@ -134,11 +166,11 @@ def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -
         raise DatasetError(f"{where}: the table has no rows")
     numeric = [c for cols in s.features.values() for c in cols] + [s.component_prefix + c for c in s.reward_components]
     for col in numeric:
-        values = pd.to_numeric(frame[col], errors="coerce").to_numpy(dtype=float)
+        values = _numbers(frame[col])
         bad = ~np.isfinite(values)
         if bad.any():
             raise DatasetError(f"{where}: column {col!r}, row {_first_bad_row(bad)}: value is not a finite number")
-    actions = pd.to_numeric(frame[s.action], errors="coerce").to_numpy(dtype=float)
+    actions = _numbers(frame[s.action])
     bad = ~np.isfinite(actions) | (actions != np.round(actions)) | (actions < 0) | (actions >= s.action_size)
     if bad.any():
         row = _first_bad_row(bad)
@@ -146,13 +178,16 @@ def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -
             f"{where}: column {s.action!r}, row {row}: action {frame[s.action].iloc[row]!r} "
             f"is not an integer in [0, {s.action_size - 1}]"
         )
-    term = frame[s.terminal].astype(bool).to_numpy()
-    trunc = frame[s.truncated].astype(bool).to_numpy()
+    term = _flag_values(frame, s.terminal, where)
+    trunc = _flag_values(frame, s.truncated, where)
     both = term & trunc
     if both.any():
         raise DatasetError(f"{where}: row {_first_bad_row(both)}: terminal and truncated are both true")
+    missing_id = frame[s.episode].isna().to_numpy()
+    if missing_id.any():
+        raise DatasetError(f"{where}: column {s.episode!r}, row {_first_bad_row(missing_id)}: no episode id")
     episode = frame[s.episode].to_numpy()
-    step = frame[s.step].to_numpy()
+    step = _numbers(frame[s.step])
     new_episode = np.r_[True, episode[1:] != episode[:-1]]
     run_start = np.flatnonzero(new_episode)
     lengths = np.diff(np.r_[run_start, len(frame)])
@@ -164,8 +199,10 @@ def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -
             f"{where}: column {s.step!r}, row {row}: expected step {expected[row]} of episode "
             f"{episode[row]!r}; rows must be sorted by episode and step, starting at 0"
         )
-    if len(np.unique(episode[run_start])) != len(run_start):
-        raise DatasetError(f"{where}: column {s.episode!r}: an episode id appears in two separate runs of rows")
+    again = pd.Series(episode[run_start]).duplicated().to_numpy()  # by hash: ids of mixed types do not sort
+    if again.any():
+        raise DatasetError(f"{where}: column {s.episode!r}, row {int(run_start[again][0])}: episode id "
+                           f"{episode[run_start[again][0]]!r} appears in two separate runs of rows")
     last = np.r_[new_episode[1:], True]
     ended = term | trunc
     bad = last & ~ended
@@ -178,7 +215,7 @@ def validate_frame(frame: pd.DataFrame, schema: TableSchemaConfig, where: str) -
     if bad.any():
         raise DatasetError(f"{where}: row {_first_bad_row(bad)}: episode ends (terminal/truncated) before its last row")
     if s.propensity:
-        p = pd.to_numeric(frame[s.propensity], errors="coerce").to_numpy(dtype=float)
+        p = _numbers(frame[s.propensity])
         bad = ~(p > 0) | ~(p <= 1)
         if bad.any():
             raise DatasetError(f"{where}: column {s.propensity!r}, row {_first_bad_row(bad)}: probability must be in (0, 1]")

@@ -1,0 +1,181 @@
+"""Issue 18, item 8: property-based tests of the dataset validator (hypothesis).
+
+A logged table with random NaNs, infinities, strings, wrong dtypes, missing columns, unsorted or
+duplicated steps and mixed-type episode ids is either rejected with a ``DatasetError`` (exit
+code 2) that names the column or the row, or accepted; an accepted table satisfies, by an
+independent check, everything the studies rely on. Two validators are fuzzed: the canonical
+table's (``data.validate_frame``: collected tables, exported files) and a user's own file
+(``user_files.read_user_file``: CSV or Parquet in the user's own layout).
+"""
+
+from __future__ import annotations
+
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from rlformulate.config.sections import TableSchemaConfig
+from rlformulate.data import DatasetError, fingerprint_frame, validate_frame
+from rlformulate.user_files import read_user_file
+
+FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+FEATURES, COMPONENTS, ACTIONS = ["f0", "f1"], ["c0"], 3
+SCHEMA = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS, action_size=ACTIONS)
+NUMERIC = FEATURES + ["r.c0"]
+COLUMNS = ["episode", "step", "action", "terminal", "truncated", "behavior_prob", *NUMERIC]
+
+odd_values = st.sampled_from([np.nan, np.inf, -np.inf, None, "x", "", "nan", "1e999", True, -1, 0.5, 3, 10**20,
+                              "False", "0", 1.0])
+
+
+@st.composite
+def valid_frames(draw) -> pd.DataFrame:
+    """A canonical table: episodes of 2-5 steps, the last terminal or truncated."""
+    lengths = draw(st.lists(st.integers(2, 5), min_size=1, max_size=4))
+    rng = np.random.default_rng(draw(st.integers(0, 2**16)))
+    rows = []
+    for e, n in enumerate(lengths):
+        ends = draw(st.sampled_from(["terminal", "truncated"]))
+        for t in range(n):
+            rows.append({"episode": e, "step": t, "action": int(rng.integers(ACTIONS)),
+                         "terminal": t == n - 1 and ends == "terminal", "truncated": t == n - 1 and ends == "truncated",
+                         "behavior_prob": float(rng.uniform(0.05, 1.0)),
+                         **{c: float(rng.normal()) for c in NUMERIC}})
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+@st.composite
+def mutations(draw, frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """Up to three damages of ``frame``; returns the damaged copy and what was done (for the report)."""
+    frame, done = frame.copy(), []
+    for _ in range(draw(st.integers(1, 3))):
+        op = draw(st.sampled_from(["cell", "cell", "dtype", "drop", "shuffle", "swap", "duplicate", "episode_type",
+                                   "step_offset"]))
+        col = draw(st.sampled_from(list(frame.columns))) if len(frame.columns) else None
+        row = draw(st.integers(0, max(0, len(frame) - 1)))
+        if op == "cell" and col is not None and len(frame):
+            frame[col] = frame[col].astype(object)
+            frame.iloc[row, frame.columns.get_loc(col)] = draw(odd_values)
+        elif op == "dtype" and col is not None:
+            kind = draw(st.sampled_from(["str", "float", "object", "category", "bool"]))
+            frame[col] = frame[col].astype(kind)
+        elif op == "drop" and col is not None:
+            frame = frame.drop(columns=[col])
+        elif op == "shuffle":
+            frame = frame.sample(frac=1.0, random_state=draw(st.integers(0, 1000))).reset_index(drop=True)
+        elif op == "swap" and len(frame) > 1:
+            other = draw(st.integers(0, len(frame) - 1))
+            order = list(range(len(frame)))
+            order[row], order[other] = order[other], order[row]
+            frame = frame.iloc[order].reset_index(drop=True)
+        elif op == "duplicate" and len(frame):
+            frame = pd.concat([frame.iloc[: row + 1], frame.iloc[row:]]).reset_index(drop=True)
+        elif op == "episode_type" and "episode" in frame.columns and len(frame):
+            frame["episode"] = frame["episode"].astype(object)
+            frame.loc[frame["episode"] == frame["episode"].iloc[row], "episode"] = f"ep{row}"
+        elif op == "step_offset" and "step" in frame.columns and len(frame):
+            frame["step"] = frame["step"].astype(object)
+            frame.iloc[row, frame.columns.get_loc("step")] = draw(st.sampled_from([-1, 1.5, 99, "2", None]))
+        done.append(f"{op}:{col}:{row}")
+    return frame, done
+
+
+def _names_column_or_row(message: str, columns) -> bool:
+    quoted = {m for m in re.findall(r"'([^']*)'", message)}
+    return bool(quoted & {str(c) for c in columns} | quoted & set(COLUMNS)) or bool(re.search(r"\brows? \d", message)) \
+        or "missing column" in message or "no rows" in message
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_) \
+        and bool(np.isfinite(v))
+
+
+def canonical_ok(frame: pd.DataFrame, s: TableSchemaConfig) -> list[str]:
+    """An independent check, value by value, of what the studies rely on; the problems found (none for a good table)."""
+    problems = []
+    for col in [c for cols in s.features.values() for c in cols] + [s.component_prefix + c for c in s.reward_components]:
+        if not all(map(_number, frame[col])):
+            problems.append(f"{col}: not finite numbers")
+    if not all(_number(x) and x == int(x) and 0 <= x < s.action_size for x in frame[s.action]):
+        problems.append("action: not integers in range")
+    for col in (s.terminal, s.truncated):
+        if not all(isinstance(v, bool | np.bool_) or (_number(v) and v in (0, 1)) for v in frame[col]):
+            problems.append(f"{col}: not true/false")
+    ep = frame[s.episode].tolist()
+    runs = [e for i, e in enumerate(ep) if i == 0 or e != ep[i - 1]]
+    if len(set(map(repr, runs))) != len(runs) or any(e is None or e != e for e in ep):
+        problems.append("episode: an id missing or in two runs")
+    step, t = frame[s.step].tolist(), 0
+    for i, e in enumerate(ep):
+        t = 0 if i == 0 or e != ep[i - 1] else t + 1
+        if not (_number(step[i]) and step[i] == t):
+            problems.append(f"step: row {i} is not {t}")
+            break
+    if s.propensity and not all(_number(p) and 0 < p <= 1 for p in frame[s.propensity]):
+        problems.append("propensity outside (0, 1]")
+    return problems
+
+
+@FUZZ
+@given(st.data())
+def test_a_damaged_canonical_table_is_rejected_naming_column_or_row_or_is_truly_valid(data):
+    frame, done = data.draw(valid_frames().flatmap(mutations))
+    try:
+        validate_frame(frame, SCHEMA, "t.parquet")
+    except DatasetError as exc:
+        assert _names_column_or_row(str(exc), frame.columns), (str(exc), done)
+        event("rejected")
+        return
+    event("accepted" + (" (damaged)" if done else ""))
+    assert canonical_ok(frame, SCHEMA) == [], (done, frame)
+    assert fingerprint_frame(frame, SCHEMA).startswith("sha256:")
+
+
+@FUZZ
+@given(st.data(), st.sampled_from([".csv", ".parquet"]))
+def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, suffix):
+    frame, done = data.draw(valid_frames().flatmap(mutations))
+    schema = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"log{suffix}"
+        try:
+            frame.to_csv(path, index=False) if suffix == ".csv" else frame.to_parquet(path, index=False)
+        except Exception:  # noqa: BLE001 - pyarrow cannot store mixed-type columns: no such file can exist
+            event("not writable")
+            return
+        try:
+            table = read_user_file(path, schema)
+        except DatasetError as exc:
+            assert _names_column_or_row(str(exc), frame.columns) or "file" in str(exc), (str(exc), done)
+            event(f"rejected {suffix}")
+            return
+    event(f"read {suffix}" + (" (damaged)" if done else ""))
+    assert canonical_ok(table.frame, table.schema) == [], done
+    assert table.n_transitions <= len(frame) and table.fingerprint.startswith("sha256:")
+
+
+def test_the_valid_tables_themselves_are_accepted():
+    """The generator's undamaged tables are valid: the properties above are not vacuous."""
+    frame = pd.DataFrame([{"episode": e, "step": t, "action": t % 3, "terminal": t == 2, "truncated": False,
+                           "behavior_prob": 0.5, "f0": 0.1, "f1": 0.2, "r.c0": 1.0}
+                          for e in range(2) for t in range(3)], columns=COLUMNS)
+    validate_frame(frame, SCHEMA, "t")
+    assert canonical_ok(frame, SCHEMA) == []
+
+
+@pytest.mark.parametrize("column, value", [("terminal", "False"), ("terminal", np.nan), ("truncated", 0.5),
+                                           ("terminal", "yes")])
+def test_a_flag_that_is_not_true_or_false_is_rejected_naming_column_and_row(column, value):
+    frame = pd.DataFrame([{"episode": 0, "step": t, "action": t % 3, "terminal": False, "truncated": t == 2,
+                           "behavior_prob": 0.5, "f0": 0.1, "f1": 0.2, "r.c0": 1.0} for t in range(3)], columns=COLUMNS)
+    frame[column] = frame[column].astype(object)
+    frame.loc[2, column] = value  # astype(bool) made "False", NaN and 0.5 all True: accepted as ending the episode
+    with pytest.raises(DatasetError, match=rf"column '{column}', row 2"):
+        validate_frame(frame, SCHEMA, "t")
