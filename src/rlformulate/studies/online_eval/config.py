@@ -62,7 +62,7 @@ class FinetuneConfig(StrictModel):
     """RLFT: CQL fine-tuning of the RL agent after every block (the champion's own CQL settings carry over)."""
 
     n_steps: int = Field(500, ge=1, description="CQL gradient steps after each block (the fine-tuning budget).")
-    n_steps_per_epoch: int = Field(500, ge=1, description="Steps per epoch (one loss point in the session's run).")
+    n_steps_per_epoch: int = Field(500, ge=1, description="Steps per epoch of each fine-tuning (the last epoch's loss is logged).")
     trainer: Literal["fast", "d3rlpy"] = Field("fast", description="'fast' (tensor-backed sampling) or stock d3rlpy.")
     session_repeat: int = Field(
         1, ge=1, description="How many times the session's own transitions enter the fine-tuning data (1 = as "
@@ -88,8 +88,8 @@ class AgentsConfig(StrictModel):
     finetune: FinetuneConfig = Field(default_factory=FinetuneConfig, description="RLFT's fine-tuning budget.")
     second: list[Literal["RL", "RLFT"]] = Field(
         default_factory=lambda: ["RL", "RLFT"], min_length=1,
-        description="The agents of the second session, assigned to the participants in equal shares (random, "
-        "seeded); ['RL'] or ['RLFT'] gives every participant the same one.",
+        description="The agents besides RB, one per participant, dealt out in equal shares (random, seeded); "
+        "['RL'] or ['RLFT'] gives every participant the same one.",
     )
 
     @field_validator("rl")
