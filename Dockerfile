@@ -18,6 +18,8 @@ COPY src ./src
 COPY flows ./flows
 COPY tasks ./tasks
 RUN pip install '.[dask]'
+# Dask workers keep glibc's malloc defaults (docker/dask.yaml says why)
+COPY docker/dask.yaml /etc/dask/rlformulate.yaml
 
 # configs and deployments: the worker runs flows/scheduled.py with paths relative to /app
 COPY configs ./configs

@@ -48,9 +48,28 @@ def dask_runner(runtime: RuntimeConfig):
     if cfg.address:
         check_scheduler(cfg.address)
         return DaskTaskRunner(address=cfg.address)
+    keep_glibc_malloc_default()
     return DaskTaskRunner(cluster_class="distributed.LocalCluster", cluster_kwargs={
         "n_workers": cfg.n_workers or runtime.workers(), "threads_per_worker": cfg.threads_per_worker,
         "processes": True, "dashboard_address": None})
+
+
+# Dask's nanny sets this before it spawns a worker (``distributed.nanny.pre-spawn-environ``). Setting
+# any malloc threshold turns off glibc's dynamic mmap threshold, so every tensor of 128 KiB or more
+# (a batch of 256 x 128 floats) is mmapped and unmapped again: measured on a 256-batch Q-update,
+# 31 -> 975 page faults and 0.11 -> 1.2 ms of system time per step (3.4 ms of user time).
+MALLOC_TRIM_KEY = "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_"
+
+
+def keep_glibc_malloc_default() -> None:
+    """Unset ``MALLOC_TRIM_THRESHOLD_`` for the local cluster's workers (None unsets it in Dask's config).
+
+    Workers the user starts (``dask worker``) read their own Dask config: the image installs
+    docker/dask.yaml (``MALLOC_TRIM_THRESHOLD_: null``) in /etc/dask; elsewhere put it there too.
+    """
+    import dask
+
+    dask.config.set({MALLOC_TRIM_KEY: None})
 
 
 def check_scheduler(address: str, timeout: float = 10.0) -> None:
