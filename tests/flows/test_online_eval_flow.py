@@ -115,3 +115,14 @@ def test_online_flow_writes_the_table_the_analysis_and_one_child_run_per_session
     policy = resolve_reference(cfg.agents.rl, dataset, uri, tmp_path / "ref").to_dict()
     again = pd.DataFrame([r for s in sessions for r in run_session(cfg, s, dataset, policy, tmp_path)["rows"]])
     pd.testing.assert_frame_equal(again.reset_index(drop=True), table, check_dtype=False)
+
+    # run again: every session is reused by its key (nothing is simulated or fine-tuned again), the table is the same
+    state = run_online_eval_study(cfg, out, uri, artifacts)
+    assert state.is_completed()
+    rerun = json.loads((out / cfg.name / "result.json").read_text())
+    assert rerun["mlflow"]["parent_run_id"] != result["mlflow"]["parent_run_id"]
+    assert [c["reused"] for c in rerun["candidates"]] == [True] * 4
+    pd.testing.assert_frame_equal(pd.read_csv(rerun["table"]["csv"]), table)
+    children = client.search_runs([rerun["mlflow"]["experiment_id"]],
+                                  f"tags.mlflow.parentRunId = '{rerun['mlflow']['parent_run_id']}'")
+    assert len(children) == 4  # the reused sessions' runs are copied under the new parent
