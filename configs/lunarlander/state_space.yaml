@@ -12,21 +12,25 @@ dataset:
   collect:
     seed: 0
     max_episode_steps: 1000
-    ddqn:                      # the paper: gamma 0.99, lr 5e-5, batch 128, 2x256 ReLU
-      n_steps: 300000               # about 1000 episodes, as in the paper
+    ddqn:                      # the paper: gamma 0.99, lr 5e-5, batch 128, soft target tau 0.01, 2x256 ReLU
+      n_steps: 300000               # the paper: "over 1000 episodes"; 300k steps is about that many
       n_steps_per_epoch: 10000
       learning_rate: 5.0e-5
       batch_size: 128
       gamma: 0.99
       hidden_units: [256, 256]
-      target_update_interval: 500   # hard updates (d3rlpy); the paper used soft tau=0.01
+      target_tau: 0.01              # the paper's soft target updates (trainer: fast, the default)
+      target_update_interval: 500   # unused with target_tau; hard copies every 500 steps hovered (README)
+      # Not in the paper, so chosen here: one gradient step per env step (d3rlpy's fit_online
+      # default), d3rlpy's Huber TD loss and default (not Gaussian) initialisation, every
+      # transition kept, epsilon 1 -> 0.05 over the first third, 4 envs in lockstep.
       buffer_size: 300000
       update_start_step: 1000
       explore_start: 1.0
       explore_end: 0.05
       explore_decay_steps: 100000
-      eval_interval_steps: 10000
-      eval_episodes: 5
+      eval_interval_steps: 10000    # 30 greedy evaluations, each on the same 20 seeded episodes;
+      eval_episodes: 20             # the best is re-evaluated on 20 fresh ones (collect.json: holdout_*)
       avg_checkpoint_step: 30000    # the paper's "Avg." model came early in training (episode 100)
     behavior:
       - {policy: random, episodes: 100}
