@@ -43,8 +43,8 @@ class DDQNConfig(BaseModel):
         1000,
         ge=1,
         description=(
-            "Gradient steps between hard target-network copies. The paper used soft "
-            "updates (tau=0.01); d3rlpy DoubleDQN only supports hard updates."
+            "Gradient steps between hard target-network copies (d3rlpy DoubleDQN's own update). "
+            "The paper used soft updates (tau=0.01): set target_tau, which replaces these copies."
         ),
     )
     target_tau: float | None = Field(
@@ -67,7 +67,14 @@ class DDQNConfig(BaseModel):
     eval_interval_steps: int = Field(
         5_000, ge=1, description="Environment steps between greedy evaluations (must be <= n_steps)."
     )
-    eval_episodes: int = Field(5, ge=1, description="Greedy episodes per evaluation, on a separately seeded env.")
+    eval_episodes: int = Field(
+        5,
+        ge=1,
+        description=(
+            "Greedy episodes per evaluation, the same seeded starts every time; the best checkpoint is "
+            "evaluated again on as many fresh starts (collect.json: holdout_return_mean)."
+        ),
+    )
     avg_checkpoint_step: int = Field(
         20_000,
         ge=1,
