@@ -9,11 +9,10 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.references import resolve_reference
 from rlformulate.remote_workers import open_worker_dataset, worker_dir
 from rlformulate.studies import online_eval
 from rlformulate.studies.online_eval import OnlineEvalConfig, ParticipantSession
-from rlformulate.studies.online_eval.plan import check_policy_features, open_online_eval_session
+from rlformulate.studies.online_eval.plan import open_online_eval_session, resolve_rl_agent
 from rlformulate.tasks.context import current_flow_run, tracking_handle
 from rlformulate.train import quiet_d3rlpy_logs
 
@@ -22,9 +21,7 @@ from rlformulate.train import quiet_d3rlpy_logs
 def resolve_agent(config: OnlineEvalConfig, dataset_path: str, study_dir: str, tracking_uri: str) -> dict:
     """The RL agent's policy (``agents.rl``), resolved once: a ConfigError (exit 2) names a bad reference."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    handle = resolve_reference(config.agents.rl, dataset, tracking_uri, Path(study_dir) / "references")
-    check_policy_features(handle)
-    return handle.to_dict()
+    return resolve_rl_agent(config, dataset, tracking_uri, Path(study_dir))
 
 
 @task(name="open-online-study", cache_policy=NO_CACHE)

@@ -177,3 +177,19 @@ def test_a_bad_config_exits_2_naming_the_field(override, field, capsys):
 def test_shipped_configs_validate(capsys):
     assert main(["validate", str(QUICK)]) == 0
     assert "4 participants, 8 sessions (RB 4, RL 2, RLFT 2); 7 blocks of 60 s" in capsys.readouterr().out
+
+
+def test_an_rl_reference_not_in_the_registry_is_refused_naming_agents_rl(tmp_path):
+    from rlformulate.data import load_dataset
+    from rlformulate.studies.online_eval.plan import resolve_rl_agent
+
+    cfg = load_config(QUICK, ["agents.rl=models:/nope-policy@champion"])
+    frame = pd.DataFrame({"episode": [0, 0], "step": [0, 1], "f": [0.0, 1.0], "action": [0, 1], "r.c": [0.0, 1.0],
+                          "terminal": [False, False], "truncated": [False, True]})
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    from rlformulate.config.sections import TableSchemaConfig
+
+    dataset = load_dataset(tmp_path / "t.csv", TableSchemaConfig(features={"task": ["f"]}, reward_components=["c"],
+                                                                 propensity=None, behavior_policy=None, action_size=5))
+    with pytest.raises(ConfigError, match=r"agents.rl: policy reference 'models:/nope-policy@champion': not in the model"):
+        resolve_rl_agent(cfg, dataset, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path)

@@ -11,7 +11,7 @@ from pathlib import Path
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
 from rlformulate.data import LoggedDataset
-from rlformulate.references import PolicyHandle
+from rlformulate.references import PolicyHandle, resolve_reference
 from rlformulate.rewards import build_reward
 from rlformulate.session import FlowRun, open_session
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
@@ -63,6 +63,17 @@ def check_policy_features(handle: PolicyHandle, field: str = "agents.rl") -> Non
     if missing:
         raise ConfigError(f"{field}: policy {handle.reference!r} sees features {missing} that the MATB-II simulator "
                           "does not observe; give the champion of a MATB state-space study")
+
+
+def resolve_rl_agent(cfg: OnlineEvalConfig, dataset: LoggedDataset, tracking_uri: str, study_dir: Path) -> dict:
+    """The RL agent's policy (``agents.rl``) as a handle dict. Raises ConfigError naming ``agents.rl``."""
+    try:
+        handle = resolve_reference(cfg.agents.rl, dataset, tracking_uri, Path(study_dir) / "references")
+    except ConfigError as exc:
+        raise ConfigError(f"agents.rl: {exc}; run the state-space study that registers it first, into the same "
+                          "MLflow store") from None
+    check_policy_features(handle)
+    return handle.to_dict()
 
 
 def validate_online_eval(cfg: OnlineEvalConfig) -> str:
