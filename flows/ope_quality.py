@@ -31,7 +31,7 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
                                  parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
+    session = for_workers(config, dataset, session, artifact_root, [behavior.get("path")])  # on Dask: both by content
 
     names = [p.name for p in config.policies]
     evaluate = evaluate_policy.with_options(

@@ -31,7 +31,8 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
+    # on Dask: the dataset, pi+ and pi- by content
+    session = for_workers(config, dataset, session, artifact_root, [p["handle"]["path"] for p in policies.values()])
 
     names = [r.name for r in config.rewards]
     evaluate = evaluate_reward.with_options(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import signal
@@ -17,20 +18,33 @@ from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 from rlformulate.child_runs import CandidateFailed, failed_entry
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
-from rlformulate.remote_workers import localize_policy, publish_dataset
+from rlformulate.remote_workers import localize_policy, publish_dataset, publish_files
 from rlformulate.session import attach_reused, end_stale_children
 from rlformulate.train import TrainingDiverged
 
 _SERVERS: list = []  # local API servers started by this process
+LOG = logging.getLogger("rlformulate")
 
 
 def task_runner(runtime: RuntimeConfig):
-    """Candidates are CPU-bound: worker processes by default, threads or a Dask cluster on request."""
+    """Candidates are CPU-bound: worker processes by default, threads or a Dask cluster on request.
+
+    The thread runner runs one task at a time. numpy's and torch's global random generators, which
+    ``d3rlpy.seed`` seeds and d3rlpy draws from (replay batches, network initialisation), exist once
+    per process: candidates in concurrent threads drew from each other's streams, so the same
+    config and seed gave other numbers at every run (measured: FQE 0.9327 and then 0.9158 for the
+    same tiny candidate). One at a time, each fit's draws are its own, and the numbers are the
+    process runner's, bit for bit (tests/flows/test_reproducibility.py).
+    """
     if runtime.task_runner == "process":
         return PromptProcessPool(max_workers=runtime.workers(), initializer=_ignore_sigint)
     if runtime.task_runner == "dask":
         return dask_runner(runtime)
-    return ThreadPoolTaskRunner(max_workers=runtime.workers())
+    if (runtime.max_workers or 1) > 1:
+        LOG.warning("runtime.task_runner 'thread' runs one candidate at a time (runtime.max_workers %d is not used): "
+                    "threads share numpy's and torch's random generators, so concurrent candidates would not be "
+                    "reproducible; task_runner 'process' runs them in parallel", runtime.max_workers)
+    return ThreadPoolTaskRunner(max_workers=1)
 
 
 def dask_runner(runtime: RuntimeConfig):
@@ -110,12 +124,14 @@ def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, arti
     )
 
 
-def for_workers(config, dataset, session: dict, artifact_root: str | None) -> dict:
-    """The session the candidate tasks get. On Dask it also names the dataset published by content
-    (``rlformulate.remote_workers``): workers that do not see the flow's path fetch it from MLflow."""
+def for_workers(config, dataset, session: dict, artifact_root: str | None, files=()) -> dict:
+    """The session the candidate tasks get. On Dask it also names the dataset, and the other ``files`` the flow
+    prepared for every task, published by content (``rlformulate.remote_workers``): workers that do not see
+    the flow's paths fetch them from MLflow."""
     if config.runtime.task_runner != "dask":
         return session
-    return {**session, "dataset": publish_dataset(dataset, session["tracking_uri"], artifact_root)}
+    return {**session, "dataset": publish_dataset(dataset, session["tracking_uri"], artifact_root),
+            "files": publish_files([f for f in files if f], session["tracking_uri"], artifact_root)}
 
 
 def gather(names: list[str], futures, session: dict, config, what: str,

@@ -9,7 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir
+from rlformulate.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import ope_quality
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import open_quality_session
@@ -48,6 +48,9 @@ def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    if behavior.get("path"):  # a worker without the flow's disk fetches it by content
+        published = session_info.get("files", {}).get(behavior["path"])
+        behavior = {**behavior, "path": worker_file(behavior["path"], published)}
     handle = tracking_handle(session_info)
     return ope_quality.evaluate_policy(config, name, dataset, behavior, handle, worker_dir(study_dir), key)
 

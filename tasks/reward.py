@@ -9,7 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir
+from rlformulate.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.reward.plan import open_reward_session
@@ -49,6 +49,9 @@ def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    files = session_info.get("files", {})
+    policies = {role: {**p, "handle": {**p["handle"], "path": p["handle"]["path"] and worker_file(
+        p["handle"]["path"], files.get(p["handle"]["path"]))}} for role, p in policies.items()}
     handle = tracking_handle(session_info)
     return reward.evaluate_reward(config, name, dataset, policies, handle, worker_dir(work_dir), key)
 

@@ -60,3 +60,25 @@ def test_a_worker_writes_in_the_study_dir_only_if_it_sees_the_flow_s_record(tmp_
     assert worker_dir(str(study)) == tmp_path / "cache/work/my-study"
     (study / "run.json").write_text("{}")
     assert worker_dir(str(study)) == study
+
+
+def test_a_prepared_file_is_published_by_sha256_fetched_once_and_checked(tmp_path, store, monkeypatch):
+    from rlformulate.remote_workers import publish_files, worker_file
+
+    uri, art = store
+    flow_file = tmp_path / "flow/outputs/study/behavior/mu-abc.npy"
+    flow_file.parent.mkdir(parents=True)
+    flow_file.write_bytes(b"\x93NUMPY probabilities")
+    published = publish_files([flow_file], uri, art)
+    assert publish_files([flow_file], uri, art) == published  # one run per content
+    handle = published[str(flow_file)]
+    assert handle["sha256"].startswith("sha256:") and handle["file"] == "mu-abc.npy"
+
+    monkeypatch.setenv("RLFORMULATE_CACHE_DIR", str(tmp_path / "worker-cache"))
+    assert worker_file(str(flow_file), handle) == str(flow_file)  # this machine sees the flow's path
+    moved = tmp_path / "flow-gone/mu-abc.npy"  # as a worker without the flow's disk sees it
+    local = worker_file(str(moved), handle)
+    assert local.startswith(str(tmp_path / "worker-cache/files/")) and open(local, "rb").read() == flow_file.read_bytes()
+    open(local, "wb").write(b"tampered")  # a cached copy with other content is refused, naming both hashes
+    with pytest.raises(DatasetError, match=f"not the published {handle['sha256']}"):
+        worker_file(str(moved), handle)

@@ -6,10 +6,15 @@ its ``schema.json``). A worker opens the table at the flow's path when it sees t
 otherwise downloads it through the tracking server into its cache,
 ``$RLFORMULATE_CACHE_DIR/datasets/<fingerprint>/`` (default ``~/.cache/rlformulate``), once.
 A fetched table must have the published fingerprint.
+
+Other files the flow prepares for every task (the reward study's pi+ and pi-, the OPE-quality
+study's behaviour probabilities) travel the same way, one run per sha256 of the file (tag
+``rlformulate.file.sha256``), fetched into ``<cache>/files/<sha256>/`` and checked.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import os
 import shutil
@@ -23,7 +28,9 @@ from rlformulate.sources import open_dataset
 
 EXPERIMENT = "rlformulate-datasets"
 FINGERPRINT_TAG = "rlformulate.dataset.fingerprint"
+FILE_TAG = "rlformulate.file.sha256"
 ARTIFACT_PATH = "dataset"
+FILE_ARTIFACT_PATH = "file"
 LOG = logging.getLogger("rlformulate")
 
 
@@ -40,27 +47,52 @@ def publish_dataset(dataset: LoggedDataset, tracking_uri: str, artifact_root: st
 
     ``{"fingerprint", "run_id", "file", "tracking_uri"}``: plain strings, safe to pass to tasks.
     """
+    files = [dataset.path] + [p for p in [dataset.path.with_name("schema.json")] if p.is_file()]
+    run_id = _published_run(tracking_uri, artifact_root, {FINGERPRINT_TAG: dataset.fingerprint},
+                            {"rlformulate.dataset": dataset.name}, dataset.name, files, ARTIFACT_PATH)
+    return {"fingerprint": dataset.fingerprint, "run_id": run_id, "file": dataset.path.name,
+            "tracking_uri": tracking_uri}
+
+
+def publish_files(paths, tracking_uri: str, artifact_root: str | None) -> dict[str, dict]:
+    """Log each file once per sha256; returns ``{flow path: {"sha256", "run_id", "file", "tracking_uri"}}``."""
+    out = {}
+    for path in map(Path, paths):
+        sha = _sha256(path)
+        run_id = _published_run(tracking_uri, artifact_root, {FILE_TAG: sha}, {"rlformulate.file": path.name},
+                                path.name, [path], FILE_ARTIFACT_PATH)
+        out[str(path)] = {"sha256": sha, "run_id": run_id, "file": path.name, "tracking_uri": tracking_uri}
+    return out
+
+
+def _published_run(tracking_uri: str, artifact_root: str | None, key: dict, tags: dict, name: str, files: list[Path],
+                   artifact_path: str) -> str:
+    """The finished run of ``rlformulate-datasets`` tagged ``key``, else a new one holding ``files``."""
     exp = tracking.get_or_create_experiment(tracking_uri, EXPERIMENT, artifact_root)
     location = tracking.artifact_location(tracking_uri, exp)
     if tracking_uri.startswith(("http:", "https:")) and location.startswith(("/", "file:")):
         LOG.warning("the MLflow server at %s keeps artifacts at %s, a path on its own disk: workers on other "
                     "machines cannot write or read them; start it with --serve-artifacts", tracking_uri, location)
-    tags = {FINGERPRINT_TAG: dataset.fingerprint}
-    found = tracking.runs_tagged(tracking_uri, exp, tags, status="FINISHED")
+    found = tracking.runs_tagged(tracking_uri, exp, key, status="FINISHED")
     if found:
-        run_id = found[0]
-    else:
-        run_id = tracking.start_run(tracking_uri, exp, run_name=dataset.name, tags={**tags, "rlformulate.dataset": dataset.name})
-        try:
-            tracking.log_artifact(tracking_uri, run_id, dataset.path, ARTIFACT_PATH)
-            if dataset.path.with_name("schema.json").is_file():
-                tracking.log_artifact(tracking_uri, run_id, dataset.path.with_name("schema.json"), ARTIFACT_PATH)
-        except BaseException:
-            tracking.end_run(tracking_uri, run_id, "FAILED")  # never found by the next publish
-            raise
-        tracking.end_run(tracking_uri, run_id, "FINISHED")
-    return {"fingerprint": dataset.fingerprint, "run_id": run_id, "file": dataset.path.name,
-            "tracking_uri": tracking_uri}
+        return found[0]
+    run_id = tracking.start_run(tracking_uri, exp, run_name=name, tags={**key, **tags})
+    try:
+        for path in files:
+            tracking.log_artifact(tracking_uri, run_id, path, artifact_path)
+    except BaseException:
+        tracking.end_run(tracking_uri, run_id, "FAILED")  # never found by the next publish
+        raise
+    tracking.end_run(tracking_uri, run_id, "FINISHED")
+    return run_id
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return "sha256:" + digest.hexdigest()
 
 
 def cached_path(published: dict, root: Path | None = None) -> Path:
@@ -70,21 +102,38 @@ def cached_path(published: dict, root: Path | None = None) -> Path:
 
 def fetch_dataset(published: dict, root: Path | None = None) -> Path:
     """The published table on this machine: from the cache, else downloaded into it (atomically)."""
-    path = cached_path(published, root)
+    return _fetch(published, cached_path(published, root), ARTIFACT_PATH)
+
+
+def _fetch(published: dict, path: Path, artifact_path: str) -> Path:
+    """``published``'s artifacts in ``path.parent`` (``path`` is one of them), downloaded once, atomically."""
     if path.is_file():
         return path
     path.parent.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=".fetch-", dir=path.parent.parent))
     try:
-        tracking.download_artifacts(published["tracking_uri"], published["run_id"], staging, ARTIFACT_PATH)
+        tracking.download_artifacts(published["tracking_uri"], published["run_id"], staging, artifact_path)
         try:
-            os.replace(staging / ARTIFACT_PATH, path.parent)
+            os.replace(staging / artifact_path, path.parent)
         except OSError:  # another task on this machine fetched it first
             if not path.is_file():
                 raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return path
+
+
+def worker_file(path: str, published: dict | None, root: Path | None = None) -> str:
+    """A file the flow prepared, on this machine: at the flow's ``path`` if this machine sees it, else the published
+    copy, fetched into ``<cache>/files/`` and checked against its sha256. Raises DatasetError on a mismatch."""
+    if Path(path).is_file() or not published:
+        return path
+    local = _fetch(published, (root or cache_root()) / "files" / published["sha256"].split(":", 1)[-1][:32]
+                   / published["file"], FILE_ARTIFACT_PATH)
+    if _sha256(local) != published["sha256"]:
+        raise DatasetError(f"the fetched file {local} has {_sha256(local)}, not the published {published['sha256']}: "
+                           f"delete {local.parent} and run again")
+    return str(local)
 
 
 def open_worker_dataset(cfg: DatasetConfig, path: str, published: dict | None) -> LoggedDataset:

@@ -7,6 +7,7 @@ output directory and the MLflow server's artifact store are empty tmpfs mounts: 
 reach it by content, and its policies and plots must go through the tracking server.
 """
 
+import hashlib
 import json
 import os
 import signal
@@ -23,6 +24,8 @@ from mlflow import MlflowClient
 from rlformulate.data import load_dataset
 from tests.flows.stack import can_hide_directories, dask_scheduler, dask_worker, mlflow_server, wait_for_workers
 from tests.flows.tiny import QUICK, TINY
+
+REWARD_QUICK = QUICK.with_name("reward.quick.yaml")
 
 pytestmark = pytest.mark.slow
 
@@ -80,6 +83,20 @@ def test_a_worker_that_shares_no_disk_fetches_the_dataset_and_sends_policies_thr
             assert c["policy_dir"].startswith(str(flow / "outputs/nodisk/policies/"))
             assert (Path(c["policy_dir"]) / "policy.d3").is_file()
         assert result["champion"]["model"] == "nodisk-policy"
+
+        # a reward study on the same worker: pi+, which the flow trained, reaches it by content too
+        proc = cli("run", str(REWARD_QUICK), "--tracking-uri", uri, cwd=flow,
+                   sets=["name=nodisk-reward", "bad=random", "validation.train={}", "runtime.task_runner=dask",
+                         f"runtime.dask.address={address}"])
+        output, _ = proc.communicate(timeout=400)
+        assert proc.returncode == 0, output[-4000:]
+        result = json.loads((flow / "outputs/nodisk-reward/result.json").read_text())
+        assert [c["status"] for c in result["candidates"]] == ["finished"] * 4
+        assert {r.data.tags["rlformulate.worker"] for r in children(uri, result)} == set(workers)
+        good = result["policies"]["good"]["handle"]
+        assert good["path"].startswith(str(flow / "outputs/nodisk-reward/"))  # the flow's path, hidden from the worker
+        fetched = list((worker / "cache/files").rglob("*.d3"))
+        assert len(fetched) == 1 and "sha256:" + hashlib.sha256(fetched[0].read_bytes()).hexdigest() == good["fingerprint"]
 
 
 @contextmanager
