@@ -47,10 +47,12 @@ def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset
     uri = handle.tracking_uri
     run_id = tracking.start_run(
         uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
-        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key, **dict(handle.tags)},
+        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key,
+              "rlformulate.seed": cfg.seed, **dict(handle.tags)},
         parent_run_id=handle.parent_run_id,
     )
     try:
+        tracking.log_dict(uri, run_id, cfg.model_dump(mode="json", by_alias=True), "config.json")  # as resolved
         if dataset is not None:
             tracking.log_dataset(uri, run_id, dataset.frame, str(dataset.path), dataset.name, dataset.fingerprint)
         entry = work(tracking.MLflowRecorder(uri, run_id, timings=cfg.runtime.log_timings))

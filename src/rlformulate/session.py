@@ -87,7 +87,7 @@ def open_session(
     else:
         parent = tracking.start_run(
             tracking_uri, exp, run_name=f"{cfg.name}/{flow_run.name or 'run'}",
-            tags={"rlformulate.study": cfg.name, "rlformulate.kind": cfg.kind},
+            tags={"rlformulate.study": cfg.name, "rlformulate.kind": cfg.kind, "rlformulate.seed": cfg.seed},
         )
     tracking.set_tags(tracking_uri, parent, {"prefect.flow_run_id": flow_run.id,
                                              "prefect.deployment": flow_run.deployment or ""})
@@ -130,6 +130,8 @@ def attach_reused(entry: dict, session: dict, cfg: StudyBase) -> dict:
         session["tracking_uri"], source, session["experiment_id"], session["parent_run_id"],
         run_name=f"{cfg.name}/{entry['name']}/{cfg.seed}", tags={"rlformulate.reused_from": source},
     )
+    tracking.log_dict(session["tracking_uri"], entry["mlflow_run_id"], cfg.model_dump(mode="json", by_alias=True),
+                      "config.json")  # a copy has no artifacts of its source: the config it now belongs to
     return entry
 
 

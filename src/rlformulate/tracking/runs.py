@@ -188,6 +188,33 @@ def get_or_create_experiment(
     return experiment.experiment_id
 
 
+PROVENANCE_PACKAGES = ("torch", "d3rlpy", "prefect", "mlflow", "gymnasium", "numpy", "pandas", "scikit-learn")
+
+
+@functools.cache
+def provenance_tags() -> dict[str, str]:
+    """What produced a run: rlformulate's version and source fingerprint, Python's and each package's version.
+
+    ``rlformulate.source`` is the fingerprint of the package's own source that every cache key
+    holds (``rlformulate.version.source_fingerprint``); ``rlformulate.versions.<package>`` are the
+    installed distributions' versions (read from their metadata, nothing is imported).
+    """
+    import platform
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    from rlformulate.version import __version__, source_fingerprint
+
+    tags = {"rlformulate.version": __version__, "rlformulate.source": source_fingerprint(),
+            "rlformulate.versions.python": platform.python_version()}
+    for name in PROVENANCE_PACKAGES:
+        try:
+            tags[f"rlformulate.versions.{name}"] = installed(name)
+        except PackageNotFoundError:
+            tags[f"rlformulate.versions.{name}"] = "not installed"
+    return tags
+
+
 def start_run(
     tracking_uri: str,
     experiment_id: str,
@@ -195,8 +222,12 @@ def start_run(
     tags: Mapping[str, Any],
     parent_run_id: str | None = None,
 ) -> str:
-    """Create a RUNNING run and return its id; ``parent_run_id`` makes it a child run."""
-    all_tags = {k: str(v) for k, v in tags.items()}
+    """Create a RUNNING run and return its id; ``parent_run_id`` makes it a child run.
+
+    Every run gets the provenance tags (``provenance_tags``: versions and source fingerprint)
+    besides ``tags``.
+    """
+    all_tags = {**provenance_tags(), **{k: str(v) for k, v in tags.items()}}
     if parent_run_id is not None:
         all_tags[PARENT_RUN_TAG] = parent_run_id
     run = _client(tracking_uri).create_run(experiment_id, tags=all_tags, run_name=run_name)
