@@ -97,3 +97,45 @@ def test_the_cli_exits_2_on_a_changed_study_policy(tmp_path):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "good: policy reference" in proc.stderr and "was recorded when it was saved" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _registered(tmp_path, policy_dir):
+    """``policy_dir`` registered as ``p-policy@champion`` in a fresh store; returns the store's URI."""
+    from rlformulate import tracking
+
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    exp = tracking.get_or_create_experiment(uri, "p", artifact_location=(tmp_path / "mlartifacts").as_uri())
+    run = tracking.start_run(uri, exp, "p/S_orig/0", {})
+    tracking.register_policy(uri, run, policy_dir, "p-policy")
+    return uri
+
+
+def test_the_champion_pyfunc_checks_the_sha256_before_it_unpickles(tmp_path, monkeypatch):
+    import mlflow
+    import numpy as np
+    import pandas as pd
+
+    from rlformulate.tracking.registry import PolicyFileChanged
+
+    uri = _registered(tmp_path, _saved_policy(tmp_path / "S_orig"))
+    monkeypatch.setenv("MLFLOW_TRACKING_URI", uri)
+    model = mlflow.pyfunc.load_model("models:/p-policy@champion")  # the file that was saved: loads
+    assert model.predict(pd.DataFrame(np.zeros((3, len(FEATURES))), columns=list(FEATURES))).shape == (3,)
+    # the artifact store's copy is replaced by a planted pickle
+    (stored,) = (tmp_path / "mlartifacts").rglob("policy.d3")
+    marker = tmp_path / "unpickled"
+    stored.write_bytes(pickle.dumps(_Planted(marker)))
+    with pytest.raises(PolicyFileChanged, match=r"has sha256:[0-9a-f]{64}, but sha256:[0-9a-f]{64} was recorded"):
+        mlflow.pyfunc.load_model("models:/p-policy@champion")
+    assert not marker.exists()
+
+
+def test_a_policy_directory_without_its_sha256_is_not_registered(tmp_path):
+    from rlformulate.tracking.registry import PolicyFileChanged
+
+    out = _saved_policy(tmp_path / "S_orig")
+    meta = json.loads((out / "policy.json").read_text())
+    del meta["sha256"]
+    (out / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(PolicyFileChanged, match="records no sha256"):
+        _registered(tmp_path, out)

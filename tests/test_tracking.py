@@ -1,5 +1,6 @@
 """rlformulate.tracking against a real MLflow SQLite store and a real tiny d3rlpy fit."""
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -146,7 +147,8 @@ def test_register_policy_round_trip(store, tmp_path, monkeypatch):
     model_dir = tmp_path / "policy"
     model_dir.mkdir()
     algo.save(str(model_dir / "policy.d3"))
-    (model_dir / "policy.json").write_text(json.dumps({"features": FEATURES, "action_size": 2}))
+    sha = "sha256:" + hashlib.sha256((model_dir / "policy.d3").read_bytes()).hexdigest()  # as save_policy records
+    (model_dir / "policy.json").write_text(json.dumps({"features": FEATURES, "action_size": 2, "sha256": sha}))
 
     elsewhere = f"sqlite:///{tmp_path}/elsewhere.db"
     monkeypatch.setenv("MLFLOW_TRACKING_URI", elsewhere)

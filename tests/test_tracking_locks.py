@@ -102,3 +102,31 @@ def test_a_missing_parent_run_starts_afresh_but_a_broken_store_is_not_hidden(tmp
     with pytest.raises(Exception) as err:  # noqa: PT011 - whatever MLflow raises, it must reach the user
         resumable_parent(study, buri)
     assert "not found" not in str(err.value).lower()
+
+
+def test_the_fluent_model_log_of_a_registration_is_retried_while_the_store_is_locked(tmp_path, monkeypatch):
+    """``mlflow.models.Model.log`` is not a call of the retrying client: register_policy retries it itself."""
+    import d3rlpy
+    import mlflow.models
+    from sqlalchemy.exc import OperationalError
+
+    from rlformulate.policies import save_policy
+    from rlformulate.spaces import StateSpace
+
+    algo = d3rlpy.algos.DiscreteCQLConfig(encoder_factory=d3rlpy.models.VectorEncoderFactory([8])).create(device="cpu:0")
+    algo.create_impl((2,), 2)
+    policy_dir = save_policy(algo, StateSpace(name="S", base=("a", "b")), 2, tmp_path / "S")
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    exp = tracking.get_or_create_experiment(uri, "p", artifact_location=(tmp_path / "mlartifacts").as_uri())
+    run = tracking.start_run(uri, exp, "p/S/0", {})
+    real, calls = mlflow.models.Model.log, []
+
+    def locked_once(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise OperationalError("INSERT INTO logged_model_params", {}, Exception("database is locked"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(mlflow.models.Model, "log", locked_once)
+    assert tracking.register_policy(uri, run, policy_dir, "p-policy") == "1"
+    assert len(calls) == 2

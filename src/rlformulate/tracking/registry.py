@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -17,10 +18,31 @@ import pandas as pd
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
 
-from rlformulate.tracking.runs import _client
+from rlformulate.tracking.runs import _client, retry_locked
 
 _GLOBAL_URI_LOCK = threading.Lock()
 _EXISTS = {ErrorCode.Name(RESOURCE_ALREADY_EXISTS), ErrorCode.Name(ALREADY_EXISTS)}
+
+
+class PolicyFileChanged(ValueError):
+    """A registered policy's ``policy.d3`` is not the file whose sha256 ``policy.json`` recorded at save."""
+
+
+def check_policy_sha256(policy_dir: Path, recorded: str | None) -> None:
+    """Refuse a ``policy.d3`` other than the one saved: it is a pickle, and unpickling runs code.
+
+    ``save_policy`` records its sha256 in ``policy.json``; the ``study:`` and ``models:/`` references
+    check it too (``rlformulate.references``). Raises PolicyFileChanged.
+    """
+    d3 = Path(policy_dir) / "policy.d3"
+    if not recorded:
+        raise PolicyFileChanged(f"{policy_dir / 'policy.json'} records no sha256 of policy.d3 (saved by an older "
+                                "version?); a policy file is a pickle, so it is loaded only when it is the file that "
+                                "was saved: register the study's winner again")
+    actual = "sha256:" + hashlib.sha256(d3.read_bytes()).hexdigest()
+    if actual != recorded:
+        raise PolicyFileChanged(f"{d3} has {actual}, but {recorded} was recorded when it was saved; the file has "
+                                "changed since, and a policy file is a pickle: it is not loaded")
 
 
 class PolicyModel(mlflow.pyfunc.PythonModel):
@@ -37,6 +59,7 @@ class PolicyModel(mlflow.pyfunc.PythonModel):
 
         policy_dir = Path(context.artifacts["policy_dir"])
         spec = json.loads((policy_dir / "policy.json").read_text())
+        check_policy_sha256(policy_dir, spec.get("sha256"))  # before anything is unpickled
         self.features: list[str] = list(spec["features"])
         self.action_size = int(spec["action_size"])
         labels = spec.get("action_labels")
@@ -109,6 +132,7 @@ def register_policy(
     for needed in ("policy.d3", "policy.json"):
         if not (model_dir / needed).is_file():
             raise FileNotFoundError(f"register_policy: {model_dir / needed} does not exist")
+    check_policy_sha256(model_dir, json.loads((model_dir / "policy.json").read_text()).get("sha256"))
     client = _client(tracking_uri)
     experiment_id = client.get_run(run_id).info.experiment_id
     # Made here so it lands in the run's experiment (Model.log would use the default one).
@@ -116,7 +140,9 @@ def register_policy(
     # The SQL registry store resolves a `models:/<model_id>` source with the
     # global MlflowClient(), so registration also runs under the global URI.
     with _global_tracking_uri(tracking_uri):
-        info = mlflow.models.Model.log(
+        # the fluent log is not one of _RetryingClient's calls: retried here while SQLite is locked
+        info = retry_locked(
+            mlflow.models.Model.log,
             artifact_path=None,  # required positionally; MLflow 3 uses `name`
             name="policy",
             flavor=mlflow.pyfunc,
