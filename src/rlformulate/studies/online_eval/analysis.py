@@ -191,8 +191,8 @@ def plot_metric(summary: pd.DataFrame, tests: pd.DataFrame, metric: str, path: P
         xb = i + (agents.index(r.agent_b) - (len(agents) - 1) / 2) * width
         y = level[r.condition]
         ax.plot([xa, xa, xb, xb], [y - step / 3, y, y, y - step / 3], color="black", linewidth=0.8)
-        ax.text((xa + xb) / 2, y, r.stars, ha="center", va="bottom")
-        level[r.condition] = y + step
+        ax.text((xa + xb) / 2, y, r.stars, ha="center", va="bottom", fontsize=8)
+        level[r.condition] = y + 2 * step  # room for the stars above the bracket
     ax.set_xticks(range(len(conditions)), conditions)
     ax.set_ylabel(metric)
     ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]), top=max(level.values(), default=top) + step)
