@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from rlformulate.config.load import ConfigError, apply_overrides
@@ -145,7 +145,9 @@ def test_a_mutated_shipped_config_loads_or_is_a_config_error_naming_a_field(case
     except ConfigError as exc:
         _rejected_well(exc, str(source))
         assert "invalid config" in str(exc), str(exc)
+        event(f"rejected ({op})")
         return
+    event(f"loaded ({op})")
     _usable(cfg)
     cwd = os.getcwd()
     os.chdir(ROOT)  # the shipped configs name their files relative to the repository root
@@ -222,3 +224,33 @@ def test_a_config_file_that_is_not_utf8_is_a_config_error(tmp_path):
     path.write_bytes(b"name: \xff\xfe\n")
     with pytest.raises(ConfigError, match="not a text file in UTF-8"):
         load_config(path)
+
+
+@settings(FUZZ, max_examples=50)
+@given(mutated_configs())
+def test_a_rejected_config_exits_2_through_the_cli_and_writes_nothing(case):
+    """``rlformulate validate`` and ``run`` on the mutated file: exit 2 with one message and no traceback,
+    and ``run`` leaves no output directory (so no MLflow store or run) behind. Accepted ones are not run."""
+    import contextlib
+    import io
+
+    from rlformulate.cli import main
+
+    source, _, _, data = case
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:
+        path, out = Path(tmp) / source.name, Path(tmp) / "outputs"
+        path.write_text(yaml.safe_dump(data, allow_unicode=True))
+        os.chdir(ROOT)  # the shipped configs name their files relative to the repository root
+        try:
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+                code = main(["validate", str(path)])
+                if code == 2:
+                    assert main(["run", str(path), "--output-dir", str(out)]) == 2
+        finally:
+            os.chdir(cwd)
+        event(f"validate exit {code}")
+        assert code in (0, 2) and "Traceback" not in err.getvalue()
+        if code == 2:
+            assert err.getvalue().startswith("rlformulate: ") and not out.exists()
