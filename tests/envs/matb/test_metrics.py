@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from rlformulate.envs.matb import METRICS, MATBEnv, SessionMetrics, rule_based_action
+from rlformulate.envs.matb.tasks import SystemMonitoring
 
 
 def _info(cond, rmse=0.0, sys_rt=(), sys_auto_rt=(), misses=0, tank_s_out=0.0, com_rt=(), com_auto_rt=(),
@@ -109,7 +110,7 @@ def test_metrics_of_a_simulated_session_agree_with_its_reward_components():
         perf = info["performance"]
         assert len(perf["sysmon_auto_response_times"]) == perf["sysmon_auto_fixes"]
         # automation fixes 1 s after the onset, or after it was switched on for an older failure
-        assert all(0.99 <= rt <= 10.0 for rt in perf["sysmon_auto_response_times"])
+        assert all(0.99 <= rt <= SystemMonitoring.TIMEOUT_S for rt in perf["sysmon_auto_response_times"])
     t = _table(m)
     for c in ("UL", "OL"):  # resman_in_range counts tank-seconds in range: the complement
         assert t[(c, "resman_failure_pct")] == pytest.approx(100 * (1 - in_range[c] / (10 * n[c])))

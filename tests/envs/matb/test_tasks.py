@@ -45,19 +45,23 @@ def test_sysmon_pointers_random_walk_in_normal_zone():
     assert sm.gauges_out == 0 and sm.lights_out == 0
 
 
-def test_sysmon_scale_failure_times_out_after_10_s_as_a_miss():
+def test_sysmon_scale_failure_times_out_after_the_timeout_as_a_miss():
+    # the timeout is calibrated (18 s; OpenMATB's default is 10 s): see tasks.SystemMonitoring
+    timeout = SystemMonitoring.TIMEOUT_S
+    assert timeout == 18.0
     sm = SystemMonitoring(_stream())
     assert sm.start_failure(2, 0.0, side=1)
-    failing = _run_sysmon(sm, 0.0, 12.0)
-    assert failing[9.8] == [2] and failing[10.0] == []
+    failing = _run_sysmon(sm, 0.0, timeout + 2.0)
+    assert failing[round(timeout - 0.2, 1)] == [2] and failing[timeout] == []
     assert sm.misses == 1 and sm.hits == 0 and sm.auto_fixes == 0
     sm2 = SystemMonitoring(_stream())
     sm2.start_failure(2, 0.0, side=-1)
-    for k in range(1, 50):
+    n = round(timeout * 5)
+    for k in range(1, n):
         sm2.update(k / 5)
         assert 8 <= sm2.pos[2] <= 10 and sm2.gauges_out == 1  # failure zone 8-10
-    sm2.update(10.0)
-    sm2.update(10.2)
+    sm2.update(timeout)
+    sm2.update(timeout + 0.2)
     assert 3 <= sm2.pos[2] <= 7 and sm2.gauges_out == 0  # back in the normal zone
 
 

@@ -118,6 +118,37 @@ class Operator:
     SWITCH_S = 0.4
     TUNE_TENTHS_PER_S = 20  # held arrow key: 2 MHz/s
     DEADBAND_PX = 5.0
+    RT_LOAD = 2.25  # response times stretch by 1 + RT_LOAD * max(W - 0.3, 0) (and divide by skill)
+    # perception (per simulated second)
+    NOTICE_FOCUS = 0.75  # a failure on the panel in focus
+    NOTICE_LIGHT = 0.57  # x peripheral: a light failure outside the focus
+    NOTICE_SCALE = 0.22  # x peripheral: a scale failure outside the focus
+    PERIPH_LOAD = 0.21  # peripheral glances (resman) fall by this share per unit of W
+    SYSMON_LOAD = 0.5  # peripheral noticing of sysmon failures falls by this share per unit of W
+    RESMAN_GLANCE = 0.28  # x peripheral: a glance at the tanks outside the focus
+    RESMAN_DEV = 310.0  # tank deviation from 2500 (units) at which resman becomes urgent
+    RESMAN_AWAKE_W = 0.45  # below this W glances at the tanks thin out in proportion (0: never)
+    RESMAN_BAND = 290.0  # the operator's pump hysteresis around 2500 (units), before skill and load
+    HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
+    HEAR_LOAD = 0.0
+    COMM_URGENCY = 2.7  # urgency of a heard prompt once its audio has ended
+    COMM_READY_S = 0.1  # reaction time after the audio before answering (x response-time scale)
+    SLIP = 0.07  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
+    SLIP_LOAD = 0.1
+    TUNE_LOAD = 1.0  # tuning speed divides by 1 + TUNE_LOAD * max(W - 0.5, 0)
+    # tracking control
+    TRACK_GAIN = 0.05  # joystick deflection per px of error, in focus
+    TRACK_GAIN_LOAD = 1.25  # the gain divides by 1 + TRACK_GAIN_LOAD * max(W - TRACK_W0, 0)
+    TRACK_W0 = 0.4
+    TRACK_PERIPH = 0.35  # gain share while another task is in focus
+    TRACK_NOISE = 0.045  # motor noise sd (deflection) at W = 0 ...
+    TRACK_NOISE_LOAD = 0.32  # ... plus this per unit of W
+    TRACK_URGENT = 0.38  # tracking urgency = error / max(target radius, TRACK_URGENT_PX) - TRACK_URGENT
+    TRACK_URGENT_PX = 12.0
+    SYSMON_RT_S = 1.7  # median time from noticing a failure to the key press (x response-time scale)
+    SYSMON_RT_SIGMA = 0.35  # its log-normal spread
+    SCAN_SYSMON = 0.08  # chance per second with nothing urgent to look over the gauges (focus sysmon)
+    OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
 
     def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
         self.p = person
@@ -136,36 +167,43 @@ class Operator:
         self._select_left = 0.0
         self.acted = False
         self.moved = False
+        self._auto_prev = -1
+        self._handback = [-math.inf] * 4  # when automation last returned each task to the operator
 
     # ------------------------------------------------------------------ perception & focus
     def _rt_scale(self) -> float:
-        return (1.0 + 0.9 * max(self.W - 0.3, 0.0)) / self.p.skill
+        return (1.0 + self.RT_LOAD * max(self.W - 0.3, 0.0)) / self.p.skill
 
     def _urgencies(self, sm, trk, rm, cm, t, auto) -> list[float]:
         u = self.rng.uniform
         load = min(self.W, 1.2)
-        periph = self.p.peripheral * (1.0 - 0.35 * load)
+        periph = self.p.peripheral * (1.0 - self.PERIPH_LOAD * load)
+        seen = self.p.peripheral * max(1.0 - self.SYSMON_LOAD * load, 0.0)
         for g in sm.failing:
             if g not in self.noticed:
-                p = 0.9 if self.focus == 0 else (periph if g >= 4 else 0.55 * periph)
+                p = self.NOTICE_FOCUS if self.focus == 0 else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE)
                 if u() < p:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
-        if self.focus == 2 or u() < 0.25 * periph:  # a glance at the tanks
+        awake = min(self.W / self.RESMAN_AWAKE_W, 1.0) if self.RESMAN_AWAKE_W > 0 else 1.0  # underload: drowsy
+        if self.focus == 2 or u() < self.RESMAN_GLANCE * periph * awake:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
-            self._resman_seen = max((dev - 350.0) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
+            self._resman_seen = max((dev - self.RESMAN_DEV) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
             1.0 * len(self.noticed),
-            max(trk.error_px / max(trk.target_radius_px, 5.0) - 0.6, 0.0),
+            max(trk.error_px / max(trk.target_radius_px, self.TRACK_URGENT_PX) - self.TRACK_URGENT, 0.0),
             self._resman_seen,
             0.0,
         ]
         if cm.prompt is not None or cm.audio_playing(t):
             self._hear(cm, t, load)
         if self._responding and t >= self._ready_at:
-            urg[3] = 4.0
+            urg[3] = self.COMM_URGENCY
         if auto >= 0:
             urg[auto] = 0.0
+        for k, since in enumerate(self._handback):  # out of the loop: not yet back on a returned task
+            if t - since < self.OUT_OF_LOOP_S:
+                urg[k] = 0.0
         return urg
 
     def _hear(self, cm: Communications, t: float, load: float) -> None:
@@ -177,11 +215,11 @@ class Operator:
         own = cm.prompt is not None and cm.prompt[0] == onset
         u = self.rng.uniform
         if own:
-            if u() >= 0.98 - 0.08 * load:  # not heard
+            if u() >= self.HEAR - self.HEAR_LOAD * load:  # not heard
                 self._responding = False
                 return
             radio, target = cm.prompt[1], cm.prompt[2]
-            if u() < 0.02 + 0.08 * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
+            if u() < self.SLIP + self.SLIP_LOAD * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
                 target += (self.rng.integer(5) + 1) * (1 if u() < 0.5 else -1)
         elif u() < 0.02 + 0.06 * load:  # answers another callsign
             radio = self.rng.integer(4)
@@ -191,7 +229,7 @@ class Operator:
         self._responding, self._own = True, own
         self._answer = (radio, min(max(target, cm.F_MIN), cm.F_MAX))
         self._select_left = 0.6 * self._rt_scale()
-        self._ready_at = onset + cm.AUDIO_S  # the instruction has been heard
+        self._ready_at = onset + cm.AUDIO_S + self.COMM_READY_S * self._rt_scale()  # the instruction heard
 
     def _choose_focus(self, urg: list[float], tracking_automated: bool) -> int:
         if self.press_at is not None and self.focus == 0:
@@ -210,6 +248,8 @@ class Operator:
                 if pick < acc:
                     return k
             return max(range(4), key=lambda k: weights[k])
+        if u() < self.SCAN_SYSMON:  # nothing urgent: a look over the gauges
+            return 0
         if u() < self.p.rest_tendency or tracking_automated:
             return -1
         return 1
@@ -222,6 +262,9 @@ class Operator:
         only scheduled here (``press_at``); the env executes them inside the 200 ms updates.
         """
         self.acted = self.moved = False
+        if auto != self._auto_prev and self._auto_prev >= 0:
+            self._handback[self._auto_prev] = t
+        self._auto_prev = auto
         urg = self._urgencies(sm, trk, rm, cm, t, auto)
         focus = self._choose_focus(urg, auto == 1)
         start = t if focus == self.focus else t + self.SWITCH_S
@@ -239,7 +282,7 @@ class Operator:
             return
         if self.noticed:
             g = min(self.noticed, key=lambda k: sm.onset[k])
-            rt = self.rng.lognormal(0.6 * self._rt_scale(), 0.35)
+            rt = self.rng.lognormal(self.SYSMON_RT_S * self._rt_scale(), self.SYSMON_RT_SIGMA)
             self.press_at = (start + rt, g)
             self.noticed.discard(g)
         elif self.rng.uniform() < 0.01 + 0.05 * max(self.W - 0.5, 0.0):  # false alarm
@@ -255,7 +298,7 @@ class Operator:
         return None
 
     def _act_resman(self, rm: ResourceManagement) -> None:
-        band = 200.0 + 150.0 * (1.0 - self.p.skill) + 100.0 * max(self.W - 0.5, 0.0)
+        band = self.RESMAN_BAND + 150.0 * (1.0 - self.p.skill) + 100.0 * max(self.W - 0.5, 0.0)
         toggles = 0
         for p, s in rm.desired_pumps(band).items():
             if toggles < 2 and rm.pump[p] >= 0 and rm.pump[p] != s:
@@ -281,7 +324,7 @@ class Operator:
         if budget <= 0 or self._select_left > 0:
             return
         gap = target - cm.freq[radio]
-        step = int(self.TUNE_TENTHS_PER_S * budget * self.p.skill / (1.0 + 0.3 * max(self.W - 0.5, 0.0)))
+        step = int(self.TUNE_TENTHS_PER_S * budget * self.p.skill / (1.0 + self.TUNE_LOAD * max(self.W - 0.5, 0.0)))
         if gap != 0:
             cm.tune(max(-step, min(step, gap)))
             self.acted = True
@@ -295,13 +338,13 @@ class Operator:
         """Joystick deflection for the next 200 ms, from the cursor seen now."""
         if tracking_automated or self.focus == -1:
             return 0.0, 0.0
-        gain = 0.05 * self.p.skill / (1.0 + 0.6 * max(self.W - 0.4, 0.0))
+        gain = self.TRACK_GAIN * self.p.skill / (1.0 + self.TRACK_GAIN_LOAD * max(self.W - self.TRACK_W0, 0.0))
         if self.focus != 1:
-            gain *= 0.35
+            gain *= self.TRACK_PERIPH
         x, y = trk.x, trk.y
         if x * x + y * y < self.DEADBAND_PX ** 2:
             return 0.0, 0.0
-        noise = 0.12 + 0.2 * min(self.W, 1.2)
+        noise = self.TRACK_NOISE + self.TRACK_NOISE_LOAD * min(self.W, 1.2)
         jx = min(max(-gain * x + self.rng.normal(0.0, noise), -1.0), 1.0)
         jy = min(max(-gain * y + self.rng.normal(0.0, noise), -1.0), 1.0)
         self.moved = True

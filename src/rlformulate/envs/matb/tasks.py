@@ -30,7 +30,7 @@ class SystemMonitoring:
     """
 
     UPDATE_S = 0.2
-    TIMEOUT_S = 10.0
+    TIMEOUT_S = 18.0
     AUTO_DELAY_S = 1.0
     N_POSITIONS = 11
     ZONES: ClassVar[dict[int, tuple[int, int]]] = {0: (3, 7), 1: (0, 2), -1: (8, 10)}  # OpenMATB's zones
