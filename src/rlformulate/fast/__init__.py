@@ -1,6 +1,11 @@
-"""A faster training path for d3rlpy's algorithms: tensor-backed batch sampling, d3rlpy's own updates."""
+"""A faster training path for d3rlpy's algorithms: tensor-backed batch sampling, d3rlpy's own updates.
+
+``fast_fitter`` is the offline loop (CQL, FQE); ``fit_online_fast`` the online one (Double DQN
+collection: envs in lockstep, a tensor replay).
+"""
 
 from rlformulate.fast.loop import fast_fitter
+from rlformulate.fast.online import ReplayTable, fit_online_fast
 from rlformulate.fast.sampler import TransitionSampler, UnsupportedDataset
 
-__all__ = ["TransitionSampler", "UnsupportedDataset", "fast_fitter"]
+__all__ = ["ReplayTable", "TransitionSampler", "UnsupportedDataset", "fast_fitter", "fit_online_fast"]
