@@ -74,7 +74,7 @@ def main(argv=None) -> int:
         table = calibration_table(rb)
         out["calibration"] = table
         print(f"RB with {len(rb)} simulated participants vs the paper's RB row (19 participants), tolerance 25%")
-        print(f"| metric | cond | simulated mean (sd) | paper mean (sd) | rel. error | |")
+        print("| metric | cond | simulated mean (sd) | paper mean (sd) | rel. error | |")
         print("|---|---|---|---|---|---|")
         for row in table:
             print(f"| {row['metric']} | {row['condition']} | {row['sim_mean']:.2f} ({row['sim_sd']:.2f}) | "

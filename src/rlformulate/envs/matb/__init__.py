@@ -3,8 +3,9 @@
 Modules: ``tasks`` (the four MATB-II tasks), ``schedule`` (conditions, difficulty mapping,
 session plan), ``operator`` (traits, attention, latent workload, performance), ``physiology``
 (1 Hz signals, 30 s windows, workload estimate), ``rewards`` (the paper's r1/r2 terms),
-``env`` (``MATBEnv``), ``rule_based`` (the paper's rule-based agent) and ``metrics`` (the
-paper's per-session task metrics, ``SessionMetrics``).
+``env`` (``MATBEnv``), ``rule_based`` (the paper's rule-based agent), ``metrics`` (the
+paper's per-session task metrics, ``SessionMetrics``) and ``calibration`` (the simulator
+against the paper's RB row; the operator's constants are fitted to it, see ``operator``).
 
 Importing this package registers ``rlformulate/MATB-v0`` (once; importing again is harmless);
 ``gymnasium.make("rlformulate.envs.matb:rlformulate/MATB-v0")`` imports it on the way.

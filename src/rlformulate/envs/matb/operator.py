@@ -4,9 +4,10 @@ Each simulated second the operator
 
 1. perceives the tasks (failures are noticed with a probability that is high for the task in
    focus and lower, and falling with workload, for the others; an own-callsign prompt is heard
-   with a probability falling with workload);
-2. keeps or moves its single focus among the four tasks by urgency, or rests when nothing is
-   urgent (``focus = -1``); a switch costs ``SWITCH_S``;
+   with probability ``HEAR``);
+2. keeps or moves its single focus among the four tasks by urgency, or, when nothing is urgent,
+   looks over the gauges (``SCAN_SYSMON``), rests (``focus = -1``) or tracks; a switch costs
+   ``SWITCH_S``;
 3. acts on the focused task: system-monitoring key presses after a log-normal response time,
    pump toggles (two per second at most), the radio/frequency/confirm sequence of a prompt,
    and joystick control of tracking (full gain in focus, a peripheral gain otherwise);
@@ -14,10 +15,56 @@ Each simulated second the operator
    ``0.05 + sensitivity * sum_k m_k * demand_k``, with ``m_k = AUTOMATED_RESIDUAL`` for the
    automated task and 1 otherwise.
 
-Performance degrades with ``W``: response times stretch by ``1 + 0.9 * max(W - 0.3, 0)``,
-peripheral noticing and hearing drop, control gain falls and motor noise grows, and slips
-(false alarms, wrong frequencies, answering another callsign) become likelier. A second with
-no key press, toggle, radio action or joystick deflection is *idle*.
+Performance degrades with ``W``: response times stretch by ``1 + RT_LOAD * max(W - 0.3, 0)``,
+peripheral noticing drops, control gain falls and motor noise grows, and slips (false alarms,
+wrong frequencies, answering another callsign) become likelier. A second with no key press,
+toggle, radio action or joystick deflection is *idle*.
+
+Calibration (issue 19; ``bench/matb_calibration.py``, README "MATB-II calibration"). The
+operator's constants are class attributes, fitted so that the rule-based agent with simulated
+participants reproduces the paper's RB row of "Individual task performance in NASA MATB-II"
+(a seeded search over these constants on 8 participants, then checked on 19 others). Before,
+the operator was far better than the study's participants: system-monitoring responses 3-4 s
+(paper 8.6-17.6 s) with 3-6 % failures (paper 5-20 %), communications failures 3-4 %
+(paper 15-26 %), and a tracking error flat at about 19 px across loads (paper 18.5 / 24.3 /
+31.9 px), lowest in overload because the small overload target made tracking the most urgent
+task. Changed (before -> after, and why):
+
+================== ============ =================================================================
+constant           before/after why
+================== ============ =================================================================
+RT_LOAD            0.9 / 2.25   response times stretch more with W (comms 15 s in NL -> 16 s OL)
+NOTICE_FOCUS       0.9 / 0.75   failures on the panel in focus are missed more often
+NOTICE_LIGHT       1.0 / 0.57   light failures outside the focus noticed later (sysmon 7-10 s)
+NOTICE_SCALE       0.55 / 0.22  scale failures (a pointer out of its zone) are subtler still
+SYSMON_LOAD        0.35 / 0.5   (new, was PERIPH_LOAD's 0.35) sysmon noticing falls with W:
+                                failures 6 % in UL, 23 % in OL (paper 5.3 / 20.2 %)
+SYSMON_RT_S        0.6 / 1.7    noticing to key press (median, x response-time scale)
+SCAN_SYSMON        - / 0.08     new: with nothing urgent a look over the gauges, so underload
+                                failures are found (UL failures about 6 %)
+PERIPH_LOAD        0.35 / 0.21  glances at the tanks fall less with W
+RESMAN_GLANCE      0.25 / 0.28  glances at the tanks outside the focus
+RESMAN_DEV         350 / 310    tank deviation at which resman becomes urgent
+RESMAN_BAND        200 / 290    the operator's pump hysteresis around 2500
+RESMAN_AWAKE_W     - / 0.45     new: below this W (underload) glances thin out, tanks overfill
+                                (UL 6.1 %, paper 6.3 %)
+HEAR, HEAR_LOAD    0.98, 0.08 / own prompts missed 6 % of the time, independent of load
+                   0.94, 0.0
+SLIP, SLIP_LOAD    0.02, 0.08 / wrong frequencies more often (comms failures 17 / 33 %)
+                   0.07, 0.1
+COMM_URGENCY       4.0 / 2.7    a heard prompt no longer pre-empts everything else
+COMM_READY_S       0 / 0.1      new: reaction after the audio (x response-time scale)
+TUNE_LOAD          0.3 / 1.0    tuning slows more with W
+TRACK_GAIN_LOAD    0.6 / 1.25   control gain falls more with W: tracking 20 / 25 / 29 px
+TRACK_NOISE(_LOAD) 0.12, 0.2 /  less motor noise at rest, more under load
+                   0.045, 0.32
+TRACK_URGENT(_PX)  0.6, 5 /     tracking urgency = error / max(target radius, 12 px) - 0.38: the
+                   0.38, 12     overload target (15 px) no longer makes tracking the top task
+================== ============ =================================================================
+
+``OUT_OF_LOOP_S`` (new, 0 = off) would make the operator ignore a task for that long after
+automation hands it back; it is not used by the calibration (it did not separate RB from random).
+``tasks.SystemMonitoring.TIMEOUT_S`` went from OpenMATB's 10 s to 18 s (see there).
 """
 
 from __future__ import annotations
