@@ -14,9 +14,16 @@ from rlformulate.envs.matb.calibration import (
     session_seeds,
 )
 
-#: Cells the calibrated simulator meets within 25% at 19 participants (bench/matb_calibration.py);
-#: the README's "MATB-II calibration" lists the ones it does not.
-CALIBRATED = CALIBRATED_CELLS = ()
+#: Cells the calibrated simulator meets within 25% at 19 participants (bench/matb_calibration.py,
+#: 15 of 22); the README's "MATB-II calibration" lists the seven it does not.
+CALIBRATED = (
+    *[("tracking_rmse_px", c) for c in ("UL", "NL", "OL", "overall")],
+    ("sysmon_response_s", "UL"), ("sysmon_response_s", "OL"),
+    ("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "OL"), ("sysmon_failure_pct", "overall"),
+    ("resman_failure_pct", "UL"),
+    *[("comms_response_s", c) for c in ("NL", "OL", "overall")],
+    ("comms_failure_pct", "NL"), ("comms_failure_pct", "overall"),
+)
 
 
 def test_calibration_table_compares_every_paper_cell():
@@ -43,3 +50,36 @@ def test_sessions_are_seeded_and_agents_share_the_events():
     assert all(v == r2.values[k] or (math.isnan(v) and math.isnan(r2.values[k])) for k, v in r1.values.items())
     with pytest.raises(ValueError, match="agent"):
         run_session(pid, seed, "rl")
+
+
+def _table(results):
+    return {(r["metric"], r["condition"]): r for r in calibration_table(results)}
+
+
+def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
+    """Four RB sessions: cells with little between-participant spread stay within 25% of the paper."""
+    table = _table([run_session(p, s, "rb") for p, s in session_seeds(4)])
+    for cell in [("tracking_rmse_px", c) for c in ("UL", "NL", "OL", "overall")] + [
+            ("sysmon_response_s", "OL"), ("sysmon_failure_pct", "OL"), ("comms_response_s", "overall"),
+            ("comms_failure_pct", "overall")]:
+        assert table[cell]["pass"], (cell, table[cell]["sim_mean"], table[cell]["paper_mean"])
+    track = [table[("tracking_rmse_px", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
+    assert track[0] < track[1] < track[2]  # tracking degrades with load, as in the paper
+
+
+@pytest.mark.slow
+def test_calibration_targets_at_the_papers_sample_size():
+    """19 participants with RB, no automation and random (about 40 s on a quiet machine, 3 min loaded)."""
+    jobs = session_seeds(19)
+    results = {a: [run_session(p, s, a) for p, s in jobs] for a in ("rb", "none", "random")}
+    table = _table(results["rb"])
+    missed = [c for c in CALIBRATED if not table[c]["pass"]]
+    assert not missed, [(c, table[c]["sim_mean"], table[c]["paper_mean"]) for c in missed]
+    rb = np.array([r.ret for r in results["rb"]])
+    for agent in ("none", "random"):
+        other = np.array([r.ret for r in results[agent]])
+        diff = other - rb  # same participants and events: paired
+        assert abs(diff.mean()) > 5 * diff.std(ddof=1) / np.sqrt(len(diff)), agent
+    # unpaired (as the state-space study's per-candidate SEs) no automation is below RB by > 3.5 SE
+    none = np.array([r.ret for r in results["none"]])
+    assert rb.mean() - none.mean() > 3.5 * np.sqrt((rb.var(ddof=1) + none.var(ddof=1)) / len(rb))
