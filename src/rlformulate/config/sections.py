@@ -306,7 +306,8 @@ class DaskConfig(StrictModel):
 
 class RuntimeConfig(StrictModel):
     task_runner: Literal["process", "thread", "dask"] = Field(
-        "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': in threads; "
+        "process", description="'process': candidates train in worker processes (CPU-bound); 'thread': one at a "
+        "time in a thread of the flow's process (threads share numpy's and torch's random generators); "
         "'dask': on a Dask cluster (runtime.dask; needs the dask extra)."
     )
     dask: DaskConfig = Field(default_factory=DaskConfig, description="The Dask cluster of task_runner: dask.")
