@@ -1,3 +1,5 @@
+import os
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -6,6 +8,15 @@ from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
 
 FEATURES = ["a", "b", "c"]
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (``make test`` runs two workers on two cores) each worker trains on one torch thread:
+    two workers of two threads each oversubscribe the cores, and OpenMP's spinning threads then slow everything."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        import torch
+
+        torch.set_num_threads(1)
 
 
 def make_frame(lengths=(3, 4), ends=("terminal", "truncated"), action_size=4, seed=0) -> pd.DataFrame:
