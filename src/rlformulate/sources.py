@@ -1,9 +1,10 @@
-"""Where the logged table comes from: a built-in collector (cached by config) or the user's file."""
+"""Where the logged table comes from: a built-in collector (cached by config and collecting code) or the user's file."""
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -13,14 +14,29 @@ from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import LoggedDataset, load_dataset, read_schema
 from rlformulate.minari_source import read_minari
 from rlformulate.user_files import read_user_file
+from rlformulate.version import tree_fingerprint
 
 COLLECTOR_VERSION = "1"  # bump when the collector's output for a given config changes
+COLLECTOR_SOURCES = ("collect", "envs", "fast")  # what a collected table depends on: collectors, simulators, DDQN
+
+
+@functools.cache
+def collector_fingerprint() -> str:
+    """A fingerprint of the source the collected tables come from (``COLLECTOR_SOURCES``), once per process.
+
+    A change to a simulator or a collector (a recalibrated MATB-II operator, say) gives new dataset
+    keys, so a table collected by the old code is not reused as if it were current. A change
+    elsewhere (an estimator) keeps the tables: they take long to collect and do not depend on it.
+    """
+    root = Path(__file__).resolve().parent
+    return hashlib.sha256("".join(tree_fingerprint(root / d) for d in COLLECTOR_SOURCES).encode()).hexdigest()[:16]
 
 
 def collect_key(cfg: DatasetConfig) -> str:
-    """Stable id of a collect config: same config, same stored dataset."""
+    """Stable id of a collect config and the collecting code: same config and code, same stored dataset."""
     payload = json.dumps(
-        {"source": cfg.source, "collect": cfg.collect.model_dump(mode="json"), "v": COLLECTOR_VERSION},
+        {"source": cfg.source, "collect": cfg.collect.model_dump(mode="json"), "v": COLLECTOR_VERSION,
+         "code": collector_fingerprint()},
         sort_keys=True,
     )
     return f"{cfg.source}-{hashlib.sha256(payload.encode()).hexdigest()[:16]}"

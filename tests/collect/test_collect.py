@@ -231,3 +231,17 @@ def test_ddqn_options_that_need_the_fast_trainer():
         DDQNConfig(**base, trainer="d3rlpy", compile=True)
     assert DDQNConfig(**base).trainer == "fast"
     assert not DDQNConfig(**base).compiled and DDQNConfig(**{**base, "n_steps": 30_000}).compiled
+
+
+def test_checkpoints_are_hashed_when_saved_and_a_changed_one_is_not_unpickled(collected, tmp_path):
+    from rlformulate.collect.ddqn import file_sha256, load_policy
+
+    out, _ = collected
+    saved = json.loads((out / "collect.json").read_text())["ddqn"]["checkpoints"]
+    for name, record in saved.items():
+        assert record["sha256"] == file_sha256(out / "policies" / f"{name}.d3")
+    changed = tmp_path / "ddqn_best.d3"
+    changed.write_bytes((out / "policies/ddqn_best.d3").read_bytes() + b"\0")  # any other bytes
+    with pytest.raises(ValueError, match="was recorded when it was saved"):
+        load_policy(changed, saved["ddqn_best"]["sha256"])
+    assert load_policy(out / "policies/ddqn_best.d3", saved["ddqn_best"]["sha256"]) is not None

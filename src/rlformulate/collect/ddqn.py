@@ -7,6 +7,7 @@ best-evaluating model (``ddqn_best``) and the model at a fixed early step
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import time
 from pathlib import Path
@@ -56,8 +57,19 @@ def evaluate_greedy(
     return float(returns.mean()), float(returns.std(ddof=1)) if len(returns) > 1 else 0.0
 
 
-def load_policy(path: Path) -> Any:
-    """Loads a ``.d3`` checkpoint written by ``train_ddqn`` on CPU."""
+def file_sha256(path: Path) -> str:
+    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def load_policy(path: Path, sha256: str | None = None) -> Any:
+    """Loads a ``.d3`` checkpoint written by ``train_ddqn`` on CPU.
+
+    ``.d3`` files are pickles: with ``sha256`` (what ``train_ddqn`` recorded when it saved the
+    file) a file that has changed since is refused (ValueError) before it is unpickled.
+    """
+    if sha256 is not None and (actual := file_sha256(path)) != sha256:
+        raise ValueError(f"DDQN checkpoint {path} has {actual}, but {sha256} was recorded when it was saved; "
+                         f"policy files are pickles, so a changed one is not loaded")
     return d3rlpy.load_learnable(str(path), device=False)
 
 
@@ -109,7 +121,7 @@ def train_ddqn(cfg: CollectConfig, out_dir: Path, show_progress: bool = True) ->
     if missing:  # the config validators make this unreachable
         raise RuntimeError(f"DDQN training saved no checkpoint for {missing}")
     best = checkpoints.saved["ddqn_best"]
-    mean, sd = evaluate_greedy(load_policy(Path(out_dir) / best["path"]), cfg, d.eval_episodes,
+    mean, sd = evaluate_greedy(load_policy(Path(out_dir) / best["path"], best["sha256"]), cfg, d.eval_episodes,
                                namespace=_HOLDOUT_NAMESPACE)
     best.update(holdout_return_mean=mean, holdout_return_sd=sd, holdout_episodes=d.eval_episodes)
     LOG.info("DDQN best checkpoint (step %d): eval %.1f, on %d fresh episodes %.1f (sd %.1f)",
@@ -138,7 +150,8 @@ class _Checkpoints:
 
     def _save(self, algo: Any, name: str, step: int, mean: float, sd: float) -> None:
         algo.save(str(self.out_dir / POLICY_FILES[name]))
-        self.saved[name] = {"path": POLICY_FILES[name], "step": step, "return_mean": mean, "return_sd": sd}
+        self.saved[name] = {"path": POLICY_FILES[name], "step": step, "return_mean": mean, "return_sd": sd,
+                            "sha256": file_sha256(self.out_dir / POLICY_FILES[name])}
 
     def __call__(self, algo: Any, total_step: int) -> None:
         d = self.d

@@ -170,7 +170,8 @@ def collect_lunarlander(
             for b_index, spec in enumerate(cfg.behavior):
                 policy: GreedyPolicy
                 if spec.policy in POLICY_FILES:
-                    policy = QPolicy(load_policy(tmp / POLICY_FILES[spec.policy]))
+                    saved = ddqn_record["checkpoints"][spec.policy]
+                    policy = QPolicy(load_policy(tmp / saved["path"], saved["sha256"]))
                 elif spec.policy == "heuristic":
                     policy = HeuristicPolicy()
                 else:
