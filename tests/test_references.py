@@ -156,3 +156,18 @@ def test_registered_model(dataset, tmp_path):
     assert resolve_reference("models:/ss-policy/1", dataset, uri, tmp_path / "d2").fingerprint == handle.fingerprint
     with pytest.raises(ConfigError, match=r"'models:/ss-policy@prod': not in the model registry"):
         resolve_reference("models:/ss-policy@prod", dataset, uri, tmp_path / "d3")
+
+
+def test_a_collected_checkpoint_is_checked_against_the_sha256_its_collector_recorded(dataset):
+    path = dataset.path.parent / "policies" / "ddqn_best.d3"
+    saved_algo(path)
+    record = dataset.path.parent / "collect.json"
+    record.write_text(json.dumps({"ddqn": {"checkpoints": {"ddqn_best": {"path": "policies/ddqn_best.d3",
+                                                                          "sha256": sha(path)}}}}))
+    assert resolve_reference("checkpoint:ddqn_best", dataset).fingerprint == sha(path)
+    path.write_bytes(path.read_bytes() + b"\0")  # changed since the collector saved it
+    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_best'.*was recorded when it was saved"):
+        resolve_reference("checkpoint:ddqn_best", dataset)
+    record.write_text(json.dumps({"ddqn": {"checkpoints": {"ddqn_best": {"path": "policies/ddqn_best.d3"}}}}))
+    with pytest.raises(ConfigError, match=r"records no sha256"):  # an older collector's record
+        resolve_reference("checkpoint:ddqn_best", dataset)

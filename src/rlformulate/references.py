@@ -97,11 +97,12 @@ def _sha256(path: Path) -> str:
 PICKLE_NOTE = "policy files are pickles, so one is loaded only when it is the file that was saved"
 
 
-def _recorded_sha256(reference: str, d3: Path, recorded: str | None) -> str:
-    """The sha256 ``policy.json`` recorded when ``policy.d3`` was saved, checked against the file. Raises ConfigError."""
+def _recorded_sha256(reference: str, d3: Path, recorded: str | None, record: Path | None = None) -> str:
+    """The sha256 ``record`` (``policy.json``) holds from when ``d3`` was saved, checked against the file. Raises
+    ConfigError."""
     if not recorded:
-        raise ConfigError(f"policy reference {reference!r}: {d3.parent / 'policy.json'} records no sha256 of "
-                          f"policy.d3 (saved by an older version?); {PICKLE_NOTE}: run the study that made it again")
+        raise ConfigError(f"policy reference {reference!r}: {record or d3.parent / 'policy.json'} records no sha256 "
+                          f"of {d3.name} (saved by an older version?); {PICKLE_NOTE}: run what made it again")
     actual = _sha256(d3)
     if actual != recorded:
         raise ConfigError(f"policy reference {reference!r}: {d3} has {actual}, but {recorded} was recorded when it "
@@ -156,6 +157,19 @@ def checkpoint_path(ref: PolicyReference, dataset_path: Path) -> Path:
     return Path(dataset_path).parent / "policies" / f"{ref.target}.d3"
 
 
+_UNRECORDED = object()
+
+
+def _collector_sha256(path: Path, name: str):
+    """The sha256 the collector recorded in ``collect.json`` when it saved checkpoint ``name`` (None if that record
+    has none: an older collector); ``_UNRECORDED`` for a checkpoint no collector record names (one placed by hand)."""
+    record = path.parent.parent / "collect.json"
+    if not record.is_file():
+        return _UNRECORDED
+    saved = ((json.loads(record.read_text()).get("ddqn") or {}).get("checkpoints") or {}).get(name)
+    return _UNRECORDED if saved is None else saved.get("sha256")
+
+
 def study_candidate_dir(ref: PolicyReference) -> Path:
     """The candidate's ``policy_dir`` from ``<study-dir>/result.json``. Raises ConfigError."""
     result_path = Path(ref.target) / "result.json"
@@ -191,8 +205,11 @@ def resolve_reference(
                               f"{sorted(p.stem for p in path.parent.glob('*.d3'))}")
         sidecar = path.with_suffix(".json")
         features = json.loads(sidecar.read_text())["features"] if sidecar.is_file() else dataset.feature_names
+        recorded = _collector_sha256(path, ref.target)
+        fingerprint = (_sha256(path) if recorded is _UNRECORDED
+                       else _recorded_sha256(text, path, recorded, path.parent.parent / "collect.json"))
         return _checked(PolicyHandle(text, "checkpoint", str(path.resolve()), tuple(features), action_size,
-                                     (), _sha256(path), {"checkpoint": str(path)}))
+                                     (), fingerprint, {"checkpoint": str(path)}))
     if ref.kind == "study":
         policy_dir = study_candidate_dir(ref)
         return handle_from_policy_dir(text, "study", policy_dir, action_size, {"study_dir": ref.target})
