@@ -32,7 +32,7 @@ def online_eval_study(config: OnlineEvalConfig, output_dir: str, tracking_uri: s
     session = open_online_study(config, dataset_path, policy, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
+    session = for_workers(config, dataset, session, artifact_root, [policy["path"]])  # on Dask: both by content
 
     sessions = plan_sessions(config)
     names = [s.name for s in sessions]

@@ -9,7 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir
+from rlformulate.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import online_eval
 from rlformulate.studies.online_eval import OnlineEvalConfig, ParticipantSession
 from rlformulate.studies.online_eval.plan import open_online_eval_session, resolve_rl_agent
@@ -47,6 +47,8 @@ def run_session(name: str, key: str, participant_session: dict, config: OnlineEv
     logging.getLogger("rlformulate").setLevel(logging.INFO)
     quiet_d3rlpy_logs()
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    if policy.get("path"):  # a worker without the flow's disk fetches the RL policy by content
+        policy = {**policy, "path": worker_file(policy["path"], session_info.get("files", {}).get(policy["path"]))}
     s = ParticipantSession(**participant_session)
     return online_eval.evaluate_session(config, s, dataset, policy, tracking_handle(session_info),
                                         worker_dir(work_dir), key)
