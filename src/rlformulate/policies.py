@@ -9,7 +9,6 @@ algorithm's observation scaler, which its impl would otherwise skip, is applied 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from rlformulate.records import replace_dir, staging_dir, write_atomic
+from rlformulate.records import file_sha256, replace_dir, staging_dir, write_atomic
 from rlformulate.spaces import StateSpace
 
 
@@ -129,7 +128,7 @@ def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path,
         else:
             algo.save(str(staged / "policy.d3"))
             meta = {
-                "sha256": "sha256:" + hashlib.sha256((staged / "policy.d3").read_bytes()).hexdigest(),  # checked at load
+                "sha256": file_sha256(staged / "policy.d3"),  # checked at load
                 "features": space.columns,
                 "derived": [d.spec.model_dump() for d in space.derived],
                 "action_size": action_size,

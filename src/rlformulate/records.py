@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import hashlib
 import json
 import math
 import os
@@ -169,3 +170,12 @@ def update_record(study_dir: Path, **fields) -> dict:
         write_json_atomic(record, execution_dir(study_dir, parent) / RECORD)
     write_json_atomic(record, Path(study_dir) / RECORD)
     return record
+
+
+def file_sha256(path: Path | str) -> str:
+    """``sha256:<hex>`` of a file's bytes, read in 1 MiB blocks: how policy files and published files are identified."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return "sha256:" + digest.hexdigest()

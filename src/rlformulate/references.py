@@ -19,7 +19,6 @@ policy sees), safe to pass between tasks. :func:`load_policy` turns it into an o
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 import tempfile
@@ -32,6 +31,7 @@ import numpy as np
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
 from rlformulate.policies import RandomPolicy
+from rlformulate.records import file_sha256
 
 Kind = Literal["random", "checkpoint", "models", "study", "train"]
 FORMS = "'random', 'checkpoint:<name>', 'models:/<name>@<alias>', 'study:<study-dir>/<candidate>' or 'train:<name>'"
@@ -90,10 +90,6 @@ class PolicyHandle:
         return cls(**{**d, "features": tuple(d["features"]), "derived": tuple(d.get("derived", ()))})
 
 
-def _sha256(path: Path) -> str:
-    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 PICKLE_NOTE = "policy files are pickles, so one is loaded only when it is the file that was saved"
 
 
@@ -103,7 +99,7 @@ def _recorded_sha256(reference: str, d3: Path, recorded: str | None, record: Pat
     if not recorded:
         raise ConfigError(f"policy reference {reference!r}: {record or d3.parent / 'policy.json'} records no sha256 "
                           f"of {d3.name} (saved by an older version?); {PICKLE_NOTE}: run what made it again")
-    actual = _sha256(d3)
+    actual = file_sha256(d3)
     if actual != recorded:
         raise ConfigError(f"policy reference {reference!r}: {d3} has {actual}, but {recorded} was recorded when it "
                           f"was saved; the file has changed since, and {PICKLE_NOTE}")
@@ -206,7 +202,7 @@ def resolve_reference(
         sidecar = path.with_suffix(".json")
         features = json.loads(sidecar.read_text())["features"] if sidecar.is_file() else dataset.feature_names
         recorded = _collector_sha256(path, ref.target)
-        fingerprint = (_sha256(path) if recorded is _UNRECORDED
+        fingerprint = (file_sha256(path) if recorded is _UNRECORDED
                        else _recorded_sha256(text, path, recorded, path.parent.parent / "collect.json"))
         return _checked(PolicyHandle(text, "checkpoint", str(path.resolve()), tuple(features), action_size,
                                      (), fingerprint, {"checkpoint": str(path)}))
@@ -231,7 +227,7 @@ def load_policy(handle: PolicyHandle, seed: int = 0):
         return RandomPolicy(handle.action_size, seed)
     import d3rlpy
 
-    actual = _sha256(Path(handle.path))  # checked before unpickling: the file may have changed since it was resolved
+    actual = file_sha256(handle.path)  # checked before unpickling: the file may have changed since it was resolved
     if actual != handle.fingerprint:
         raise ConfigError(f"policy reference {handle.reference!r}: {handle.path} has {actual}, but it was resolved "
                           f"as {handle.fingerprint}; {PICKLE_NOTE}")

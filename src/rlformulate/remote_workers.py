@@ -14,7 +14,6 @@ study's behaviour probabilities) travel the same way, one run per sha256 of the 
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 import shutil
@@ -24,6 +23,7 @@ from pathlib import Path
 from rlformulate import tracking
 from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import DatasetError, LoggedDataset
+from rlformulate.records import file_sha256
 from rlformulate.sources import open_dataset
 
 EXPERIMENT = "rlformulate-datasets"
@@ -58,7 +58,7 @@ def publish_files(paths, tracking_uri: str, artifact_root: str | None) -> dict[s
     """Log each file once per sha256; returns ``{flow path: {"sha256", "run_id", "file", "tracking_uri"}}``."""
     out = {}
     for path in map(Path, paths):
-        sha = _sha256(path)
+        sha = file_sha256(path)
         run_id = _published_run(tracking_uri, artifact_root, {FILE_TAG: sha}, {"rlformulate.file": path.name},
                                 path.name, [path], FILE_ARTIFACT_PATH)
         out[str(path)] = {"sha256": sha, "run_id": run_id, "file": path.name, "tracking_uri": tracking_uri}
@@ -85,14 +85,6 @@ def _published_run(tracking_uri: str, artifact_root: str | None, key: dict, tags
         raise
     tracking.end_run(tracking_uri, run_id, "FINISHED")
     return run_id
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return "sha256:" + digest.hexdigest()
 
 
 def cached_path(published: dict, root: Path | None = None) -> Path:
@@ -130,8 +122,8 @@ def worker_file(path: str, published: dict | None, root: Path | None = None) -> 
         return path
     local = _fetch(published, (root or cache_root()) / "files" / published["sha256"].split(":", 1)[-1][:32]
                    / published["file"], FILE_ARTIFACT_PATH)
-    if _sha256(local) != published["sha256"]:
-        raise DatasetError(f"the fetched file {local} has {_sha256(local)}, not the published {published['sha256']}: "
+    if file_sha256(local) != published["sha256"]:
+        raise DatasetError(f"the fetched file {local} has {file_sha256(local)}, not the published {published['sha256']}: "
                            f"delete {local.parent} and run again")
     return str(local)
 

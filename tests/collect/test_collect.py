@@ -234,7 +234,8 @@ def test_ddqn_options_that_need_the_fast_trainer():
 
 
 def test_checkpoints_are_hashed_when_saved_and_a_changed_one_is_not_unpickled(collected, tmp_path):
-    from rlformulate.collect.ddqn import file_sha256, load_policy
+    from rlformulate.collect.ddqn import load_policy
+    from rlformulate.records import file_sha256
 
     out, _ = collected
     saved = json.loads((out / "collect.json").read_text())["ddqn"]["checkpoints"]

@@ -7,7 +7,6 @@ best-evaluating model (``ddqn_best``) and the model at a fixed early step
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import time
 from pathlib import Path
@@ -24,6 +23,7 @@ from rlformulate.collect.config import CollectConfig
 from rlformulate.collect.rollout import QPolicy, episode_seeds, run_episodes
 from rlformulate.envs.lunarlander import make_env
 from rlformulate.fast.online import fit_online_fast
+from rlformulate.records import file_sha256
 
 __all__ = ["POLICY_FILES", "evaluate_greedy", "load_policy", "train_ddqn"]
 
@@ -55,10 +55,6 @@ def evaluate_greedy(
     logs = run_episodes(QPolicy(algo), 0.0, seeds, cfg.max_episode_steps)
     returns = np.array([log.episode_return for log in logs])
     return float(returns.mean()), float(returns.std(ddof=1)) if len(returns) > 1 else 0.0
-
-
-def file_sha256(path: Path) -> str:
-    return "sha256:" + hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def load_policy(path: Path, sha256: str | None = None) -> Any:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -18,6 +17,7 @@ import pandas as pd
 from mlflow.exceptions import MlflowException
 from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
 
+from rlformulate.records import file_sha256
 from rlformulate.tracking.runs import _client, retry_locked
 
 _GLOBAL_URI_LOCK = threading.Lock()
@@ -39,7 +39,7 @@ def check_policy_sha256(policy_dir: Path, recorded: str | None) -> None:
         raise PolicyFileChanged(f"{policy_dir / 'policy.json'} records no sha256 of policy.d3 (saved by an older "
                                 "version?); a policy file is a pickle, so it is loaded only when it is the file that "
                                 "was saved: register the study's winner again")
-    actual = "sha256:" + hashlib.sha256(d3.read_bytes()).hexdigest()
+    actual = file_sha256(d3)
     if actual != recorded:
         raise PolicyFileChanged(f"{d3} has {actual}, but {recorded} was recorded when it was saved; the file has "
                                 "changed since, and a policy file is a pickle: it is not loaded")
