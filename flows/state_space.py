@@ -1,7 +1,7 @@
 """The state-space selection study (the paper's Lunar Lander table "State space selection via DM-FQE").
 
-Read top to bottom, it is the paper's method: collect the logged data, fan out one task per
-candidate (CQL on the candidate's space, FQE on the union, ground-truth rollouts), fan in,
+Read top to bottom, it is the paper's method: collect the logged data, fan out two tasks per
+candidate (CQL on the candidate's space; then FQE on the union and ground-truth rollouts), fan in,
 select the argmax, record it. Finished candidates are persisted by their key, so a rerun
 reuses them and computes only what is missing or failed.
 """
@@ -11,14 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from prefect import flow, unmapped
-from prefect.futures import wait
+from prefect.futures import as_completed, wait
 
 from rlformulate import sources
 from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
 from rlformulate.records import contained
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
-from rlformulate.tasks.state_space import evaluate_candidate, open_study, record_selection
+from rlformulate.tasks.state_space import assess_candidate, open_study, record_selection, train_candidate
 
 
 @flow(name="state-space-study", log_prints=True)
@@ -32,19 +32,25 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
     names = [c.name for c in config.candidates]
-    evaluate = evaluate_candidate.with_options(
-        retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
-        retry_condition_fn=retry_unless_diverged,
-    )
-    futures = evaluate.map(
-        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
-        unmapped(session), unmapped(str(study_dir)),
-    )
-    wait(futures)
+    keys = [session["keys"][n] for n in names]
+    options = dict(retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
+                   retry_condition_fn=retry_unless_diverged)
+    args = (unmapped(config), unmapped(dataset_path), unmapped(session), unmapped(str(study_dir)))
+    trained = train_candidate.with_options(**options).map(names, keys, *args)
+    # Each candidate's FQE and rollouts start as soon as its own CQL fit is done: a worker that
+    # finishes a fit takes the next task (another fit, or an assessment), none waits for the slowest.
+    assess = assess_candidate.with_options(**options)
+    futures = dict(zip(names, trained))  # a failed training stays its candidate's last future
+    for done in as_completed(trained):
+        done.wait()  # its final state from the task itself (the API may not have recorded it yet)
+        if done.state.is_completed():
+            i = trained.index(done)
+            futures[names[i]] = assess.submit(names[i], keys[i], done, config, dataset_path, session, str(study_dir))
+    wait(list(futures.values()))
 
     plan = plan_study(config, dataset)
-    entries = gather(names, futures, session, config, "candidate", space_of=lambda name: plan.spaces[name],
-                     study_dir=str(study_dir))
+    entries = gather(names, [futures[n] for n in names], session, config, "candidate",
+                     space_of=lambda name: plan.spaces[name], study_dir=str(study_dir))
 
     info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     result = build_result(config, entries, dataset, info, session["prefect"], plan.union.columns)

@@ -9,7 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir
+from rlformulate.remote_workers import localize_policy, open_worker_dataset, worker_dir
 from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
@@ -26,23 +26,44 @@ def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifa
                                     current_flow_run(), parent_run_id)
 
 
+def _train_cache_key(context, parameters) -> str:
+    """Persisted by the candidate's key (dataset fingerprint, spec, train/OPE config, seed, version)."""
+    return f"train-{parameters['name']}-{parameters['key']}"
+
+
 def _candidate_cache_key(context, parameters) -> str:
     """Persisted by the candidate's key: dataset fingerprint, spec, train/OPE config, seed, version."""
     return f"candidate-{parameters['name']}-{parameters['key']}"
 
 
-@task(name="evaluate-candidate", task_run_name="evaluate-{name}", cache_key_fn=_candidate_cache_key,
-      persist_result=True)
-def evaluate_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session_info: dict,
-                       work_dir: str) -> dict:
+def _worker_setup(config: StudyConfig) -> None:
     import torch
 
     torch.set_num_threads(config.runtime.torch_threads)  # per worker process
     logging.getLogger("rlformulate").setLevel(logging.INFO)  # epoch lines reach Prefect's handlers
     quiet_d3rlpy_logs()
+
+
+@task(name="train-candidate", task_run_name="train-{name}", cache_key_fn=_train_cache_key, persist_result=True)
+def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session_info: dict,
+                    work_dir: str) -> dict:
+    """CQL on the candidate's space, in its MLflow child run; returns where the policy is."""
+    _worker_setup(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
-    handle = tracking_handle(session_info)
-    return state_space.evaluate_candidate(config, name, dataset, handle, worker_dir(work_dir), key)
+    return state_space.train_in_child_run(config, name, dataset, tracking_handle(session_info), worker_dir(work_dir),
+                                          key)
+
+
+@task(name="assess-candidate", task_run_name="assess-{name}", cache_key_fn=_candidate_cache_key,
+      persist_result=True)
+def assess_candidate(name: str, key: str, trained: dict, config: StudyConfig, dataset_path: str, session_info: dict,
+                     work_dir: str) -> dict:
+    """FQE on the union space and the ground truth of the trained policy; returns the candidate's entry."""
+    _worker_setup(config)
+    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    if not state_space.is_baseline(config, name):  # a worker that does not see the training's disk fetches it
+        trained = localize_policy({**trained, "status": "finished"}, worker_dir(work_dir), session_info["tracking_uri"])
+    return state_space.assess_in_child_run(config, name, dataset, tracking_handle(session_info), trained, key)
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)

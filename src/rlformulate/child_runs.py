@@ -37,27 +37,34 @@ class CandidateFailed(RuntimeError):
         return (CandidateFailed, (self.candidate, self.error, self.mlflow_run_id))
 
 
-def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset: LoggedDataset | None = None) -> dict:
+def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset: LoggedDataset | None = None,
+                 run_id: str | None = None, keep_open: bool = False) -> dict:
     """Run ``work(recorder)`` inside the candidate's own MLflow child run of the parent run.
 
     The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
     KILLED (Ctrl-C). Returns the candidate's entry with its run id; raises CandidateFailed.
-    Shared by every study kind.
+    ``run_id`` continues a child run an earlier part of the candidate opened (it is marked RUNNING
+    again); ``keep_open`` leaves a successful run RUNNING for a later part. Shared by every study kind.
     """
-    uri = handle.tracking_uri
-    run_id = tracking.start_run(
-        uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
-        tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key,
-              "rlformulate.seed": cfg.seed, **dict(handle.tags)},
-        parent_run_id=handle.parent_run_id,
-    )
+    uri, new = handle.tracking_uri, run_id is None
+    if not new:
+        tracking.reopen_run(uri, run_id)
+    else:
+        run_id = tracking.start_run(
+            uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
+            tags={"rlformulate.candidate": name, "rlformulate.study": cfg.name, "rlformulate.key": key,
+                  "rlformulate.seed": cfg.seed, **dict(handle.tags)},
+            parent_run_id=handle.parent_run_id,
+        )
     try:
-        tracking.log_dict(uri, run_id, cfg.model_dump(mode="json", by_alias=True), "config.json")  # as resolved
-        if dataset is not None:
+        if new:  # what it was run with
+            tracking.log_dict(uri, run_id, cfg.model_dump(mode="json", by_alias=True), "config.json")  # as resolved
+        if new and dataset is not None:
             tracking.log_dataset(uri, run_id, dataset.frame, str(dataset.path), dataset.name, dataset.fingerprint)
         entry = work(tracking.MLflowRecorder(uri, run_id, timings=cfg.runtime.log_timings))
         entry["mlflow_run_id"] = run_id
-        tracking.end_run(uri, run_id, "FINISHED")
+        if not keep_open:
+            tracking.end_run(uri, run_id, "FINISHED")
         return entry
     except BaseException as exc:
         message = f"{type(exc).__name__}: {exc}"
@@ -69,6 +76,13 @@ def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset
             if interrupted:
                 raise
         raise CandidateFailed(name, message, run_id) from exc
+
+
+def run_info_or_none(tracking_uri: str, run_id: str | None) -> dict | None:
+    """``tracking.get_run_info`` of ``run_id``, or None when there is no such run."""
+    if not run_id or not tracking.run_exists(tracking_uri, run_id):
+        return None
+    return tracking.get_run_info(tracking_uri, run_id)
 
 
 def failed_entry(name: str, error: str, run_id: str | None, space: StateSpace | None) -> dict:

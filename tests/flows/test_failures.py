@@ -77,7 +77,7 @@ def test_diverging_candidate_fails_alone_and_a_fixed_rerun_retrains_only_it(stor
 
 def test_retries_leave_one_finished_child_run(store, monkeypatch):
     out, uri, art = store
-    real, calls = rlformulate.studies.state_space.evaluate.score_candidate, []
+    real, calls = rlformulate.studies.state_space.evaluate.train_candidate, []
 
     def flaky(cfg, name, *args, **kwargs):
         calls.append(name)
@@ -85,7 +85,7 @@ def test_retries_leave_one_finished_child_run(store, monkeypatch):
             raise ConnectionError("worker lost (injected)")
         return real(cfg, name, *args, **kwargs)
 
-    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "score_candidate", flaky)
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "train_candidate", flaky)
     cfg = tiny_config("name=retry", "runtime.task_runner=thread", "runtime.retries=1", "runtime.retry_delay_seconds=[0]")
     result = run_state_space_study(cfg, out, uri, art).result()
     assert calls.count("S_orig") == 2
@@ -107,7 +107,9 @@ def _cli(*args, cwd, **kw):
 
 
 def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path):
-    sets = [a for s in TINY + ["name=crash", "runtime.max_workers=1", "train.n_steps=1500", "train.n_steps_per_epoch=500"]
+    # FQE of seconds too: the kill comes while the candidate after the first finished is still being assessed
+    sets = [a for s in TINY + ["name=crash", "runtime.max_workers=1", "train.n_steps=1500", "train.n_steps_per_epoch=500",
+                               "ope.fqe.n_steps=1500", "ope.fqe.n_steps_per_epoch=500"]
             for a in ("--set", s)]
     proc = _cli("run", str(QUICK), *sets, cwd=tmp_path)
     uri = f"sqlite:///{tmp_path / 'outputs/mlflow.db'}"

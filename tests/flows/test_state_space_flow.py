@@ -69,6 +69,18 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     winner_run = by_name[result["selected"]]["mlflow_run_id"]
     assert champion.run_id == winner_run  # the winner's own run, not any registered model
     assert not (tmp_path / "d3rlpy_logs").exists()
+
+    # two tasks per candidate: CQL, then FQE and rollouts of what it trained, which start once it ends
+    from prefect import get_client
+    from prefect.client.schemas.filters import FlowRunFilter, FlowRunFilterId
+
+    with get_client(sync_client=True) as prefect:
+        runs = prefect.read_task_runs(flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=[result["prefect"]["flow_run_id"]])))
+    by_task = {r.name: r for r in runs}
+    for name in ("S_orig", "S_more", "S_less"):
+        train, assess = by_task[f"train-{name}"], by_task[f"assess-{name}"]
+        assert train.state.is_completed() and assess.state.is_completed()
+        assert assess.start_time >= train.end_time
     assert not (tmp_path / "mlruns").exists()
 
     # the registered champion is a usable pyfunc policy over named feature columns

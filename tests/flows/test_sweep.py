@@ -43,14 +43,14 @@ def test_sweep_nests_seed_runs_and_reruns_only_the_failed_seed(tmp_path, monkeyp
     out = tmp_path / "outputs"
     uri = f"sqlite:///{out / 'mlflow.db'}"
     overrides = TINY + ["name=sweep", "runtime.task_runner=thread"]
-    real = rlformulate.studies.state_space.evaluate.score_candidate
+    real = rlformulate.studies.state_space.evaluate.assess_candidate  # the half after CQL: FQE and rollouts
 
     def broken_at_seed_1(cfg, name, *args, **kwargs):
         if cfg.seed == 1 and name == "S_more":
             raise RuntimeError("injected failure at seed 1")
         return real(cfg, name, *args, **kwargs)
 
-    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "score_candidate", broken_at_seed_1)
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "assess_candidate", broken_at_seed_1)
     assert run_sweep(QUICK, overrides, [0, 1], False, out, uri) == 1
     sweep = json.loads((out / "sweep-sweep/sweep.json").read_text())
     by = {e["seed"]: e for e in sweep["entries"]}
@@ -64,12 +64,12 @@ def test_sweep_nests_seed_runs_and_reruns_only_the_failed_seed(tmp_path, monkeyp
     assert seed0.data.tags["mlflow.parentRunId"] == sweep["sweep_run_id"] and seed0.data.params["seed"] == "0"
     assert seed0.data.tags["rlformulate.sweep.seed"] == "0"
 
-    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "score_candidate", real)
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "assess_candidate", real)
     calls = []
-    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "score_candidate",
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "assess_candidate",
                         lambda cfg, name, *a, **k: calls.append((cfg.seed, name)) or real(cfg, name, *a, **k))
     assert run_sweep(QUICK, overrides, [0, 1], False, out, uri) == 0
-    assert calls == [(1, "S_more")]  # seed 0 is reused; seed 1 resumes and retrains only its failed candidate
+    assert calls == [(1, "S_more")]  # seed 0 is reused; seed 1 resumes and redoes only its failed candidate
     again = json.loads((out / "sweep-sweep/sweep.json").read_text())
     by2 = {e["seed"]: e for e in again["entries"]}
     assert by2[0].get("reused") and by2[0]["parent_run_id"] == by[0]["parent_run_id"]

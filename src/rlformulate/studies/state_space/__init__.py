@@ -2,13 +2,20 @@
 
 - ``config``: the study's pydantic model, ``StudyConfig``;
 - ``plan``: candidate spaces, their union and the reward against the data; keys; validation;
-- ``evaluate``: one candidate (CQL on its space, FQE on the union, ground-truth rollouts);
+- ``evaluate``: one candidate in two halves (CQL on its space; FQE on the union and ground-truth rollouts);
 - ``results``: ranking, selection and its record; ``report``: the printed table.
 """
 
 from rlformulate.studies.registry import StudyKind, register
 from rlformulate.studies.state_space.config import StudyConfig
-from rlformulate.studies.state_space.evaluate import evaluate_candidate, score_candidate
+from rlformulate.studies.state_space.evaluate import (
+    assess_candidate,
+    assess_in_child_run,
+    is_baseline,
+    score_candidate,
+    train_candidate,
+    train_in_child_run,
+)
 from rlformulate.studies.state_space.plan import StudyPlan, plan_study, validate_study
 from rlformulate.studies.state_space.report import render_state_space
 from rlformulate.studies.state_space.results import build_result, record_selection
@@ -21,5 +28,6 @@ KIND = register(StudyKind(
     render=render_state_space,
 ))
 
-__all__ = ["KIND", "StudyConfig", "StudyPlan", "build_result", "evaluate_candidate", "plan_study", "record_selection",
-           "render_state_space", "score_candidate", "validate_study"]
+__all__ = ["KIND", "StudyConfig", "StudyPlan", "assess_candidate", "assess_in_child_run", "build_result", "is_baseline",
+           "plan_study", "record_selection", "render_state_space", "score_candidate", "train_candidate",
+           "train_in_child_run", "validate_study"]

@@ -1,8 +1,9 @@
 """One candidate of a state-space study as plain functions (no Prefect).
 
-``score_candidate`` trains CQL on the candidate's space, scores it with FQE on the union space and
-rolls it out; ``evaluate_candidate`` does so inside the candidate's MLflow child run. The flow
-``rlformulate.flows.state_space`` calls these in the paper's order; tests call them directly.
+``train_candidate`` trains CQL on the candidate's space and saves the policy; ``assess_candidate``
+scores it with FQE on the union space and rolls it out (``score_candidate`` does both).
+``train_in_child_run`` and ``assess_in_child_run`` do each inside the candidate's MLflow child run,
+as two tasks of ``rlformulate.flows.state_space``; tests call them directly.
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
-from rlformulate.child_runs import TrackingHandle, in_child_run
+from rlformulate.child_runs import TrackingHandle, in_child_run, run_info_or_none
 from rlformulate.data import LoggedDataset, to_mdp_dataset
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.plotting import plot_utilization
@@ -23,6 +25,7 @@ from rlformulate.spaces import StateSpace, offline_observations, projection_indi
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.plan import plan_study
 from rlformulate.tracking import NullRecorder
+from rlformulate.tracking.registry import check_policy_sha256
 from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
 from rlformulate.utilization import state_utilization
 from rlformulate.version import __version__
@@ -47,41 +50,61 @@ def _candidate_params(cfg: StudyConfig, space: StateSpace, dataset: LoggedDatase
     }
 
 
-def score_candidate(
+def train_candidate(
     cfg: StudyConfig,
     name: str,
     dataset: LoggedDataset,
     policy_dir: Path,
     recorder=None,  # MLflowRecorder-like; NullRecorder when None
 ) -> dict:
-    """Train CQL on the candidate's space, score it with FQE on the union, roll it out.
+    """The first half of a candidate: CQL on the candidate's space, saved as a policy in ``policy_dir``.
 
-    Returns the candidate's ``result.json`` entry (without MLflow ids). Pure library work.
+    The random baseline trains nothing (its directory says ``"policy": "random"``). Returns
+    ``{"policy_dir", "train_seconds"}``, what ``assess_candidate`` starts from. Pure library work.
     """
     rec = recorder or NullRecorder()
     plan = plan_study(cfg, dataset)
     space = plan.spaces[name]
     train_cfg = cfg.train_for(name)
     started = time.perf_counter()
-    # d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged
-    bars = cfg.runtime.bars() and cfg.runtime.workers() == 1
     rec.params(_candidate_params(cfg, space, dataset, train_cfg))
-    rewards = plan.reward.relabel(dataset)
-    obs = offline_observations(space, dataset.frame, cfg.seed)
-    baseline = next(c for c in cfg.candidates if c.name == name).policy == "random"
-    if baseline:
+    if is_baseline(cfg, name):
         algo = RandomPolicy(dataset.schema.action_size, cfg.seed)
     else:
+        obs = offline_observations(space, dataset.frame, cfg.seed)
         algo = fit_cql(
-            to_mdp_dataset(obs, dataset, rewards), train_cfg, cfg.gamma, cfg.seed,
-            logger_adapter=rec.adapter("cql"), show_progress=bars, label=f"{name} CQL",
+            to_mdp_dataset(obs, dataset, plan.reward.relabel(dataset)), train_cfg, cfg.gamma, cfg.seed,
+            logger_adapter=rec.adapter("cql"), show_progress=_bars(cfg), label=f"{name} CQL",
         )
+    save_policy(algo, space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
+    rec.artifact(str(policy_dir), artifact_path="policy")
+    return {"policy_dir": str(policy_dir), "train_seconds": round(time.perf_counter() - started, 2)}
+
+
+def assess_candidate(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    trained: dict,
+    recorder=None,  # MLflowRecorder-like; NullRecorder when None
+) -> dict:
+    """The second half: the policy ``train_candidate`` saved, scored with FQE on the union space and rolled out.
+
+    Returns the candidate's ``result.json`` entry (without MLflow ids). Pure library work.
+    """
+    rec = recorder or NullRecorder()
+    plan = plan_study(cfg, dataset)
+    space = plan.spaces[name]
+    started = time.perf_counter()
+    baseline = is_baseline(cfg, name)
+    algo = RandomPolicy(dataset.schema.action_size, cfg.seed) if baseline else load_saved_policy(trained["policy_dir"])
+    rewards = plan.reward.relabel(dataset)
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     init_obs = union_obs[dataset.initial_rows()]
     policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
     fqe, curve, fits = fit_fqe_ensemble(
         policy, union_obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-        logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE",
+        logger_adapter=rec.adapter("fqe"), show_progress=_bars(cfg), label=f"{name} FQE",
     )  # fits: V(s0) of each of the ope.fqe.ensemble fits, (K, n0)
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
@@ -107,19 +130,54 @@ def score_candidate(
         rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
         entry["ground_truth"] = gt.to_dict()
     if not baseline:
+        obs = offline_observations(space, dataset.frame, cfg.seed)
         su = state_utilization(algo, obs[: min(len(obs), 2048)], space.columns, dataset.schema.features, cfg.seed)
         entry["state_utilization"] = su
         rec.metrics({f"su.{g}": v for g, v in su["groups"].items()})
         rec.figure(plot_utilization(su, name), "state_utilization.png")
-    save_policy(algo, space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
-    rec.artifact(str(policy_dir), artifact_path="policy")
-    entry["policy_dir"] = str(policy_dir)
-    entry["wall_time_s"] = round(time.perf_counter() - started, 2)
+    entry["policy_dir"] = trained["policy_dir"]
+    entry["wall_time_s"] = round(trained.get("train_seconds", 0.0) + time.perf_counter() - started, 2)
     rec.metrics({"wall_time_s": entry["wall_time_s"]})
     return entry
 
 
-def evaluate_candidate(
+def score_candidate(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    policy_dir: Path,
+    recorder=None,  # MLflowRecorder-like; NullRecorder when None
+) -> dict:
+    """Both halves in one call: train CQL on the candidate's space, score it with FQE on the union, roll it out.
+
+    The flow runs the halves as two tasks (so a worker that has finished its CQL fit starts another
+    candidate's FQE instead of idling); this is the same work for a library user or a test.
+    """
+    rec = recorder or NullRecorder()
+    return assess_candidate(cfg, name, dataset, train_candidate(cfg, name, dataset, policy_dir, rec), rec)
+
+
+def load_saved_policy(policy_dir: str | Path):
+    """The d3rlpy algorithm ``save_policy`` wrote into ``policy_dir``, after checking its recorded sha256."""
+    import d3rlpy
+
+    policy_dir = Path(policy_dir)
+    meta = json.loads((policy_dir / "policy.json").read_text())
+    check_policy_sha256(policy_dir, meta.get("sha256"))
+    return d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device="cpu:0")
+
+
+def is_baseline(cfg: StudyConfig, name: str) -> bool:
+    """The candidate is the uniform random baseline (``policy: random``): nothing to train or load."""
+    return next(c for c in cfg.candidates if c.name == name).policy == "random"
+
+
+def _bars(cfg: StudyConfig) -> bool:
+    """d3rlpy's own bars are readable with one worker only; otherwise epoch lines are logged."""
+    return cfg.runtime.bars() and cfg.runtime.workers() == 1
+
+
+def train_in_child_run(
     cfg: StudyConfig,
     name: str,
     dataset: LoggedDataset,
@@ -127,7 +185,32 @@ def evaluate_candidate(
     work_dir: Path,
     key: str = "",
 ) -> dict:
-    """``score_candidate`` inside its own MLflow child run of the study's parent run."""
+    """``train_candidate`` in the candidate's new MLflow child run, which stays RUNNING for ``assess_in_child_run``.
+
+    Returns ``train_candidate``'s record with the run's id (``mlflow_run_id``); raises CandidateFailed.
+    """
     policy_dir = contained(work_dir, "policies", f"{name}-{key[:12]}" if key else name)
-    return in_child_run(cfg, name, handle, key, lambda rec: score_candidate(cfg, name, dataset, policy_dir, rec),
-                        dataset)
+    return in_child_run(cfg, name, handle, key, lambda rec: train_candidate(cfg, name, dataset, policy_dir, rec),
+                        dataset, keep_open=True)
+
+
+def assess_in_child_run(
+    cfg: StudyConfig,
+    name: str,
+    dataset: LoggedDataset,
+    handle: TrackingHandle,
+    trained: dict,
+    key: str = "",
+) -> dict:
+    """``assess_candidate`` in the child run its training opened, which it ends; returns the candidate's entry.
+
+    A training reused from an execution under another parent run (or whose run is gone) gets a new child
+    run here, tagged ``rlformulate.trained_in`` with the training's run.
+    """
+    run_id = trained.get("mlflow_run_id")
+    info = run_info_or_none(handle.tracking_uri, run_id)
+    if info is None or info["tags"].get("mlflow.parentRunId") != handle.parent_run_id:
+        handle = replace(handle, tags=(*handle.tags, ("rlformulate.trained_in", run_id or "")))
+        run_id = None
+    return in_child_run(cfg, name, handle, key, lambda rec: assess_candidate(cfg, name, dataset, trained, rec),
+                        dataset, run_id=run_id)
