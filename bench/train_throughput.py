@@ -12,7 +12,9 @@ with epsilon-random mixing; 8-dim observations, 4 actions), with batch 128 and a
    without ``eager`` in their name are the compiled path's;
 3. raw PyTorch reference updates on 1 thread, tensors in memory: double DQN + CQL logsumexp term
    (the issue's reference) and, for FQE, the same network with the FQE target;
-4. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
+4. online Double DQN (the data collection's trainer), through ``bench/ddqn_throughput.py``'s runs:
+   stock ``fit_online`` against the fast path, eager and compiled, 4 envs in lockstep, 1 thread;
+5. the study: K candidates through the real Prefect flow (``flows.state_space``, one local API,
    MLflow on SQLite), ``runtime.max_workers=1`` then ``2``; peak RSS (VmHWM) of every worker.
 
 The single-process measures run in interleaved rounds (3 in full mode), so a slow drift of the
@@ -43,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/procstat.py
+import ddqn_throughput  # noqa: E402  # bench/ddqn_throughput.py: online DDQN through the collector's own code
 from procstat import OthersCPU, PeakRSS, machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -270,6 +273,12 @@ def main() -> None:
             measure(f"fqe_{trainer}_1t", lambda: timed(
                 lambda clock: fit_fqe(policy, mdp, c, cfg.gamma, cfg.seed, init, logger_adapter=clock), e))
 
+        def ddqn(method: str) -> None:  # stock fit_online vs the fast path, 4 envs in lockstep
+            torch.set_num_threads(1)
+            with OthersCPU() as others:
+                rate, whole, _ = ddqn_throughput.run(method, ddqn_throughput.SIZES[mode], 4)
+            runs.setdefault(f"ddqn_{method}", []).append((rate, whole, others.cores))
+
         def reference(key: str, fn) -> None:
             torch.set_num_threads(1)
             measure(key, lambda: (None, fn(), None))
@@ -294,6 +303,8 @@ def main() -> None:
             fqe(policy, "d3rlpy")
             fqe(policy, "fast")
             fqe(policy, "compiled")
+            for method in ddqn_throughput.METHODS:  # stock, fast_eager, fast_compiled
+                ddqn(method)
         if mode == "full":
             cql("d3rlpy", 2)  # for FACTS.md's 2-thread numbers; one round
             cql("fast", 2)
@@ -347,6 +358,9 @@ def main() -> None:
         "cql_vs_reference_fused_adam": ratio("cql_compiled_1t", "ref_cql_fused"),
         "cql_eager_vs_stock": ratio("cql_fast_1t", "cql_d3rlpy_1t"), "fqe_eager_vs_stock": ratio("fqe_fast_1t", "fqe_d3rlpy_1t"),
         "cql_eager_vs_reference": ratio("cql_fast_1t", "ref_cql"), "fqe_eager_vs_reference": ratio("fqe_fast_1t", "ref_fqe"),
+        "ddqn_steps_per_s": r(med("ddqn_fast_compiled")), "ddqn_eager_steps_per_s": r(med("ddqn_fast_eager")),
+        "ddqn_stock_steps_per_s": r(med("ddqn_stock")),
+        "ddqn_vs_stock": ratio("ddqn_fast_compiled", "ddqn_stock"), "ddqn_eager_vs_stock": ratio("ddqn_fast_eager", "ddqn_stock"),
         "incl_setup_steps_per_s": {k: r(med(k, 1)) for k in runs if not k.startswith("ref")},
         "others_cpu_cores_max": {k: round(max(run[2] for run in v), 2) for k, v in runs.items()},
         "per_round_steps_per_s": {k: [r(run[0]) for run in v] for k, v in runs.items()},
@@ -360,6 +374,7 @@ def main() -> None:
         "cql_80pct_reference": result["cql_vs_reference"] >= 0.8,
         "fqe_80pct_reference": result["fqe_vs_reference"] >= 0.8,
         "eager_cql_2x_stock": result["cql_eager_vs_stock"] >= 2, "eager_fqe_2x_stock": result["fqe_eager_vs_stock"] >= 2,
+        "ddqn_2x_stock": result["ddqn_vs_stock"] >= 2,
         **({"study_speedup_1.8x": result["study_speedup"] >= 1.8} if study else {}),
     }
 
@@ -375,6 +390,9 @@ def main() -> None:
         "fqe_compiled_1t": "FQE  platform, compiled, 1 thread",
         "cql_d3rlpy_2t": "CQL  stock d3rlpy fit, 2 threads", "cql_fast_2t": "CQL  platform, eager, 2 threads",
         "cql_compiled_2t": "CQL  platform, compiled, 2 threads",
+        "ddqn_stock": "DDQN stock d3rlpy fit_online, 1 env, 1 thread",
+        "ddqn_fast_eager": "DDQN platform, eager, 4 envs, 1 thread",
+        "ddqn_fast_compiled": "DDQN platform, compiled, 4 envs, 1 thread",
     }
     print(f"{'what (median over rounds)':60s} {'steps/s':>8s} {'range':>13s} {'incl. setup':>11s} {'others CPU':>10s}")
     for key, label in labels.items():
@@ -387,7 +405,7 @@ def main() -> None:
     print(f"{'ratios':66s}")
     for key in ("cql_vs_stock", "fqe_vs_stock", "cql_vs_reference", "fqe_vs_reference", "fqe_vs_cql_reference",
                 "cql_vs_reference_fused_adam", "cql_eager_vs_stock", "fqe_eager_vs_stock", "cql_eager_vs_reference",
-                "fqe_eager_vs_reference"):
+                "fqe_eager_vs_reference", "ddqn_vs_stock", "ddqn_eager_vs_stock"):
         print(f"  {key:64s} {result[key]:8.3f}")
     if study:
         print(f"study, {study['study_candidates']} candidates x ({steps} CQL + {steps} FQE steps): "
