@@ -39,6 +39,15 @@ deployments:
     work_pool: *work_pool
     tags: [rlformulate, lunarlander, state_space]
 
+  - name: lunarlander-state-space-mid
+    description: The Lunar Lander state-space study at mid scale (one seed; `rlformulate sweep` runs ten).
+    entrypoint: flows/scheduled.py:scheduled_study
+    parameters: {config: configs/lunarlander/state_space.mid.yaml, overrides: [], <<: *output}
+    concurrency_limit: 1
+    # schedules:  # not active by default
+    work_pool: *work_pool
+    tags: [rlformulate, lunarlander, state_space]
+
   - name: lunarlander-reward
     description: The paper's Lunar Lander reward study (f, f_r1, f_r2, f_r3).
     entrypoint: flows/scheduled.py:scheduled_study
