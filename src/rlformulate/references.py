@@ -216,7 +216,12 @@ def resolve_reference(
         try:
             policy_dir = tracking.download_policy(tracking_uri, text, dst)
         except LookupError as exc:
-            raise ConfigError(f"policy reference {text!r}: {exc}") from None
+            hint = ""
+            if text.endswith("@champion"):
+                hint = ("; a study registers its champion only when a trained candidate wins (a winning random "
+                        "baseline registers none): run the study first, or name a candidate with "
+                        "'study:<study-dir>/<candidate>'")
+            raise ConfigError(f"policy reference {text!r}: {exc}{hint}") from None
         return handle_from_policy_dir(text, "models", policy_dir, action_size, {"tracking_uri": tracking_uri})
     raise ValueError(f"policy reference {text!r}: train: references are resolved by the reward study")
 
