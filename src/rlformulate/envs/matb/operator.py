@@ -167,22 +167,22 @@ class Operator:
     DEADBAND_PX = 5.0
     RT_LOAD = 2.25  # response times stretch by 1 + RT_LOAD * max(W - 0.3, 0) (and divide by skill)
     # perception (per simulated second)
-    NOTICE_FOCUS = 0.75  # a failure on the panel in focus
-    NOTICE_LIGHT = 0.57  # x peripheral: a light failure outside the focus
-    NOTICE_SCALE = 0.22  # x peripheral: a scale failure outside the focus
+    NOTICE_FOCUS = 0.85  # a failure on the panel in focus
+    NOTICE_LIGHT = 0.65  # x peripheral: a light failure outside the focus
+    NOTICE_SCALE = 0.16  # x peripheral: a scale failure outside the focus
     PERIPH_LOAD = 0.21  # peripheral glances (resman) fall by this share per unit of W
-    SYSMON_LOAD = 0.5  # peripheral noticing of sysmon failures falls by this share per unit of W
-    RESMAN_GLANCE = 0.28  # x peripheral: a glance at the tanks outside the focus
-    RESMAN_DEV = 310.0  # tank deviation from 2500 (units) at which resman becomes urgent
-    RESMAN_AWAKE_W = 0.45  # below this W glances at the tanks thin out in proportion (0: never)
-    RESMAN_BAND = 290.0  # the operator's pump hysteresis around 2500 (units), before skill and load
+    SYSMON_LOAD = 0.8  # peripheral noticing of sysmon failures falls by this share per unit of W
+    RESMAN_GLANCE = 0.35  # x peripheral: a glance at the tanks outside the focus
+    RESMAN_DEV = 360.0  # tank deviation from 2500 (units) at which resman becomes urgent
+    RESMAN_AWAKE_W = 0.32  # below this W glances at the tanks thin out in proportion (0: never)
+    RESMAN_BAND = 235.0  # the operator's pump hysteresis around 2500 (units), before skill and load
     HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
     HEAR_LOAD = 0.0
-    COMM_URGENCY = 2.7  # urgency of a heard prompt once its audio has ended
-    COMM_READY_S = 0.1  # reaction time after the audio before answering (x response-time scale)
-    SLIP = 0.07  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
-    SLIP_LOAD = 0.1
-    TUNE_LOAD = 1.0  # tuning speed divides by 1 + TUNE_LOAD * max(W - 0.5, 0)
+    COMM_URGENCY = 3.5  # urgency of a heard prompt once its audio has ended
+    COMM_READY_S = 0.0  # reaction time after the audio before answering (x response-time scale)
+    SLIP = 0.04  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
+    SLIP_LOAD = 0.45
+    TUNE_LOAD = 1.1  # tuning speed divides by 1 + TUNE_LOAD * max(W - 0.5, 0)
     # tracking control
     TRACK_GAIN = 0.05  # joystick deflection per px of error, in focus
     TRACK_GAIN_LOAD = 1.25  # the gain divides by 1 + TRACK_GAIN_LOAD * max(W - TRACK_W0, 0)
@@ -192,10 +192,15 @@ class Operator:
     TRACK_NOISE_LOAD = 0.32  # ... plus this per unit of W
     TRACK_URGENT = 0.38  # tracking urgency = error / max(target radius, TRACK_URGENT_PX) - TRACK_URGENT
     TRACK_URGENT_PX = 12.0
-    SYSMON_RT_S = 1.7  # median time from noticing a failure to the key press (x response-time scale)
+    SYSMON_RT_S = 1.23  # median time from noticing a failure to the key press (x response-time scale)
     SYSMON_RT_SIGMA = 0.35  # its log-normal spread
-    SCAN_SYSMON = 0.08  # chance per second with nothing urgent to look over the gauges (focus sysmon)
+    SCAN_SYSMON = 0.77  # chance per second with nothing urgent to look over the gauges (focus sysmon)
     OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
+    RESMAN_OUT_OF_LOOP_S = 32.0  # the same for resource management alone (the larger of the two applies)
+    SYSMON_RT_LOAD = 0.49  # sysmon presses stretch by 1 + this * max(W - 0.3, 0) (< 0: RT_LOAD)
+    VIGIL_PER_MIN = 0.062  # vigilance decrement: sysmon noticing divides by 1 + this * minutes on task
+    VIGIL_RT_PER_MIN = 0.036  # ... and sysmon presses stretch by 1 + this * minutes on task
+    VIGIL_POWER = 1.5  # noticing divides by 1 + (VIGIL_PER_MIN * minutes) ** VIGIL_POWER
 
     def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
         self.p = person
@@ -216,6 +221,7 @@ class Operator:
         self.moved = False
         self._auto_prev = -1
         self._handback = [-math.inf] * 4  # when automation last returned each task to the operator
+        self.vigil = 1.0  # the vigilance factor of the last second (VIGIL_PER_MIN)
 
     # ------------------------------------------------------------------ perception & focus
     def _rt_scale(self) -> float:
@@ -226,9 +232,11 @@ class Operator:
         load = min(self.W, 1.2)
         periph = self.p.peripheral * (1.0 - self.PERIPH_LOAD * load)
         seen = self.p.peripheral * max(1.0 - self.SYSMON_LOAD * load, 0.0)
+        self.vigil = 1.0 / (1.0 + (self.VIGIL_PER_MIN * t / 60.0) ** self.VIGIL_POWER)
+        seen *= self.vigil
         for g in sm.failing:
             if g not in self.noticed:
-                p = self.NOTICE_FOCUS if self.focus == 0 else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE)
+                p = self.NOTICE_FOCUS * self.vigil if self.focus == 0 else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE)
                 if u() < p:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
@@ -249,7 +257,7 @@ class Operator:
         if auto >= 0:
             urg[auto] = 0.0
         for k, since in enumerate(self._handback):  # out of the loop: not yet back on a returned task
-            if t - since < self.OUT_OF_LOOP_S:
+            if t - since < (max(self.OUT_OF_LOOP_S, self.RESMAN_OUT_OF_LOOP_S) if k == 2 else self.OUT_OF_LOOP_S):
                 urg[k] = 0.0
         return urg
 
@@ -295,7 +303,7 @@ class Operator:
                 if pick < acc:
                     return k
             return max(range(4), key=lambda k: weights[k])
-        if u() < self.SCAN_SYSMON:  # nothing urgent: a look over the gauges
+        if u() < self.SCAN_SYSMON * self.vigil:  # nothing urgent: a look over the gauges
             return 0
         if u() < self.p.rest_tendency or tracking_automated:
             return -1
@@ -329,7 +337,9 @@ class Operator:
             return
         if self.noticed:
             g = min(self.noticed, key=lambda k: sm.onset[k])
-            rt = self.rng.lognormal(self.SYSMON_RT_S * self._rt_scale(), self.SYSMON_RT_SIGMA)
+            load = self.RT_LOAD if self.SYSMON_RT_LOAD < 0 else self.SYSMON_RT_LOAD
+            scale = (1.0 + load * max(self.W - 0.3, 0.0)) * (1.0 + self.VIGIL_RT_PER_MIN * t / 60.0) / self.p.skill
+            rt = self.rng.lognormal(self.SYSMON_RT_S * scale, self.SYSMON_RT_SIGMA)
             self.press_at = (start + rt, g)
             self.noticed.discard(g)
         elif self.rng.uniform() < 0.01 + 0.05 * max(self.W - 0.5, 0.0):  # false alarm

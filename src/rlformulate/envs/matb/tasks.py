@@ -35,7 +35,7 @@ class SystemMonitoring:
     """
 
     UPDATE_S = 0.2
-    TIMEOUT_S = 18.0  # calibrated (OpenMATB: 10 s); see the class docstring
+    TIMEOUT_S = 30.0  # calibrated (OpenMATB: 10 s); see the class docstring
     AUTO_DELAY_S = 1.0
     N_POSITIONS = 11
     ZONES: ClassVar[dict[int, tuple[int, int]]] = {0: (3, 7), 1: (0, 2), -1: (8, 10)}  # OpenMATB's zones
