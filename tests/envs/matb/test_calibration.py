@@ -15,14 +15,14 @@ from rlformulate.envs.matb.calibration import (
 )
 
 #: Cells the calibrated simulator meets within 25% at 19 participants (bench/matb_calibration.py,
-#: 15 of 22); the README's "MATB-II calibration" lists the seven it does not.
+#: 18 of 22); the README's "MATB-II calibration" lists the four it does not.
 CALIBRATED = (
     *[("tracking_rmse_px", c) for c in ("UL", "NL", "OL", "overall")],
-    ("sysmon_response_s", "UL"), ("sysmon_response_s", "OL"),
-    ("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "OL"), ("sysmon_failure_pct", "overall"),
-    ("resman_failure_pct", "UL"),
+    *[("sysmon_response_s", c) for c in ("UL", "NL", "OL", "overall")],
+    ("sysmon_failure_pct", "NL"), ("sysmon_failure_pct", "OL"), ("sysmon_failure_pct", "overall"),
+    ("resman_failure_pct", "UL"), ("resman_failure_pct", "NL"), ("resman_failure_pct", "overall"),
     *[("comms_response_s", c) for c in ("NL", "OL", "overall")],
-    ("comms_failure_pct", "NL"), ("comms_failure_pct", "overall"),
+    ("comms_failure_pct", "NL"),
 )
 
 
@@ -59,10 +59,12 @@ def _table(results):
 def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
     """Four RB sessions: cells with little between-participant spread stay within 25% of the paper."""
     table = _table([run_session(p, s, "rb") for p, s in session_seeds(4)])
-    for cell in [("tracking_rmse_px", c) for c in ("UL", "NL", "OL", "overall")] + [
-            ("sysmon_response_s", "OL"), ("sysmon_failure_pct", "OL"), ("comms_response_s", "overall"),
-            ("comms_failure_pct", "overall")]:
+    for cell in [("tracking_rmse_px", c) for c in ("NL", "overall")] + [
+            ("sysmon_response_s", c) for c in ("UL", "OL", "overall")] + [
+            ("comms_response_s", c) for c in ("NL", "OL", "overall")] + [("resman_failure_pct", "overall")]:
         assert table[cell]["pass"], (cell, table[cell]["sim_mean"], table[cell]["paper_mean"])
+    rt = [table[("sysmon_response_s", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
+    assert rt[0] < rt[2] < rt[1]  # as in the paper, NL's responses are the slowest (vigilance decrement)
     track = [table[("tracking_rmse_px", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
     assert track[0] < track[1] < track[2]  # tracking degrades with load, as in the paper
 
@@ -80,6 +82,5 @@ def test_calibration_targets_at_the_papers_sample_size():
         other = np.array([r.ret for r in results[agent]])
         diff = other - rb  # same participants and events: paired
         assert abs(diff.mean()) > 5 * diff.std(ddof=1) / np.sqrt(len(diff)), agent
-    # unpaired (as the state-space study's per-candidate SEs) no automation is below RB by > 3.5 SE
-    none = np.array([r.ret for r in results["none"]])
-    assert rb.mean() - none.mean() > 3.5 * np.sqrt((rb.var(ddof=1) + none.var(ddof=1)) / len(rb))
+        # and unpaired (Welch, as the state-space study's per-candidate SEs): > 5 SE too
+        assert abs(diff.mean()) > 5 * np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb)), agent

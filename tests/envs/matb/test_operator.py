@@ -58,8 +58,10 @@ def test_more_load_gives_higher_latent_workload_and_worse_performance(population
     # overload block goes further (about 40 px)
     assert 15.0 <= err[0] <= 24.0 and err[2] <= 45.0
     rt = [_mean(population, c, "sysmon_rt") for c in ("UL", "NL", "OL")]
-    # the paper's RB response times are 8.6-17.6 s (calibration); before calibration this said 1-7 s
-    assert rt[0] < rt[1] < rt[2] and 4.0 <= rt[0] <= 11.0 and rt[2] <= 18.0
+    # fresh single blocks without automation: slower with load (about 3.6 / 5.4 / 13.7 s). The paper's
+    # RB session averages 8.6-17.6 s, with NL slowest: there the vigilance decrement of a 52.5-min
+    # session adds to load (tests/envs/matb/test_calibration.py)
+    assert rt[0] < rt[1] < rt[2] and 2.0 <= rt[0] <= 11.0 and rt[2] <= 25.0
     assert _mean(population, "OL", "sysmon_misses") > _mean(population, "UL", "sysmon_misses")
 
 
@@ -126,3 +128,26 @@ def test_rule_based_agent_automates_the_farthest_task_when_overloaded():
     assert rule_based_action(_obs(29.0, "sysmon", auto="resman")) == 0
     with pytest.raises(ValueError, match="feature names"):
         rule_based_action(np.zeros(3))
+
+
+def _late_nl_sysmon_rt(pid):
+    """Mean sysmon response time in an NL block that starts 30 min into a session (UL before it)."""
+    env = MATBEnv(schedule=[("UL", 1800), ("NL", 450)], participant=pid)
+    env.reset(seed=2000 + pid)
+    rts, trunc = [], False
+    while not trunc:
+        _, _, _, trunc, info = env.step(0)
+        if info["condition"] == "NL":
+            rts += info["performance"]["sysmon_response_times"]
+    return float(np.mean(rts))
+
+
+def test_vigilance_decrement_slows_late_sysmon_responses(monkeypatch):
+    """Time on task (Operator.VIGIL_*) slows system monitoring: the same late NL block, same events."""
+    from rlformulate.envs.matb.operator import Operator
+
+    with_decrement = [_late_nl_sysmon_rt(pid) for pid in range(4)]
+    monkeypatch.setattr(Operator, "VIGIL_PER_MIN", 0.0)
+    monkeypatch.setattr(Operator, "VIGIL_RT_PER_MIN", 0.0)
+    without = [_late_nl_sysmon_rt(pid) for pid in range(4)]
+    assert np.mean(with_decrement) > 1.3 * np.mean(without), (with_decrement, without)

@@ -46,9 +46,9 @@ def test_sysmon_pointers_random_walk_in_normal_zone():
 
 
 def test_sysmon_scale_failure_times_out_after_the_timeout_as_a_miss():
-    # the timeout is calibrated (18 s; OpenMATB's default is 10 s): see tasks.SystemMonitoring
+    # the timeout is calibrated (30 s; OpenMATB's default is 10 s): see tasks.SystemMonitoring
     timeout = SystemMonitoring.TIMEOUT_S
-    assert timeout == 18.0
+    assert timeout == 30.0
     sm = SystemMonitoring(_stream())
     assert sm.start_failure(2, 0.0, side=1)
     failing = _run_sysmon(sm, 0.0, timeout + 2.0)

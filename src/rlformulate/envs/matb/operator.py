@@ -22,49 +22,66 @@ toggle, radio action or joystick deflection is *idle*.
 
 Calibration (issue 19; ``bench/matb_calibration.py``, README "MATB-II calibration"). The
 operator's constants are class attributes, fitted so that the rule-based agent with simulated
-participants reproduces the paper's RB row of "Individual task performance in NASA MATB-II"
-(a seeded search over these constants on 8 participants, then checked on 19 others). Before,
-the operator was far better than the study's participants: system-monitoring responses 3-4 s
-(paper 8.6-17.6 s) with 3-6 % failures (paper 5-20 %), communications failures 3-4 %
-(paper 15-26 %), and a tracking error flat at about 19 px across loads (paper 18.5 / 24.3 /
-31.9 px), lowest in overload because the small overload target made tracking the most urgent
-task. Changed (before -> after, and why):
+participants reproduces the paper's RB row of "Individual task performance in NASA MATB-II".
+Before any calibration the operator was far better than the study's participants (system-monitoring
+responses 3-4 s against 8.6-17.6 s, communications failures 3-4 % against 15-26 %, tracking flat at
+about 19 px). A first calibration (seeded search on 8 participants) met 15 of the 22 cells; it could
+not give the paper's slowest system-monitoring condition, NL (17.6 s against OL's 11.9 s): with
+response times driven by workload alone NL is always faster than OL (no inversion in 480 random
+settings of the sysmon constants). The second adds a vigilance decrement (time on task: the study's
+NL blocks come late, at minutes 22.5-30 and 37.5-45 of OL-UL-OL-NL-UL-NL-OL, on average 10 min
+after its OL and UL blocks) and a resource-management out-of-the-loop delay, and was fitted by seeded
+random and local searches, first on 6-12 of the README's 19 participants (ids 100-111), then on 19
+others (``session_seeds(19, seed=1, first_participant=200)``); the last hand adjustments (SLIP,
+SLIP_LOAD) were judged on the README's 19, which therefore are not a held-out sample: 18 of 22
+cells there. The README also gives 19 fresh participants (ids 300-318, seed 2). Constants (first calibration -> now, and why):
 
-================== ============ =================================================================
-constant           before/after why
-================== ============ =================================================================
-RT_LOAD            0.9 / 2.25   response times stretch more with W (comms 15 s in NL -> 16 s OL)
-NOTICE_FOCUS       0.9 / 0.75   failures on the panel in focus are missed more often
-NOTICE_LIGHT       1.0 / 0.57   light failures outside the focus noticed later (sysmon 7-10 s)
-NOTICE_SCALE       0.55 / 0.22  scale failures (a pointer out of its zone) are subtler still
-SYSMON_LOAD        0.35 / 0.5   (new, was PERIPH_LOAD's 0.35) sysmon noticing falls with W:
-                                failures 6 % in UL, 23 % in OL (paper 5.3 / 20.2 %)
-SYSMON_RT_S        0.6 / 1.7    noticing to key press (median, x response-time scale)
-SCAN_SYSMON        - / 0.08     new: with nothing urgent a look over the gauges, so underload
-                                failures are found (UL failures about 6 %)
-PERIPH_LOAD        0.35 / 0.21  glances at the tanks fall less with W
-RESMAN_GLANCE      0.25 / 0.28  glances at the tanks outside the focus
-RESMAN_DEV         350 / 310    tank deviation at which resman becomes urgent
-RESMAN_BAND        200 / 290    the operator's pump hysteresis around 2500
-RESMAN_AWAKE_W     - / 0.45     new: below this W (underload) glances thin out, tanks overfill
-                                (UL 6.1 %, paper 6.3 %)
-HEAR, HEAR_LOAD    0.98, 0.08 / own prompts missed 6 % of the time, independent of load
-                   0.94, 0.0
-SLIP, SLIP_LOAD    0.02, 0.08 / wrong frequencies more often (comms failures 17 / 33 %)
-                   0.07, 0.1
-COMM_URGENCY       4.0 / 2.7    a heard prompt no longer pre-empts everything else
-COMM_READY_S       0 / 0.1      new: reaction after the audio (x response-time scale)
-TUNE_LOAD          0.3 / 1.0    tuning slows more with W
-TRACK_GAIN_LOAD    0.6 / 1.25   control gain falls more with W: tracking 20 / 25 / 29 px
-TRACK_NOISE(_LOAD) 0.12, 0.2 /  less motor noise at rest, more under load
-                   0.045, 0.32
-TRACK_URGENT(_PX)  0.6, 5 /     tracking urgency = error / max(target radius, 12 px) - 0.38: the
-                   0.38, 12     overload target (15 px) no longer makes tracking the top task
-================== ============ =================================================================
+==================== ============ ===============================================================
+constant             before/after why
+==================== ============ ===============================================================
+RT_LOAD              0.9 / 2.25   response times stretch more with W (comms 15 s in NL -> 16 s OL);
+                                  since the second calibration it drives communications only
+SYSMON_RT_LOAD       - / 0.49     new: sysmon presses stretch by 1 + this * max(W - 0.3, 0), apart
+                                  from RT_LOAD (the sysmon pattern is mostly time on task, below)
+VIGIL_PER_MIN        - / 0.062    new: vigilance decrement. Sysmon noticing (in focus, peripheral,
+VIGIL_POWER          - / 1.5      and looks over the gauges) divides by 1 + (0.062 * minutes)^1.5:
+                                  0.81 at 7.5 min, 0.28 at 30, 0.17 at 45. Strong, but it is what
+                                  the paper's NL row asks for (response 13.2 s vs 17.6, failures
+                                  15.2 % vs 14.8 %, with NL slower than OL as in the paper)
+VIGIL_RT_PER_MIN     - / 0.036    new: ... and sysmon presses stretch by 1 + 0.036 * minutes
+NOTICE_FOCUS         0.9 / 0.75 / 0.85  failures on the panel in focus (x vigilance)
+NOTICE_LIGHT         1.0 / 0.57 / 0.65  light failures outside the focus (x peripheral, load, vigilance)
+NOTICE_SCALE         0.55 / 0.22 / 0.16 scale failures (a pointer out of its zone) are subtler still
+SYSMON_LOAD          0.35 / 0.5 / 0.8   peripheral noticing of sysmon failures falls with W
+SYSMON_RT_S          0.6 / 1.7 / 1.23   noticing to key press (median, before load and time on task)
+SCAN_SYSMON          - / 0.08 / 0.77    with nothing urgent, a look over the gauges (x vigilance): a
+                                  fresh operator in underload finds failures in 3-4 s
+PERIPH_LOAD          0.35 / 0.21  glances at the tanks fall less with W
+RESMAN_GLANCE        0.25 / 0.28 / 0.35 glances at the tanks outside the focus
+RESMAN_DEV           350 / 310 / 360    tank deviation at which resman becomes urgent
+RESMAN_BAND          200 / 290 / 235    the operator's pump hysteresis around 2500
+RESMAN_AWAKE_W       - / 0.45 / 0.32    below this W (underload) glances thin out, tanks drift
+                                  (UL 6.8 %, paper 6.3 %)
+RESMAN_OUT_OF_LOOP_S - / 32       new: after automation hands resource management back, the
+                                  operator leaves the tanks alone for 32 s (out of the loop): RB
+                                  switches resman automation on and off in overload (OL 4.1 %,
+                                  2.2 % without the delay, paper 6.9 %: still short)
+HEAR, HEAR_LOAD      0.98, 0.08 / own prompts missed 6 % of the time, independent of load
+                     0.94, 0.0
+SLIP, SLIP_LOAD      0.02, 0.08 / 0.07, 0.1 / 0.04, 0.45  wrong frequencies, more often under load
+COMM_URGENCY         4.0 / 2.7 / 3.5    urgency of a heard prompt once its audio has ended
+COMM_READY_S         0 / 0.1 / 0.0      reaction after the audio (x response-time scale)
+TUNE_LOAD            0.3 / 1.0 / 1.1    tuning slows with W
+TRACK_GAIN_LOAD      0.6 / 1.25   control gain falls more with W: tracking 22 / 25 / 25 px
+TRACK_NOISE(_LOAD)   0.12, 0.2 /  less motor noise at rest, more under load
+                     0.045, 0.32
+TRACK_URGENT(_PX)    0.6, 5 /     tracking urgency = error / max(target radius, 12 px) - 0.38: the
+                     0.38, 12     overload target (15 px) no longer makes tracking the top task
+==================== ============ ===============================================================
 
-``OUT_OF_LOOP_S`` (new, 0 = off) would make the operator ignore a task for that long after
-automation hands it back; it is not used by the calibration (it did not separate RB from random).
-``tasks.SystemMonitoring.TIMEOUT_S`` went from OpenMATB's 10 s to 18 s (see there).
+``OUT_OF_LOOP_S`` (0 = off) is the same out-of-the-loop delay for every task; it is not used (for
+all tasks it made communications fail far more often than the paper's).
+``tasks.SystemMonitoring.TIMEOUT_S`` went from OpenMATB's 10 s to 18 s and then 30 s (see there).
 """
 
 from __future__ import annotations

@@ -24,10 +24,11 @@ class SystemMonitoring:
     Every 200 ms each pointer moves +-1 inside its zone (reflecting at the zone's ends); the
     normal zone is positions 3-7, a failure moves the pointer into 0-2 or 8-10 (side drawn at
     random). A light failure flips the light. A failure the operator does not fix within
-    ``TIMEOUT_S`` (18 s) times out as a *miss*; pressing a gauge's key with no failure on it is a
+    ``TIMEOUT_S`` (30 s) times out as a *miss*; pressing a gauge's key with no failure on it is a
     *false alarm*. OpenMATB's default timeout is 10 s, but the paper's RB response times average
     8.6-17.6 s per condition (table "Individual task performance"), which a 10 s timeout cannot
-    produce; 18 s is the calibrated value (operator.py, "Calibration"). The schedule still spaces
+    produce; the first calibration set 18 s, the second 30 s, which NL's mean of 13-17.6 s with
+    about 15 % failures needs (operator.py, "Calibration"). The schedule still spaces
     failures by OpenMATB's 11 s slots, so a failure scheduled on a gauge that is still failing is
     ignored (``start_failure`` returns False).
     When automated, every failure is fixed 1 s after it starts (or after automation starts).
