@@ -34,7 +34,8 @@ after its OL and UL blocks) and a resource-management out-of-the-loop delay, and
 random and local searches, first on 6-12 of the README's 19 participants (ids 100-111), then on 19
 others (``session_seeds(19, seed=1, first_participant=200)``); the last hand adjustments (SLIP,
 SLIP_LOAD) were judged on the README's 19, which therefore are not a held-out sample: 18 of 22
-cells there. The README also gives 19 fresh participants (ids 300-318, seed 2). Constants (first calibration -> now, and why):
+cells there. The README also gives 19 fresh participants (ids 300-318, seed 2).
+Constants (before the first calibration / after it / now, and why):
 
 ==================== ============ ===============================================================
 constant             before/after why
@@ -253,7 +254,8 @@ class Operator:
         seen *= self.vigil
         for g in sm.failing:
             if g not in self.noticed:
-                p = self.NOTICE_FOCUS * self.vigil if self.focus == 0 else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE)
+                p = (self.NOTICE_FOCUS * self.vigil if self.focus == 0
+                     else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE))
                 if u() < p:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
