@@ -27,8 +27,9 @@ Before any calibration the operator was far better than the study's participants
 responses 3-4 s against 8.6-17.6 s, communications failures 3-4 % against 15-26 %, tracking flat at
 about 19 px). A first calibration (seeded search on 8 participants) met 15 of the 22 cells; it could
 not give the paper's slowest system-monitoring condition, NL (17.6 s against OL's 11.9 s): with
-response times driven by workload alone NL is always faster than OL (no inversion in 480 random
-settings of the sysmon constants). The second adds a vigilance decrement (time on task: the study's
+response times driven by workload alone NL was slower than OL in 7 of 310 random settings of the
+sysmon constants, and never together with fewer failures than OL (the paper's pattern); with the
+vigilance decrement in 46 of 170. The second adds a vigilance decrement (time on task: the study's
 NL blocks come late, at minutes 22.5-30 and 37.5-45 of OL-UL-OL-NL-UL-NL-OL, on average 10 min
 after its OL and UL blocks) and a resource-management out-of-the-loop delay, and was fitted by seeded
 random and local searches, first on 6-12 of the README's 19 participants (ids 100-111), then on 19
@@ -46,7 +47,7 @@ SYSMON_RT_LOAD       - / 0.49     new: sysmon presses stretch by 1 + this * max(
                                   from RT_LOAD (the sysmon pattern is mostly time on task, below)
 VIGIL_PER_MIN        - / 0.062    new: vigilance decrement. Sysmon noticing (in focus, peripheral,
 VIGIL_POWER          - / 1.5      and looks over the gauges) divides by 1 + (0.062 * minutes)^1.5:
-                                  0.81 at 7.5 min, 0.28 at 30, 0.17 at 45. Strong, but it is what
+                                  0.76 at 7.5 min, 0.28 at 30, 0.18 at 45. Strong, but it is what
                                   the paper's NL row asks for (response 13.2 s vs 17.6, failures
                                   15.2 % vs 14.8 %, with NL slower than OL as in the paper)
 VIGIL_RT_PER_MIN     - / 0.036    new: ... and sysmon presses stretch by 1 + 0.036 * minutes
@@ -216,9 +217,9 @@ class Operator:
     OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
     RESMAN_OUT_OF_LOOP_S = 32.0  # the same for resource management alone (the larger of the two applies)
     SYSMON_RT_LOAD = 0.49  # sysmon presses stretch by 1 + this * max(W - 0.3, 0) (< 0: RT_LOAD)
-    VIGIL_PER_MIN = 0.062  # vigilance decrement: sysmon noticing divides by 1 + this * minutes on task
+    VIGIL_PER_MIN = 0.062  # vigilance decrement: sysmon noticing divides by 1 + (this * minutes on task) ** VIGIL_POWER
     VIGIL_RT_PER_MIN = 0.036  # ... and sysmon presses stretch by 1 + this * minutes on task
-    VIGIL_POWER = 1.5  # noticing divides by 1 + (VIGIL_PER_MIN * minutes) ** VIGIL_POWER
+    VIGIL_POWER = 1.5
 
     def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
         self.p = person
