@@ -216,7 +216,7 @@ class Operator:
     SCAN_SYSMON = 0.77  # chance per second with nothing urgent to look over the gauges (focus sysmon)
     OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
     RESMAN_OUT_OF_LOOP_S = 32.0  # the same for resource management alone (the larger of the two applies)
-    SYSMON_RT_LOAD = 0.49  # sysmon presses stretch by 1 + this * max(W - 0.3, 0) (< 0: RT_LOAD)
+    SYSMON_RT_LOAD = 0.49  # sysmon presses stretch by 1 + this * max(W - 0.3, 0)
     VIGIL_PER_MIN = 0.062  # vigilance decrement: sysmon noticing divides by 1 + (this * minutes on task) ** VIGIL_POWER
     VIGIL_RT_PER_MIN = 0.036  # ... and sysmon presses stretch by 1 + this * minutes on task
     VIGIL_POWER = 1.5
@@ -357,8 +357,8 @@ class Operator:
             return
         if self.noticed:
             g = min(self.noticed, key=lambda k: sm.onset[k])
-            load = self.RT_LOAD if self.SYSMON_RT_LOAD < 0 else self.SYSMON_RT_LOAD
-            scale = (1.0 + load * max(self.W - 0.3, 0.0)) * (1.0 + self.VIGIL_RT_PER_MIN * t / 60.0) / self.p.skill
+            load = 1.0 + self.SYSMON_RT_LOAD * max(self.W - 0.3, 0.0)
+            scale = load * (1.0 + self.VIGIL_RT_PER_MIN * t / 60.0) / self.p.skill
             rt = self.rng.lognormal(self.SYSMON_RT_S * scale, self.SYSMON_RT_SIGMA)
             self.press_at = (start + rt, g)
             self.noticed.discard(g)
