@@ -240,6 +240,8 @@ class Operator:
         self.moved = False
         self._auto_prev = -1
         self._handback = [-math.inf] * 4  # when automation last returned each task to the operator
+        self._loop_s = [self.OUT_OF_LOOP_S] * 4  # how long the operator stays out of each returned task
+        self._loop_s[TASKS.index("resman")] = max(self.OUT_OF_LOOP_S, self.RESMAN_OUT_OF_LOOP_S)
         self.vigil = 1.0  # the vigilance factor of the last second (VIGIL_PER_MIN)
 
     # ------------------------------------------------------------------ perception & focus
@@ -277,7 +279,7 @@ class Operator:
         if auto >= 0:
             urg[auto] = 0.0
         for k, since in enumerate(self._handback):  # out of the loop: not yet back on a returned task
-            if t - since < (max(self.OUT_OF_LOOP_S, self.RESMAN_OUT_OF_LOOP_S) if k == 2 else self.OUT_OF_LOOP_S):
+            if t - since < self._loop_s[k]:
                 urg[k] = 0.0
         return urg
 
