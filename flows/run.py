@@ -18,7 +18,7 @@ from prefect.exceptions import TerminationSignal
 
 from rlformulate.config.load import ConfigError
 from rlformulate.flows.progress import LiveProgress
-from rlformulate.flows.runtime import local_api, stop_workers
+from rlformulate.flows.runtime import check_scheduler, local_api, stop_workers
 from rlformulate.flows.settings import configure_prefect
 from rlformulate.flows.settings import tracking_uri as default_tracking_uri
 from rlformulate.session import interrupt_session
@@ -34,7 +34,12 @@ def artifact_root(uri: str, out: Path) -> str | None:
 
 
 def run_flow(cfg, out: Path, uri: str, parent_run_id: str | None = None):
-    """The flow ``cfg``'s kind registered, on its task runner, with the local API its workers share. Its final state."""
+    """The flow ``cfg``'s kind registered, on its task runner, with the local API its workers share. Its final state.
+
+    A Dask scheduler the config names is asked first: a wrong address fails in seconds, before the API starts.
+    """
+    if cfg.runtime.task_runner == "dask" and cfg.runtime.dask.address:
+        check_scheduler(cfg.runtime.dask.address)
     with local_api(needed=cfg.runtime.task_runner in ("process", "dask")):  # workers in other processes share it
         return registry.get(cfg.kind).runner()(cfg, out, uri, artifact_root(uri, out), parent_run_id)
 

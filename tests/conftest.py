@@ -51,3 +51,26 @@ def dataset(schema, tmp_path) -> LoggedDataset:
     frame = make_frame()
     validate_frame(frame, schema, "test")
     return LoggedDataset(frame, schema, tmp_path / "d.parquet", fingerprint_frame(frame, schema))
+
+
+@pytest.fixture(scope="session")
+def prefect_api():
+    """One real (ephemeral, in-process) Prefect API for all flow tests."""
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=90):
+        yield
+
+
+@pytest.fixture
+def shared_api(prefect_api, monkeypatch):
+    """The ``rlformulate`` subprocesses a test starts use this worker's one Prefect API (``$PREFECT_API_URL``).
+
+    Without it each CLI run starts a temporary server in a new ``PREFECT_HOME`` and migrates its
+    database first: about 25 s per run, most of it CPU. Tests of the embedded default itself
+    (``test_cli_run``, the local Dask cluster's shared API in ``test_dask``) do not use this.
+    """
+    from prefect.settings import PREFECT_API_URL
+
+    monkeypatch.setenv("PREFECT_API_URL", PREFECT_API_URL.value())
+    return PREFECT_API_URL.value()

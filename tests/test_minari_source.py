@@ -96,7 +96,7 @@ def test_a_continuous_action_space_is_rejected(tmp_path, monkeypatch, capsys):
 
 
 @pytest.mark.slow
-def test_a_state_space_study_runs_on_a_minari_dataset(minari_root, tmp_path):
+def test_a_state_space_study_runs_on_a_minari_dataset(minari_root, tmp_path, shared_api):
     out = tmp_path / "outputs"
     sets = [a for s in TINY for a in ("--set", s)]
     proc = subprocess.run([sys.executable, "-m", "rlformulate.cli", "run", str(_config(tmp_path, "toy/demo-v0")), *sets,

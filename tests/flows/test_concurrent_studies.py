@@ -25,7 +25,7 @@ def _start(tmp_path, out, name):
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
-def test_studies_at_once_share_one_output_dir_and_store(tmp_path):
+def test_studies_at_once_share_one_output_dir_and_store(tmp_path, shared_api):
     out = tmp_path / "outputs"
     procs = {"a": _start(tmp_path, out, "tiny-a"), "b": _start(tmp_path, out, "tiny-b"),
              "a2": _start(tmp_path, out, "tiny-a")}

@@ -42,7 +42,7 @@ def children(uri: str, result: dict) -> list:
 
 
 @pytest.mark.skipif(not can_hide_directories(), reason="needs unshare --mount (root or user namespaces)")
-def test_a_worker_that_shares_no_disk_fetches_the_dataset_and_sends_policies_through_mlflow(tmp_path):
+def test_a_worker_that_shares_no_disk_fetches_the_dataset_and_sends_policies_through_mlflow(tmp_path, shared_api):
     flow, server, worker = tmp_path / "flow", tmp_path / "server", tmp_path / "worker"
     flow.mkdir()
     worker_env = {"TMPDIR": str(worker / "tmp"), "RLFORMULATE_CACHE_DIR": str(worker / "cache"),
@@ -136,7 +136,7 @@ def killed_mid_candidate(tmp_path, allowed_failures: int, after_finished: int = 
         yield proc.returncode, output, result, uri, victim, where
 
 
-def test_a_killed_worker_task_is_run_again_by_dask(tmp_path):
+def test_a_killed_worker_task_is_run_again_by_dask(tmp_path, shared_api):
     with killed_mid_candidate(tmp_path, allowed_failures=3) as (code, output, result, uri, victim, where):
         pass
     assert code == 0, output[-4000:]
@@ -151,7 +151,7 @@ def test_a_killed_worker_task_is_run_again_by_dask(tmp_path):
     assert MlflowClient(uri).get_run(result["mlflow"]["parent_run_id"]).info.status == "FINISHED"
 
 
-def test_a_killed_worker_fails_its_candidate_alone_and_rerun_completes_it(tmp_path):
+def test_a_killed_worker_fails_its_candidate_alone_and_rerun_completes_it(tmp_path, shared_api):
     # Dask fails every task the dead worker held (its running one and the next, sent ahead): kill the last one
     with killed_mid_candidate(tmp_path, allowed_failures=0, after_finished=2) as (code, output, result, uri, victim,
                                                                                  where):

@@ -106,7 +106,7 @@ def _cli(*args, cwd, **kw):
                             stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)
 
 
-def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path):
+def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path, shared_api):
     # FQE of seconds too: the kill comes while the candidate after the first finished is still being assessed
     sets = [a for s in TINY + ["name=crash", "runtime.max_workers=1", "train.n_steps=1500", "train.n_steps_per_epoch=500",
                                "ope.fqe.n_steps=1500", "ope.fqe.n_steps_per_epoch=500"]
@@ -143,7 +143,7 @@ def test_sigkill_mid_study_then_rerun_completes_without_retraining(tmp_path):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
-def test_a_signal_stops_promptly_and_marks_runs_killed(tmp_path, signum):
+def test_a_signal_stops_promptly_and_marks_runs_killed(tmp_path, signum, shared_api):
     # a candidate that would train for minutes: the CLI must not wait for it
     sets = [a for s in TINY + ["name=intr", "runtime.max_workers=1", "train.n_steps=200000", "train.n_steps_per_epoch=500",
                                "train.compile=false"]

@@ -16,7 +16,7 @@ from tests.own_logs import FEATURES, LABELS, sessions_frame, write_config
 pytestmark = pytest.mark.slow
 
 
-def test_the_champion_s_pyfunc_returns_the_original_labels(tmp_path, monkeypatch):
+def test_the_champion_s_pyfunc_returns_the_original_labels(tmp_path, monkeypatch, shared_api):
     frame = sessions_frame(n_sessions=6, n_steps=12)
     config = write_config(tmp_path, frame)
     out = tmp_path / "outputs"

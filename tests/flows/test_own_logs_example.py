@@ -18,7 +18,7 @@ TINY = ["train.n_steps=100", "train.n_steps_per_epoch=50", "train.hidden_units=[
 pytestmark = pytest.mark.slow
 
 
-def test_own_logs_example_runs_from_the_csv_to_the_ranked_groups(tmp_path):
+def test_own_logs_example_runs_from_the_csv_to_the_ranked_groups(tmp_path, shared_api):
     out = tmp_path / "outputs"
     sets = [a for s in TINY for a in ("--set", s)]
     proc = subprocess.run([sys.executable, "-m", "rlformulate.cli", "run", str(EXAMPLE.relative_to(ROOT)), *sets,
@@ -40,7 +40,7 @@ def test_own_logs_example_runs_from_the_csv_to_the_ranked_groups(tmp_path):
     assert not pd.api.types.is_numeric_dtype(head["automation"]) and "terminal" not in head and not any(c.startswith("r.") for c in head)
 
 
-def test_the_issue_s_config_runs_on_a_generated_file(tmp_path):
+def test_the_issue_s_config_runs_on_a_generated_file(tmp_path, shared_api):
     from tests.own_logs import sessions_frame, write_config
 
     config = write_config(tmp_path, sessions_frame(n_sessions=6, n_steps=12))

@@ -28,7 +28,7 @@ def _truth_file(tmp_path, frame=None, name="truth.csv"):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("form", ["file", "values"])
-def test_estimators_are_graded_against_the_given_values(tmp_path, form):
+def test_estimators_are_graded_against_the_given_values(tmp_path, form, shared_api):
     truth = {"file": _truth_file(tmp_path, name="truth.parquet"), "value_column": "value"} if form == "file" \
         else {"values": TRUTH}
     config = write_kind_config(tmp_path, sessions_frame(n_sessions=6, n_steps=12), "ope_quality", policies=POLICIES,

@@ -38,7 +38,7 @@ def test_a_reward_naming_a_component_the_file_does_not_log_is_rejected(tmp_path,
 
 
 @pytest.mark.slow
-def test_a_reward_study_runs_on_a_user_s_file(tmp_path):
+def test_a_reward_study_runs_on_a_user_s_file(tmp_path, shared_api):
     config = write_kind_config(tmp_path, sessions_frame(n_sessions=6, n_steps=12), "reward", **REWARD_STUDY)
     out = tmp_path / "outputs"
     sets = [a for s in TINY for a in ("--set", s)]

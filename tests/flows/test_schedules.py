@@ -34,7 +34,8 @@ def server(tmp_path_factory):
 
 
 def serve(api_url: str, cwd: Path, *args: str) -> subprocess.Popen:
-    sets = [a for s in TINY for a in ("--set", s)]
+    # the served runs train on threads: the process pool is tested elsewhere (test_cli_run, test_failures, ...)
+    sets = [a for s in TINY + ["runtime.task_runner=thread"] for a in ("--set", s)]
     env = {**os.environ, "PREFECT_API_URL": api_url, "PREFECT_RUNNER_POLL_FREQUENCY": "2"}
     return subprocess.Popen([sys.executable, "-m", "rlformulate.cli", "serve", str(QUICK), *sets, *args], cwd=cwd,
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
