@@ -192,5 +192,6 @@ def test_an_rl_reference_not_in_the_registry_is_refused_naming_agents_rl(tmp_pat
     dataset = load_dataset(tmp_path / "t.csv", TableSchemaConfig(features={"task": ["f"]}, reward_components=["c"],
                                                                  propensity=None, behavior_policy=None, action_size=5))
     with pytest.raises(ConfigError, match=r"agents.rl: policy reference 'models:/nope-policy@champion': "
-                       r"not in the model.*a winning random baseline registers none.*'study:<study-dir>/<candidate>'"):
+                       r"not in the model.*a winning random baseline registers none, but its best trained candidate is "
+                       r"'models:/nope-policy@best-trained'.*'study:<study-dir>/<candidate>'"):
         resolve_rl_agent(cfg, dataset, f"sqlite:///{tmp_path / 'mlflow.db'}", tmp_path)

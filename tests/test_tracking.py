@@ -140,6 +140,51 @@ def test_parent_and_child_runs(store, tmp_path):
     assert json.loads(Path(local).read_text()) == {"ranking": ["S_orig", "S_less"]}
 
 
+def _saved_policy(algo, path: Path) -> Path:
+    path.mkdir(parents=True)
+    algo.save(str(path / "policy.d3"))
+    sha = "sha256:" + hashlib.sha256((path / "policy.d3").read_bytes()).hexdigest()  # as save_policy records
+    (path / "policy.json").write_text(json.dumps({"features": FEATURES, "action_size": 2, "sha256": sha}))
+    return path
+
+
+def test_a_winning_baseline_registers_no_champion_but_names_the_best_trained_candidate(store, tmp_path):
+    from rlformulate.results import register_champion
+
+    uri, exp_id = store
+    algo, _, _ = _fit_tiny(d3rlpy.logging.NoopAdapterFactory())
+    entries = {n: {"name": n, "status": "finished", "mlflow_run_id": tracking.start_run(uri, exp_id, f"s/{n}/0", {}),
+                   "policy_dir": str(_saved_policy(algo, tmp_path / n))} for n in ("S_a", "S_b", "S_c")}
+    entries["S_c"]["status"] = "failed"  # a failed candidate is never registered, whatever its files
+    entries["random"] = {"name": "random", "status": "finished", "mlflow_run_id": "r", "policy_dir": None}
+    client = mlflow.MlflowClient(uri, registry_uri=uri)
+
+    def study(selected, ranking):
+        result = {"study": "s", "mlflow": {"tracking_uri": uri}, "candidates": list(entries.values()),
+                  "selected": selected, "ranking": ranking}
+        register_champion(result)
+        return result
+
+    def alias(name):
+        try:
+            return client.get_model_version_by_alias("s-policy", name)
+        except mlflow.exceptions.MlflowException:
+            return None
+
+    first = study("S_b", ["S_b", "S_a", "random"])  # a trained winner: one version, both aliases
+    assert first["champion"] == {"model": "s-policy", "alias": "champion", "version": "1"}
+    assert first["best_trained"] == {"model": "s-policy", "alias": "best-trained", "version": "1", "candidate": "S_b"}
+    assert alias("champion").run_id == alias("best-trained").run_id == entries["S_b"]["mlflow_run_id"]
+
+    second = study("random", ["random", "S_c", "S_a", "S_b"])  # the baseline wins: no champion, not even the old one
+    assert "champion" not in second and alias("champion") is None
+    assert second["best_trained"]["candidate"] == "S_a" and second["best_trained"]["version"] == "2"
+    assert alias("best-trained").run_id == entries["S_a"]["mlflow_run_id"]
+
+    entries["S_a"]["status"] = entries["S_b"]["status"] = "failed"
+    assert "best_trained" not in study("random", ["random"]) and alias("best-trained").version in (2, "2")
+
+
 def test_register_policy_round_trip(store, tmp_path, monkeypatch):
     uri, exp_id = store
     run_id = tracking.start_run(uri, exp_id, "study/S_orig/0", {})

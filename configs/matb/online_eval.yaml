@@ -3,11 +3,13 @@
 # and one with either the RL agent or RLFT (random, balanced: 10 and 9), in random, balanced order.
 # Each session runs the blocks OL-UL-OL-NL-UL-NL-OL, 7.5 min each (630 decisions of 5 s).
 #
-# RL is the champion of the paper-scale MATB state-space study; run it first, into the same output
-# directory (its MLflow store holds the champion):
+# RL is the best trained candidate of the paper-scale MATB state-space study; run it first, into the same
+# output directory (its MLflow store holds the registered policy):
 #   rlformulate run configs/matb/state_space.yaml
 #   rlformulate run configs/matb/online_eval.yaml
-# RLFT fine-tunes that champion with CQL after every block, on the same logged data (the dataset below is
+# On the calibrated simulator that study's winner is its random baseline, which registers no @champion;
+# @best-trained is its best trained candidate (the champion itself whenever a trained candidate wins).
+# RLFT fine-tunes that agent with CQL after every block, on the same logged data (the dataset below is
 # the state-space study's, so it is collected once) plus the session's own transitions.
 name: matb-online-eval
 kind: online_eval
@@ -32,7 +34,7 @@ session:
   block_s: 450
 
 agents:
-  rl: models:/matb-state-space-policy@champion
+  rl: models:/matb-state-space-policy@best-trained
   rb: {threshold: 33.0, release: 3.0}
   finetune:
     n_steps: 2000

@@ -4,7 +4,8 @@
 - ``checkpoint:<name>``: a data-collection checkpoint ``<dataset dir>/policies/<name>.d3``; it sees
   the dataset's base features in table order (or those listed in ``<name>.json``, if present).
 - ``models:/<name>@<alias>`` or ``models:/<name>/<version>``: a policy registered in MLflow
-  (``<study>-policy@champion``); its ``policy.json`` names its features.
+  (``<study>-policy@champion``, or ``@best-trained``: the best trained candidate, also when a
+  random baseline won); its ``policy.json`` names its features.
 - ``study:<study-dir>/<candidate>``: a finished candidate of a state-space study, the
   ``policy_dir`` in ``<study-dir>/result.json`` (``<study-dir>`` absolute or relative to the
   working directory).
@@ -218,9 +219,10 @@ def resolve_reference(
         except LookupError as exc:
             hint = ""
             if text.endswith("@champion"):
-                hint = ("; a study registers its champion only when a trained candidate wins (a winning random "
-                        "baseline registers none): run the study first, or name a candidate with "
-                        "'study:<study-dir>/<candidate>'")
+                hint = (f"; a study registers its champion only when a trained candidate wins (a winning random "
+                        f"baseline registers none, but its best trained candidate is "
+                        f"'{text.removesuffix('@champion')}@best-trained'): run the study first, or name a "
+                        f"candidate with 'study:<study-dir>/<candidate>'")
             raise ConfigError(f"policy reference {text!r}: {exc}{hint}") from None
         return handle_from_policy_dir(text, "models", policy_dir, action_size, {"tracking_uri": tracking_uri})
     raise ValueError(f"policy reference {text!r}: train: references are resolved by the reward study")

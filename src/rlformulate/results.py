@@ -6,6 +6,7 @@ Each kind builds its own result (``rlformulate.studies.<kind>.results``) and rec
 from __future__ import annotations
 
 import io
+import logging
 from pathlib import Path
 
 from rich.console import Console
@@ -13,6 +14,8 @@ from rich.console import Console
 from rlformulate import tracking
 from rlformulate.plotting import plot_training_curves
 from rlformulate.records import execution_dir, update_record, write_json_atomic
+
+LOG = logging.getLogger("rlformulate")
 
 
 def open_record(result: dict, columns: list[str], order_by: str) -> tuple[str, str, list[str]]:
@@ -49,16 +52,33 @@ def table_note(render, result: dict, text: str | None = None) -> str:
            f"{text.rstrip()}\n```\n"
 
 
-def register_champion(result: dict) -> None:
-    """Register the selected candidate's policy as ``<study>-policy@champion``, if it has one.
+def _has_policy(entry: dict) -> bool:
+    return entry.get("status") == "finished" and bool(entry.get("policy_dir")) \
+        and (Path(entry["policy_dir"]) / "policy.d3").is_file()
 
-    A winning random baseline (or a candidate without a saved policy) registers nothing.
+
+def register_champion(result: dict) -> None:
+    """Register the best trained candidate's policy as a new version of ``<study>-policy``.
+
+    Its alias ``best-trained`` names the trained candidate ranked highest (the selection, else the
+    first trained candidate of ``ranking``); ``champion`` names the same version when it is the
+    selection. A winning random baseline gets no champion (an older execution's is removed, so
+    ``@champion`` is never a policy the latest selection beat), while ``@best-trained`` still names
+    the trained agent to deploy or fine-tune. Adds ``result["best_trained"]`` and ``result["champion"]``.
     """
-    winner = next((e for e in result["candidates"] if e["name"] == result["selected"]), None)
-    if winner and winner.get("policy_dir") and (Path(winner["policy_dir"]) / "policy.d3").is_file():
-        uri, name = result["mlflow"]["tracking_uri"], f"{result['study']}-policy"
-        version = tracking.register_policy(uri, winner["mlflow_run_id"], Path(winner["policy_dir"]), name)
-        result["champion"] = {"model": name, "alias": "champion", "version": str(version)}
+    by = {e["name"]: e for e in result["candidates"]}
+    order = [result.get("selected")] + list(result.get("ranking") or [])
+    best = next((by[n] for n in order if n in by and _has_policy(by[n])), None)
+    if best is None:
+        return
+    uri, name, won = result["mlflow"]["tracking_uri"], f"{result['study']}-policy", best["name"] == result["selected"]
+    aliases = ("best-trained", "champion") if won else ("best-trained",)
+    version = str(tracking.register_policy(uri, best["mlflow_run_id"], Path(best["policy_dir"]), name, aliases))
+    result["best_trained"] = {"model": name, "alias": "best-trained", "version": version, "candidate": best["name"]}
+    if won:
+        result["champion"] = {"model": name, "alias": "champion", "version": version}
+    elif tracking.drop_alias(uri, name, "champion"):
+        LOG.info("%s@champion removed: %s, a baseline, won this execution", name, result["selected"])
 
 
 def close_record(result: dict, out_dir: Path, failed: list[str], note: str | None = None) -> dict:

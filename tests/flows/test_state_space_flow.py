@@ -68,6 +68,8 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     champion = client.get_model_version_by_alias(f"{cfg.name}-policy", "champion")
     winner_run = by_name[result["selected"]]["mlflow_run_id"]
     assert champion.run_id == winner_run  # the winner's own run, not any registered model
+    assert client.get_model_version_by_alias(f"{cfg.name}-policy", "best-trained").version == champion.version
+    assert result["best_trained"] == {**result["champion"], "alias": "best-trained", "candidate": result["selected"]}
     assert not (tmp_path / "d3rlpy_logs").exists()
 
     # two tasks per candidate: CQL, then FQE and rollouts of what it trained, which start once it ends

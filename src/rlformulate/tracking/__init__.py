@@ -9,7 +9,7 @@ The registry URI is always the tracking URI.
 from rlformulate.tracking.adapter import MLflowAdapter, MLflowAdapterFactory
 from rlformulate.tracking.models import download_policy
 from rlformulate.tracking.recorder import MLflowRecorder, NullRecorder
-from rlformulate.tracking.registry import PolicyModel, register_policy
+from rlformulate.tracking.registry import PolicyModel, drop_alias, register_policy
 from rlformulate.tracking.runs import (
     artifact_location,
     child_runs,
@@ -39,6 +39,6 @@ from rlformulate.tracking.views import compare_url, experiment_url, share_view, 
 __all__ = [
     "MLflowAdapter", "retry_locked", "run_exists", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "artifact_location", "child_runs", "copy_run", "end_run",
     "download_policy", "compare_url", "experiment_url", "share_view", "log_dataset", "study_experiments", "download_artifacts", "metric_histories",
-    "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
+    "drop_alias", "flatten_params", "get_or_create_experiment", "get_run_info", "load_dict", "log_artifact", "log_dict", "log_figure",
     "log_metrics", "log_params", "register_policy", "reopen_run", "runs_tagged", "set_tags", "start_run",
 ]  # fmt: skip

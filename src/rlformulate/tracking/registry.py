@@ -8,7 +8,7 @@ import os
 import threading
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Sequence
 
 import mlflow
 import mlflow.pyfunc
@@ -119,10 +119,10 @@ def _global_tracking_uri(tracking_uri: str) -> Iterator[None]:
 
 
 def register_policy(
-    tracking_uri: str, run_id: str, model_dir: Path, model_name: str, alias: str = "champion"
+    tracking_uri: str, run_id: str, model_dir: Path, model_name: str, alias: str | Sequence[str] = "champion"
 ) -> str:
     """Log ``model_dir`` (policy.d3 + policy.json) as a pyfunc model of ``run_id``,
-    register it as a new version of ``model_name``, point ``alias`` at it, and
+    register it as a new version of ``model_name``, point ``alias`` (one or several) at it, and
     return the version. Load it with ``mlflow.pyfunc.load_model(f"models:/{model_name}@{alias}")``.
     """
     import d3rlpy
@@ -166,5 +166,17 @@ def register_policy(
         version = client.create_model_version(
             model_name, source=info.model_uri, run_id=run_id, model_id=logged.model_id
         ).version
-    client.set_registered_model_alias(model_name, alias, str(version))
+    for name in [alias] if isinstance(alias, str) else alias:
+        client.set_registered_model_alias(model_name, name, str(version))
     return str(version)
+
+
+def drop_alias(tracking_uri: str, model_name: str, alias: str) -> bool:
+    """Remove ``model_name@alias`` if the registry has it; returns whether it did."""
+    client = _client(tracking_uri)
+    try:
+        client.get_model_version_by_alias(model_name, alias)
+    except MlflowException:
+        return False
+    client.delete_registered_model_alias(model_name, alias)
+    return True

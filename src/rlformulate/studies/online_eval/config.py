@@ -81,7 +81,8 @@ class AgentsConfig(StrictModel):
 
     rl: str = Field(
         description="The RL agent: the champion of a MATB state-space study, 'models:/<study>-policy@champion' "
-        "(or 'study:<study-dir>/<candidate>'). It sees the features its policy.json names, taken from the "
+        "(or '@best-trained', its best trained candidate, also when its random baseline won; or "
+        "'study:<study-dir>/<candidate>'). It sees the features its policy.json names, taken from the "
         "simulator's observation as the state-space study took them from the logged table.",
     )
     rb: RuleBasedConfig = Field(default_factory=RuleBasedConfig, description="The rule-based agent (RB).")
