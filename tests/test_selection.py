@@ -80,3 +80,26 @@ def test_the_ties_line_names_only_what_has_ties():
     console = Console(record=True, width=200)
     render_state_space(result, console)
     assert "; the ground truth cannot tell ['A', 'C'] apart" in console.export_text()
+
+
+def test_the_printed_table_says_which_alias_names_the_best_trained_policy():
+    from rich.console import Console
+
+    from rlformulate.studies.state_space.report import render_state_space
+
+    cands = [dict(entry(n, v, v - 2), features=["x"]) for n, v in (("random", 10), ("A", 5))]
+    result = {"study": "s", "kind": "state_space", "selection_rule": "argmax:fqe", "ranking": ["random", "A"],
+              "selected": "random", "ope_ties": [], "candidates": cands, "verdict": None,
+              "ground_truth_selected": None, "ope": {"bootstrap": {"confidence": 0.95}},
+              "best_trained": {"model": "s-policy", "alias": "best-trained", "version": "3", "candidate": "A"}}
+
+    def printed():
+        console = Console(record=True, width=200)
+        render_state_space(result, console)
+        return console.export_text()
+
+    assert "registered: models:/s-policy@best-trained = A, version 3 (no @champion: random has no policy)" in printed()
+    result["champion"] = {"model": "s-policy", "alias": "champion", "version": "3"}
+    assert "registered: models:/s-policy@champion (also @best-trained), version 3" in printed()
+    del result["champion"], result["best_trained"]
+    assert "registered:" not in printed()  # an older result, or nothing trained

@@ -26,6 +26,7 @@ def test_run_prints_ranked_table_and_report_reprints_it(tmp_path):
         assert name in out
     assert f"selected: {result['selected']}" in out
     assert "ground-truth best (discounted return)" in out
+    assert "registered: models:/cli-tiny-policy@champion (also @best-trained), version 1" in out
     assert (tmp_path / "outputs/mlflow.db").is_file()
     assert (tmp_path / "outputs/.prefect").is_dir()  # Prefect's home defaults under outputs/
     assert not (tmp_path / "d3rlpy_logs").exists()

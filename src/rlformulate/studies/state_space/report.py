@@ -59,6 +59,12 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
         if e["status"] == "failed":
             console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
     console.print(f"selected: [bold]{result['selected']}[/bold]")
+    best = result.get("best_trained")
+    if best and result.get("champion"):
+        console.print(f"registered: models:/{best['model']}@champion (also @best-trained), version {best['version']}")
+    elif best:
+        console.print(f"registered: models:/{best['model']}@best-trained = {best['candidate']}, version "
+                      f"{best['version']} (no @champion: {result['selected']} has no policy)")
     gt_pick = result.get("ground_truth_selected")
     if gt_pick is not None:
         console.print(f"ground-truth best (discounted return): {gt_pick}; {verdict_text(result)}")
