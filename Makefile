@@ -27,12 +27,12 @@ browser:
 
 test: $(STAMP) browser
 	$(VENV)/bin/lint-imports  # the architecture contracts in pyproject.toml
-	# three workers on two cores, one test file each at a time: much of the suite waits on servers and subprocesses
-	$(PY) -m pytest -q -n 3 --dist loadfile --durations=15
+	# two workers, one test file each at a time: the suite is about half idle on one (servers, subprocesses)
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
 
 test-fast: $(STAMP)
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -n 3 --dist loadfile -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
 
 clean:
 	rm -rf $(VENV) outputs

@@ -11,8 +11,8 @@ FEATURES = ["a", "b", "c"]
 
 
 def pytest_configure(config):
-    """Under pytest-xdist (``make test`` runs three workers on two cores) each worker trains on one torch thread:
-    workers of two threads each oversubscribe the cores, and OpenMP's spinning threads then slow everything."""
+    """Under pytest-xdist (``make test`` runs two workers on two cores) each worker trains on one torch thread:
+    two workers of two threads each oversubscribe the cores, and OpenMP's spinning threads then slow everything."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
         import torch
 
