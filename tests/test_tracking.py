@@ -181,8 +181,10 @@ def test_a_winning_baseline_registers_no_champion_but_names_the_best_trained_can
     assert second["best_trained"]["candidate"] == "S_a" and second["best_trained"]["version"] == "2"
     assert alias("best-trained").run_id == entries["S_a"]["mlflow_run_id"]
 
-    entries["S_a"]["status"] = entries["S_b"]["status"] = "failed"
+    client.set_registered_model_alias("s-policy", "champion", "1")  # as an older execution left it
+    entries["S_a"]["status"] = entries["S_b"]["status"] = "failed"  # nothing trained finished, the baseline won
     assert "best_trained" not in study("random", ["random"]) and alias("best-trained").version in (2, "2")
+    assert alias("champion") is None
 
 
 def test_register_policy_round_trip(store, tmp_path, monkeypatch):

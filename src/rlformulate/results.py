@@ -69,16 +69,18 @@ def register_champion(result: dict) -> None:
     by = {e["name"]: e for e in result["candidates"]}
     order = [result.get("selected")] + list(result.get("ranking") or [])
     best = next((by[n] for n in order if n in by and _has_policy(by[n])), None)
-    if best is None:
-        return
-    uri, name, won = result["mlflow"]["tracking_uri"], f"{result['study']}-policy", best["name"] == result["selected"]
-    aliases = ("best-trained", "champion") if won else ("best-trained",)
-    version = str(tracking.register_policy(uri, best["mlflow_run_id"], Path(best["policy_dir"]), name, aliases))
-    result["best_trained"] = {"model": name, "alias": "best-trained", "version": version, "candidate": best["name"]}
-    if won:
-        result["champion"] = {"model": name, "alias": "champion", "version": version}
-    elif tracking.drop_alias(uri, name, "champion"):
-        LOG.info("%s@champion removed: %s, a baseline, won this execution", name, result["selected"])
+    uri, name = result["mlflow"]["tracking_uri"], f"{result['study']}-policy"
+    if best is not None:
+        won = best["name"] == result["selected"]
+        aliases = ("best-trained", "champion") if won else ("best-trained",)
+        version = str(tracking.register_policy(uri, best["mlflow_run_id"], Path(best["policy_dir"]), name, aliases))
+        result["best_trained"] = {"model": name, "alias": "best-trained", "version": version, "candidate": best["name"]}
+        if won:
+            result["champion"] = {"model": name, "alias": "champion", "version": version}
+            return
+    selected = by.get(result.get("selected"))
+    if selected and selected["status"] == "finished" and tracking.drop_alias(uri, name, "champion"):
+        LOG.info("%s@champion removed: %s, a baseline, won this execution", name, selected["name"])
 
 
 def close_record(result: dict, out_dir: Path, failed: list[str], note: str | None = None) -> dict:
