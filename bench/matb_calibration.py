@@ -6,14 +6,16 @@ playing one default session (OL-UL-OL-NL-UL-NL-OL, 7.5-min blocks) with the rule
 numbers). Prints
 
 1. the calibration table: every cell of the paper's RB row, the simulated mean (sd) beside the
-   paper's, the relative error and pass/fail at +-25 %;
+   paper's, the relative error and pass/fail at +-25 %, and the difference in standard errors of
+   the two means (z; "yes" if |z| <= 2) with the +-25 % band's half-width in simulated SEs (below
+   about 2, passing at this sample size is largely the luck of the draw; run more participants);
 2. the RB agent's automation frequencies and rate of change of actions (no paper numbers: its
    figures carry no values);
 3. the true r3 return of each agent (undiscounted, and discounted with gamma = 0.99 as the
    state-space study's ground truth is) and the differences none - RB and random - RB with
    their standard errors (Welch, unpaired; the paired SE beside it), pass if |diff| > 5 SE.
 
-    python bench/matb_calibration.py [--participants 19] [--seed 0] [--jobs 2] [--json out.json]
+    python bench/matb_calibration.py [--participants 19] [--seed 0] [--first-id 100] [--jobs 2] [--json out.json]
 """
 
 from __future__ import annotations
@@ -55,13 +57,14 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--participants", type=int, default=19)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first-id", type=int, default=100, help="first participant id (ids are consecutive)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--agents", default=",".join(AGENTS), help="comma-separated subset of rb,none,random")
     ap.add_argument("--json", default=None, help="write the results as JSON here ('-' = stdout only)")
     args = ap.parse_args(argv)
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     started = time.perf_counter()
-    jobs = [(pid, s, a) for pid, s in session_seeds(args.participants, args.seed) for a in agents]
+    jobs = [(pid, s, a) for pid, s in session_seeds(args.participants, args.seed, args.first_id) for a in agents]
     if args.jobs > 1:
         with Pool(args.jobs) as pool:
             results = pool.map(_run, jobs, chunksize=4)
@@ -69,20 +72,27 @@ def main(argv=None) -> int:
         results = [_run(j) for j in jobs]
     elapsed = time.perf_counter() - started
     rb = [r for r in results if r.agent == "rb"]
-    out: dict = {"participants": args.participants, "seed": args.seed, "seconds": round(elapsed, 1)}
+    out: dict = {"participants": args.participants, "seed": args.seed, "first_id": args.first_id,
+                 "seconds": round(elapsed, 1)}
     if rb:
         table = calibration_table(rb)
         out["calibration"] = table
         print(f"RB with {len(rb)} simulated participants vs the paper's RB row (19 participants), tolerance 25%")
-        print("| metric | cond | simulated mean (sd) | paper mean (sd) | rel. error | |")
-        print("|---|---|---|---|---|---|")
+        print("| metric | cond | simulated mean (sd) | paper mean (sd) | rel. error | within 25% | z | within 2 SE "
+              "| band / SE |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for row in table:
             print(f"| {row['metric']} | {row['condition']} | {row['sim_mean']:.2f} ({row['sim_sd']:.2f}) | "
                   f"{row['paper_mean']:.2f} ({row['paper_sd']:.2f}) | {row['rel_error']:+.0%} | "
-                  f"{'pass' if row['pass'] else 'FAIL'} |")
+                  f"{'pass' if row['pass'] else 'FAIL'} | {row['z']:+.1f} | {'yes' if row['consistent'] else 'no'} | "
+                  f"{row['band_se']:.1f} |")
         n_pass = sum(r["pass"] for r in table)
-        print(f"{n_pass}/{len(table)} cells within 25%\n")
+        n_consistent = sum(r["consistent"] for r in table)
+        n_luck = sum(r["band_se"] < 2 for r in table)
+        print(f"{n_pass}/{len(table)} cells within 25%; {n_consistent}/{len(table)} within 2 SE of the paper's mean; "
+              f"{n_luck} cells have a 25% band narrower than 2 simulated SEs\n")
         out["cells_passed"] = n_pass
+        out["cells_consistent"] = n_consistent
         extra = {}
         for agent in agents:
             rs = [r for r in results if r.agent == agent]

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from rlformulate.envs.matb.calibration import (
+    PAPER_N,
     PAPER_RB,
     SessionResult,
     calibration_table,
@@ -36,6 +37,14 @@ def test_calibration_table_compares_every_paper_cell():
     t = row[("UL", "tracking_rmse_px")]
     assert t["sim_mean"] == 12.0 and t["sim_sd"] == pytest.approx(np.std([10, 14], ddof=1)) and t["n"] == 2
     assert t["rel_error"] == pytest.approx(12.0 / 18.48 - 1) and not t["pass"]  # -35%
+    # sampling error of both means: sd 2.83 / sqrt(2) = 2.0 here, the paper's 3.79 / sqrt(19) = 0.87
+    assert t["sim_se"] == pytest.approx(2.0) and t["paper_se"] == pytest.approx(3.79 / math.sqrt(PAPER_N))
+    assert t["z"] == pytest.approx((12.0 - 18.48) / math.sqrt(4.0 + 3.79 ** 2 / 19))  # -2.97: not consistent
+    assert not t["consistent"] and t["band_se"] == pytest.approx(0.25 * 18.48 / 2.0)
+    s = row[("UL", "sysmon_failure_pct")]  # 12 vs 5.26 (sd 12.49): +128%, yet within 2 SE of the paper's mean
+    assert not s["pass"] and s["consistent"] and s["z"] == pytest.approx((12.0 - 5.26) / math.sqrt(4.0 + 12.49 ** 2 / 19))
+    one = calibration_table([a])[0]  # a single session has no SE: NaN z, never "consistent"
+    assert math.isnan(one["sim_se"]) and math.isnan(one["z"]) and not one["consistent"]
     assert row[("NL", "comms_response_s")]["sim_mean"] == 10.0 and row[("NL", "comms_response_s")]["n"] == 1
     assert row[("NL", "comms_response_s")]["pass"]  # 10.0 vs 12.29: -19%
     assert ("UL", "comms_response_s") not in row  # the paper has no UL comms cell

@@ -4,7 +4,9 @@
 (mean (SD) over 19 participants, per condition and overall; comms has no UL cell).
 ``run_session`` plays one default session (OL-UL-OL-NL-UL-NL-OL, 7.5-min blocks) of one
 simulated participant with one agent and returns its ``metrics.SessionMetrics`` values and its
-r3 return. ``calibration_table`` compares simulated participants with ``PAPER_RB`` cell by cell.
+r3 return. ``calibration_table`` compares simulated participants with ``PAPER_RB`` cell by cell: the relative
+error against the +-25 % tolerance, and, because both sides are means of few participants, the
+difference in units of its standard error (the simulated mean's and the paper's, ``PAPER_N`` = 19).
 ``bench/matb_calibration.py`` prints both.
 """
 
@@ -16,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AGENTS", "PAPER_RB", "SessionResult", "calibration_table", "run_session", "session_seeds"]
+__all__ = ["AGENTS", "PAPER_N", "PAPER_RB", "SessionResult", "calibration_table", "run_session", "session_seeds"]
 
 #: metric -> condition -> (mean, sd) of the paper's RB row.
 PAPER_RB: dict[str, dict[str, tuple[float, float]]] = {
@@ -29,6 +31,8 @@ PAPER_RB: dict[str, dict[str, tuple[float, float]]] = {
     "comms_response_s": {"NL": (12.29, 2.77), "OL": (14.95, 3.08), "overall": (14.57, 2.81)},
     "comms_failure_pct": {"NL": (15.31, 12.88), "OL": (25.92, 16.95), "overall": (24.40, 15.02)},
 }
+#: Participants behind each ``PAPER_RB`` mean (the online study's 19).
+PAPER_N = 19
 #: Agents ``run_session`` knows: the paper's rule-based agent, no automation, uniform random.
 AGENTS: tuple[str, ...] = ("rb", "none", "random")
 
@@ -75,7 +79,14 @@ def run_session(participant: int, session_seed: int, agent: str, gamma: float = 
 
 def calibration_table(results: Iterable[SessionResult], tolerance: float = 0.25) -> list[dict]:
     """One row per ``PAPER_RB`` cell: the simulated mean (sd) over sessions, the paper's, the
-    relative error ``sim / paper - 1`` and whether it is within ``tolerance``."""
+    relative error ``sim / paper - 1`` and whether it is within ``tolerance`` (``pass``).
+
+    Each row also has the standard errors of both means (``sim_se`` = sd / sqrt(n), ``paper_se``
+    = the paper's sd / sqrt(``PAPER_N``)), ``z`` = (sim - paper) / sqrt(sim_se^2 + paper_se^2),
+    ``consistent`` = ``|z| <= 2`` (the two means are within sampling error of each other), and
+    ``band_se`` = the tolerance band's half-width in units of ``sim_se``: below about 2, whether
+    the cell passes at this sample size is largely a matter of which participants were drawn.
+    """
     results = list(results)
     rows = []
     for metric, cells in PAPER_RB.items():
@@ -85,7 +96,12 @@ def calibration_table(results: Iterable[SessionResult], tolerance: float = 0.25)
             mean = float(v.mean()) if len(v) else math.nan
             sd = float(v.std(ddof=1)) if len(v) > 1 else math.nan
             rel = mean / p_mean - 1.0
+            sim_se = sd / math.sqrt(len(v)) if len(v) > 1 else math.nan
+            paper_se = p_sd / math.sqrt(PAPER_N)
+            z = (mean - p_mean) / math.sqrt(sim_se ** 2 + paper_se ** 2)
             rows.append({"metric": metric, "condition": cond, "sim_mean": mean, "sim_sd": sd, "n": int(len(v)),
                          "paper_mean": p_mean, "paper_sd": p_sd, "rel_error": rel,
-                         "pass": bool(abs(rel) <= tolerance)})
+                         "pass": bool(abs(rel) <= tolerance),
+                         "sim_se": sim_se, "paper_se": paper_se, "z": z, "consistent": bool(abs(z) <= 2.0),
+                         "band_se": tolerance * abs(p_mean) / sim_se if sim_se > 0 else math.inf})
     return rows
