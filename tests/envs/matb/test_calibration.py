@@ -44,7 +44,7 @@ def test_calibration_table_compares_every_paper_cell():
     s = row[("UL", "sysmon_failure_pct")]  # 12 vs 5.26 (sd 12.49): +128%, yet within 2 SE of the paper's mean
     assert not s["pass"] and s["consistent"] and s["z"] == pytest.approx((12.0 - 5.26) / math.sqrt(4.0 + 12.49 ** 2 / 19))
     one = calibration_table([a])[0]  # a single session has no SE: NaN z, never "consistent"
-    assert math.isnan(one["sim_se"]) and math.isnan(one["z"]) and not one["consistent"]
+    assert math.isnan(one["sim_se"]) and math.isnan(one["z"]) and math.isnan(one["band_se"]) and not one["consistent"]
     assert row[("NL", "comms_response_s")]["sim_mean"] == 10.0 and row[("NL", "comms_response_s")]["n"] == 1
     assert row[("NL", "comms_response_s")]["pass"]  # 10.0 vs 12.29: -19%
     assert ("UL", "comms_response_s") not in row  # the paper has no UL comms cell

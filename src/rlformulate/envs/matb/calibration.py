@@ -103,5 +103,6 @@ def calibration_table(results: Iterable[SessionResult], tolerance: float = 0.25)
                          "paper_mean": p_mean, "paper_sd": p_sd, "rel_error": rel,
                          "pass": bool(abs(rel) <= tolerance),
                          "sim_se": sim_se, "paper_se": paper_se, "z": z, "consistent": bool(abs(z) <= 2.0),
-                         "band_se": tolerance * abs(p_mean) / sim_se if sim_se > 0 else math.inf})
+                         "band_se": math.nan if math.isnan(sim_se) else (
+                             tolerance * abs(p_mean) / sim_se if sim_se > 0 else math.inf)})
     return rows
