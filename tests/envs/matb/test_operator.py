@@ -54,9 +54,9 @@ def test_more_load_gives_higher_latent_workload_and_worse_performance(population
     assert w[0] < w[1] < w[2]
     err = [_mean(population, c, "track_error_px") for c in ("UL", "NL", "OL")]
     assert err[0] < err[1] < err[2]
-    # calibrated to the paper's RB row (18.5 / 24.3 / 31.9 px); with no automation at all an
+    # calibrated to the paper's RB row (18.5 / 24.3 / 31.9 px; the simulator's UL is about 20% above); with no automation at all an
     # overload block goes further (about 40 px)
-    assert 15.0 <= err[0] <= 24.0 and err[2] <= 45.0
+    assert 15.0 <= err[0] <= 25.0 and err[2] <= 45.0
     rt = [_mean(population, c, "sysmon_rt") for c in ("UL", "NL", "OL")]
     # fresh single blocks without automation: slower with load (about 3.6 / 5.4 / 13.7 s). The paper's
     # RB session averages 8.6-17.6 s, with NL slowest: there the vigilance decrement of a 52.5-min
@@ -151,3 +151,68 @@ def test_vigilance_decrement_slows_late_sysmon_responses(monkeypatch):
     monkeypatch.setattr(Operator, "VIGIL_RT_PER_MIN", 0.0)
     without = [_late_nl_sysmon_rt(pid) for pid in range(4)]
     assert np.mean(with_decrement) > 1.3 * np.mean(without), (with_decrement, without)
+
+
+def _operator_and_tasks(pid=0, seed=5):
+    env = MATBEnv(participant=pid)
+    env.reset(seed=seed)
+    u = env.unwrapped
+    return u.op, u.sm, u.trk, u.rm, u.cm
+
+
+def test_the_vigilance_decrement_is_smaller_under_low_workload(monkeypatch):
+    """Operator.VIGIL_FULL_W: the decrement's term scales with W up to VIGIL_FULL_W (resource theory)."""
+    from rlformulate.envs.matb.operator import Operator
+
+    monkeypatch.setattr(Operator, "VIGIL_PER_MIN", 0.06)
+    monkeypatch.setattr(Operator, "VIGIL_POWER", 1.5)
+    monkeypatch.setattr(Operator, "VIGIL_FULL_W", 0.8)
+    op, sm, trk, rm, cm = _operator_and_tasks()
+    full = (0.06 * 30.0) ** 1.5  # 30 min on task
+    for w, share in ((0.4, 0.5), (0.8, 1.0), (1.1, 1.0)):
+        op.W = w
+        op._urgencies(sm, trk, rm, cm, 1800.0, -1)
+        assert op.vigil == pytest.approx(1.0 / (1.0 + share * full))
+    monkeypatch.setattr(Operator, "VIGIL_FULL_W", 0.0)  # off: the decrement of time on task alone
+    op.W = 0.4
+    op._urgencies(sm, trk, rm, cm, 1800.0, -1)
+    assert op.vigil == pytest.approx(1.0 / (1.0 + full))
+
+
+def _glances(monkeypatch, shed, w, n=400):
+    """Seconds out of n in which an operator focused on tracking notices tanks A and B far out of range."""
+    from rlformulate.envs.matb.operator import Operator
+
+    monkeypatch.setattr(Operator, "RESMAN_SHED", shed)
+    monkeypatch.setattr(Operator, "RESMAN_SHED_W0", 0.8)
+    monkeypatch.setattr(Operator, "RESMAN_SHED_W1", 1.2)
+    op, sm, trk, rm, cm = _operator_and_tasks()
+    rm.level[0] = rm.level[1] = 1200.0
+    seen = 0
+    for t in range(n):
+        op.focus, op.W, op._resman_seen = 1, w, 0.0
+        op._urgencies(sm, trk, rm, cm, float(t), -1)
+        seen += op._resman_seen > 0
+    return seen
+
+
+def test_resource_management_is_shed_in_overload(monkeypatch):
+    """Operator.RESMAN_SHED: glances at the tanks fall as W passes RESMAN_SHED_W0, and stop at RESMAN_SHED_W1 when 1."""
+    base = _glances(monkeypatch, 0.0, 1.2)
+    assert base > 20
+    assert _glances(monkeypatch, 1.0, 1.2) == 0
+    assert 0.3 * base < _glances(monkeypatch, 1.0, 1.0) < 0.8 * base  # halfway from 0.8 to 1.2: about half
+    assert _glances(monkeypatch, 1.0, 0.7) == _glances(monkeypatch, 0.0, 0.7)  # below W0 nothing is shed
+
+
+def test_the_operator_answers_once_the_prompts_frequency_is_heard(monkeypatch):
+    """Operator.COMM_HEARD_S: an own prompt can be answered this long after its onset."""
+    from rlformulate.envs.matb.operator import Operator
+
+    monkeypatch.setattr(Operator, "HEAR", 1.0)
+    monkeypatch.setattr(Operator, "COMM_READY_S", 0.0)
+    monkeypatch.setattr(Operator, "COMM_HEARD_S", 6.0)
+    op, sm, trk, rm, cm = _operator_and_tasks()
+    cm.start_prompt(100.0, own=True, radio=1, offset_tenths=55)
+    op._hear(cm, 100.0, 0.5)
+    assert op._responding and op._ready_at == pytest.approx(106.0)

@@ -36,7 +36,12 @@ random and local searches, first on 6-12 of the README's 19 participants (ids 10
 others (``session_seeds(19, seed=1, first_participant=200)``); the last hand adjustments (SLIP,
 SLIP_LOAD) were judged on the README's 19, which therefore are not a held-out sample: 18 of 22
 cells there. The README also gives 19 fresh participants (ids 300-318, seed 2).
-Constants (before the first calibration / after it / now, and why):
+The third calibration (2026-12-20) adds the constants marked so and refits six others by a seeded
+local search on the *population* means of 76 other participants (ids 800-875, ``session_seeds(76,
+seed=7, first_participant=800)``), not on the README's 19; the shedding's upper end was then set by
+hand so that no automation stays more than 5 SE below RB on the README's 19. Result: 20 of 22 cells
+on the README's 19 (18 before), 19 of 22 on the fresh 19 (15 before).
+Constants (before the first calibration / after it / after the second / now, and why):
 
 ==================== ============ ===============================================================
 constant             before/after why
@@ -45,18 +50,23 @@ RT_LOAD              0.9 / 2.25   response times stretch more with W (comms 15 s
                                   since the second calibration it drives communications only
 SYSMON_RT_LOAD       - / 0.49     new: sysmon presses stretch by 1 + this * max(W - 0.3, 0), apart
                                   from RT_LOAD (the sysmon pattern is mostly time on task, below)
-VIGIL_PER_MIN        - / 0.062    new: vigilance decrement. Sysmon noticing (in focus, peripheral,
+VIGIL_PER_MIN        - / 0.062 / 0.065 new: vigilance decrement. Sysmon noticing (in focus, peripheral,
 VIGIL_POWER          - / 1.5      and looks over the gauges) divides by 1 + (0.062 * minutes)^1.5:
                                   0.76 at 7.5 min, 0.28 at 30, 0.18 at 45. Strong, but it is what
                                   the paper's NL row asks for (response 13.2 s vs 17.6, failures
                                   15.2 % vs 14.8 %, with NL slower than OL as in the paper)
-VIGIL_RT_PER_MIN     - / 0.036    new: ... and sysmon presses stretch by 1 + 0.036 * minutes
-NOTICE_FOCUS         0.9 / 0.75 / 0.85  failures on the panel in focus (x vigilance)
+VIGIL_RT_PER_MIN     - / 0.036 / 0.045 new: ... and sysmon presses stretch by 1 + this * minutes
+VIGIL_FULL_W         - / - / 0.858  third calibration: the decrement's term scales by min(W / 0.858, 1),
+                                  so it is about half as large in underload (W about 0.49): vigilance
+                                  wanes with the demand it is sustained under (resource theory, Warm,
+                                  Parasuraman & Matthews 2008). With the rest of this calibration:
+                                  UL sysmon failures 10.0 % -> 4.4 % (paper 5.3)
+NOTICE_FOCUS         0.9 / 0.75 / 0.85 / 0.803  failures on the panel in focus (x vigilance)
 NOTICE_LIGHT         1.0 / 0.57 / 0.65  light failures outside the focus (x peripheral, load, vigilance)
 NOTICE_SCALE         0.55 / 0.22 / 0.16 scale failures (a pointer out of its zone) are subtler still
 SYSMON_LOAD          0.35 / 0.5 / 0.8   peripheral noticing of sysmon failures falls with W
-SYSMON_RT_S          0.6 / 1.7 / 1.23   noticing to key press (median, before load and time on task)
-SCAN_SYSMON          - / 0.08 / 0.77    with nothing urgent, a look over the gauges (x vigilance): a
+SYSMON_RT_S          0.6 / 1.7 / 1.23 / 1.381  noticing to key press (median, before load and time on task)
+SCAN_SYSMON          - / 0.08 / 0.77 / 0.832  with nothing urgent, a look over the gauges (x vigilance): a
                                   fresh operator in underload finds failures in 3-4 s
 PERIPH_LOAD          0.35 / 0.21  glances at the tanks fall less with W
 RESMAN_GLANCE        0.25 / 0.28 / 0.35 glances at the tanks outside the focus
@@ -64,15 +74,20 @@ RESMAN_DEV           350 / 310 / 360    tank deviation at which resman becomes u
 RESMAN_BAND          200 / 290 / 235    the operator's pump hysteresis around 2500
 RESMAN_AWAKE_W       - / 0.45 / 0.32    below this W (underload) glances thin out, tanks drift
                                   (UL 6.8 %, paper 6.3 %)
-RESMAN_OUT_OF_LOOP_S - / 32       new: after automation hands resource management back, the
-                                  operator leaves the tanks alone for 32 s (out of the loop): RB
-                                  switches resman automation on and off in overload (OL 4.1 %,
-                                  2.2 % without the delay, paper 6.9 %: still short)
+RESMAN_OUT_OF_LOOP_S - / 32 / 24.265  new: after automation hands resource management back, the
+                                  operator leaves the tanks alone for this long (out of the loop): RB
+                                  switches resman automation on and off in overload
+RESMAN_SHED          - / - / 0.7     third calibration: task shedding. Glances at the tanks fall by up
+RESMAN_SHED_W0, _W1  - / - / 0.75, 1.0  to 70 % as W goes from 0.75 to 1.0 (resource management is the
+                                  task overloaded operators let go first): OL 4.1 % -> 6.0 % (paper 6.9)
 HEAR, HEAR_LOAD      0.98, 0.08 / own prompts missed 6 % of the time, independent of load
                      0.94, 0.0
 SLIP, SLIP_LOAD      0.02, 0.08 / 0.07, 0.1 / 0.04, 0.45  wrong frequencies, more often under load
 COMM_URGENCY         4.0 / 2.7 / 3.5    urgency of a heard prompt once its audio has ended
-COMM_READY_S         0 / 0.1 / 0.0      reaction after the audio (x response-time scale)
+COMM_READY_S         0 / 0.1 / 0.0      reaction after the frequency is heard (x response-time scale)
+COMM_HEARD_S         8 / 8 / 6.0      third calibration: the operator can start answering 6 s into the
+                                  8 s prompt, once its frequency has been said (it was the audio's
+                                  end): comms NL responses 15.0 s -> 14.0 s (paper 12.3)
 TUNE_LOAD            0.3 / 1.0 / 1.1    tuning slows with W
 TRACK_GAIN_LOAD      0.6 / 1.25   control gain falls more with W: tracking 22 / 25 / 25 px
 TRACK_NOISE(_LOAD)   0.12, 0.2 /  less motor noise at rest, more under load
@@ -186,7 +201,7 @@ class Operator:
     DEADBAND_PX = 5.0
     RT_LOAD = 2.25  # response times stretch by 1 + RT_LOAD * max(W - 0.3, 0) (and divide by skill)
     # perception (per simulated second)
-    NOTICE_FOCUS = 0.85  # a failure on the panel in focus
+    NOTICE_FOCUS = 0.803  # a failure on the panel in focus
     NOTICE_LIGHT = 0.65  # x peripheral: a light failure outside the focus
     NOTICE_SCALE = 0.16  # x peripheral: a scale failure outside the focus
     PERIPH_LOAD = 0.21  # peripheral glances (resman) fall by this share per unit of W
@@ -198,7 +213,8 @@ class Operator:
     HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
     HEAR_LOAD = 0.0
     COMM_URGENCY = 3.5  # urgency of a heard prompt once its audio has ended
-    COMM_READY_S = 0.0  # reaction time after the audio before answering (x response-time scale)
+    COMM_HEARD_S = 6.0  # the prompt's frequency has been heard this long after its onset (the audio lasts 8 s)
+    COMM_READY_S = 0.0  # reaction time after that before answering (x response-time scale)
     SLIP = 0.04  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
     SLIP_LOAD = 0.45
     TUNE_LOAD = 1.1  # tuning speed divides by 1 + TUNE_LOAD * max(W - 0.5, 0)
@@ -211,15 +227,19 @@ class Operator:
     TRACK_NOISE_LOAD = 0.32  # ... plus this per unit of W
     TRACK_URGENT = 0.38  # tracking urgency = error / max(target radius, TRACK_URGENT_PX) - TRACK_URGENT
     TRACK_URGENT_PX = 12.0
-    SYSMON_RT_S = 1.23  # median time from noticing a failure to the key press (x response-time scale)
+    SYSMON_RT_S = 1.381  # median time from noticing a failure to the key press (x response-time scale)
     SYSMON_RT_SIGMA = 0.35  # its log-normal spread
-    SCAN_SYSMON = 0.77  # chance per second with nothing urgent to look over the gauges (focus sysmon)
+    SCAN_SYSMON = 0.832  # chance per second with nothing urgent to look over the gauges (focus sysmon)
     OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
-    RESMAN_OUT_OF_LOOP_S = 32.0  # the same for resource management alone (the larger of the two applies)
-    SYSMON_RT_LOAD = 0.49  # sysmon presses stretch by 1 + this * max(W - 0.3, 0)
-    VIGIL_PER_MIN = 0.062  # vigilance decrement: sysmon noticing divides by 1 + (this * minutes on task) ** VIGIL_POWER
-    VIGIL_RT_PER_MIN = 0.036  # ... and sysmon presses stretch by 1 + this * minutes on task
+    RESMAN_OUT_OF_LOOP_S = 24.265  # the same for resource management alone (the larger of the two applies)
+    SYSMON_RT_LOAD = 0.494  # sysmon presses stretch by 1 + this * max(W - 0.3, 0)
+    VIGIL_PER_MIN = 0.065  # vigilance decrement: sysmon noticing divides by 1 + (this * minutes on task) ** VIGIL_POWER
+    VIGIL_RT_PER_MIN = 0.045  # ... and sysmon presses stretch by 1 + this * minutes on task
     VIGIL_POWER = 1.5
+    VIGIL_FULL_W = 0.858  # the decrement's term scales by min(W / this, 1): smaller in underload (0: off)
+    RESMAN_SHED = 0.7  # overload: glances at the tanks fall by up to this share as W goes from ...
+    RESMAN_SHED_W0 = 0.75  # ... this to RESMAN_SHED_W1 (task shedding)
+    RESMAN_SHED_W1 = 1.0
 
     def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
         self.p = person
@@ -253,7 +273,10 @@ class Operator:
         load = min(self.W, 1.2)
         periph = self.p.peripheral * (1.0 - self.PERIPH_LOAD * load)
         seen = self.p.peripheral * max(1.0 - self.SYSMON_LOAD * load, 0.0)
-        self.vigil = 1.0 / (1.0 + (self.VIGIL_PER_MIN * t / 60.0) ** self.VIGIL_POWER)
+        decrement = (self.VIGIL_PER_MIN * t / 60.0) ** self.VIGIL_POWER
+        if self.VIGIL_FULL_W > 0:
+            decrement *= min(self.W / self.VIGIL_FULL_W, 1.0)
+        self.vigil = 1.0 / (1.0 + decrement)
         seen *= self.vigil
         for g in sm.failing:
             if g not in self.noticed:
@@ -263,7 +286,8 @@ class Operator:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
         awake = min(self.W / self.RESMAN_AWAKE_W, 1.0) if self.RESMAN_AWAKE_W > 0 else 1.0  # underload: drowsy
-        if self.focus == 2 or u() < self.RESMAN_GLANCE * periph * awake:  # a glance at the tanks
+        shed = 1.0 - self.RESMAN_SHED * min(max((load - self.RESMAN_SHED_W0) / (self.RESMAN_SHED_W1 - self.RESMAN_SHED_W0), 0.0), 1.0)
+        if self.focus == 2 or u() < self.RESMAN_GLANCE * periph * awake * shed:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
             self._resman_seen = max((dev - self.RESMAN_DEV) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
@@ -306,7 +330,7 @@ class Operator:
         self._responding, self._own = True, own
         self._answer = (radio, min(max(target, cm.F_MIN), cm.F_MAX))
         self._select_left = 0.6 * self._rt_scale()
-        self._ready_at = onset + cm.AUDIO_S + self.COMM_READY_S * self._rt_scale()  # the instruction heard
+        self._ready_at = onset + self.COMM_HEARD_S + self.COMM_READY_S * self._rt_scale()  # the instruction heard
 
     def _choose_focus(self, urg: list[float], tracking_automated: bool) -> int:
         if self.press_at is not None and self.focus == 0:
