@@ -83,7 +83,7 @@ RESMAN_SHED_W0, _W1  - / - / 0.75, 1.0  to 70 % as W goes from 0.75 to 1.0 (reso
 HEAR, HEAR_LOAD      0.98, 0.08 / own prompts missed 6 % of the time, independent of load
                      0.94, 0.0
 SLIP, SLIP_LOAD      0.02, 0.08 / 0.07, 0.1 / 0.04, 0.45  wrong frequencies, more often under load
-COMM_URGENCY         4.0 / 2.7 / 3.5    urgency of a heard prompt once its audio has ended
+COMM_URGENCY         4.0 / 2.7 / 3.5    urgency of a heard prompt once it can be answered (COMM_HEARD_S)
 COMM_READY_S         0 / 0.1 / 0.0      reaction after the frequency is heard (x response-time scale)
 COMM_HEARD_S         8 / 8 / 6.0      third calibration: the operator can start answering 6 s into the
                                   8 s prompt, once its frequency has been said (it was the audio's
@@ -212,7 +212,7 @@ class Operator:
     RESMAN_BAND = 235.0  # the operator's pump hysteresis around 2500 (units), before skill and load
     HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
     HEAR_LOAD = 0.0
-    COMM_URGENCY = 3.5  # urgency of a heard prompt once its audio has ended
+    COMM_URGENCY = 3.5  # urgency of a heard prompt once it can be answered (COMM_HEARD_S)
     COMM_HEARD_S = 6.0  # the prompt's frequency has been heard this long after its onset (the audio lasts 8 s)
     COMM_READY_S = 0.0  # reaction time after that before answering (x response-time scale)
     SLIP = 0.04  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
