@@ -8,6 +8,89 @@ r3 return. ``calibration_table`` compares simulated participants with ``PAPER_RB
 error against the +-25 % tolerance, and, because both sides are means of few participants, the
 difference in units of its standard error (the simulated mean's and the paper's, ``PAPER_N`` = 19).
 ``bench/matb_calibration.py`` prints both.
+
+Operator constants (``operator.Operator``)
+-----------------------------------------
+
+Calibration (issue 19; ``bench/matb_calibration.py``, README "MATB-II calibration"). The
+operator's constants are class attributes, fitted so that the rule-based agent with simulated
+participants reproduces the paper's RB row of "Individual task performance in NASA MATB-II".
+Before any calibration the operator was far better than the study's participants (system-monitoring
+responses 3-4 s against 8.6-17.6 s, communications failures 3-4 % against 15-26 %, tracking flat at
+about 19 px). A first calibration (seeded search on 8 participants) met 15 of the 22 cells; it could
+not give the paper's slowest system-monitoring condition, NL (17.6 s against OL's 11.9 s): with
+response times driven by workload alone NL was slower than OL in 7 of 310 random settings of the
+sysmon constants, and never together with fewer failures than OL (the paper's pattern); with the
+vigilance decrement in 46 of 170. The second adds a vigilance decrement (time on task: the study's
+NL blocks come late, at minutes 22.5-30 and 37.5-45 of OL-UL-OL-NL-UL-NL-OL, on average 10 min
+after its OL and UL blocks) and a resource-management out-of-the-loop delay, and was fitted by seeded
+random and local searches, first on 6-12 of the README's 19 participants (ids 100-111), then on 19
+others (``session_seeds(19, seed=1, first_participant=200)``); the last hand adjustments (SLIP,
+SLIP_LOAD) were judged on the README's 19, which therefore are not a held-out sample: 18 of 22
+cells there. The README also gives 19 fresh participants (ids 300-318, seed 2).
+The third calibration (2026-12-20) adds the constants marked so and refits six others by a seeded
+local search on the *population* means of 76 other participants (ids 800-875, ``session_seeds(76,
+seed=7, first_participant=800)``), not on the README's 19; the shedding's upper end was then set by
+hand so that no automation stays more than 5 SE below RB on the README's 19. Result: 20 of 22 cells
+on the README's 19 (18 before), 19 of 22 on the fresh 19 (15 before).
+Constants (before the first calibration / after it / after the second / now, and why):
+
+==================== ============ ===============================================================
+constant             before/after why
+==================== ============ ===============================================================
+RT_LOAD              0.9 / 2.25   response times stretch more with W (comms 15 s in NL -> 16 s OL);
+                                  since the second calibration it drives communications only
+SYSMON_RT_LOAD       - / 0.49     new: sysmon presses stretch by 1 + this * max(W - 0.3, 0), apart
+                                  from RT_LOAD (the sysmon pattern is mostly time on task, below)
+VIGIL_PER_MIN        - / 0.062 / 0.065 new: vigilance decrement. Sysmon noticing (in focus, peripheral,
+VIGIL_POWER          - / 1.5      and looks over the gauges) divides by 1 + (0.062 * minutes)^1.5:
+                                  0.76 at 7.5 min, 0.28 at 30, 0.18 at 45. Strong, but it is what
+                                  the paper's NL row asks for (response 13.2 s vs 17.6, failures
+                                  15.2 % vs 14.8 %, with NL slower than OL as in the paper)
+VIGIL_RT_PER_MIN     - / 0.036 / 0.045 new: ... and sysmon presses stretch by 1 + this * minutes
+VIGIL_FULL_W         - / - / 0.858  third calibration: the decrement's term scales by min(W / 0.858, 1),
+                                  so it is about half as large in underload (W about 0.49): vigilance
+                                  wanes with the demand it is sustained under (resource theory, Warm,
+                                  Parasuraman & Matthews 2008). With the rest of this calibration:
+                                  UL sysmon failures 10.0 % -> 4.4 % (paper 5.3)
+NOTICE_FOCUS         0.9 / 0.75 / 0.85 / 0.803  failures on the panel in focus (x vigilance)
+NOTICE_LIGHT         1.0 / 0.57 / 0.65  light failures outside the focus (x peripheral, load, vigilance)
+NOTICE_SCALE         0.55 / 0.22 / 0.16 scale failures (a pointer out of its zone) are subtler still
+SYSMON_LOAD          0.35 / 0.5 / 0.8   peripheral noticing of sysmon failures falls with W
+SYSMON_RT_S          0.6 / 1.7 / 1.23 / 1.381  noticing to key press (median, before load and time on task)
+SCAN_SYSMON          - / 0.08 / 0.77 / 0.832  with nothing urgent, a look over the gauges (x vigilance): a
+                                  fresh operator in underload finds failures in 3-4 s
+PERIPH_LOAD          0.35 / 0.21  glances at the tanks fall less with W
+RESMAN_GLANCE        0.25 / 0.28 / 0.35 glances at the tanks outside the focus
+RESMAN_DEV           350 / 310 / 360    tank deviation at which resman becomes urgent
+RESMAN_BAND          200 / 290 / 235    the operator's pump hysteresis around 2500
+RESMAN_AWAKE_W       - / 0.45 / 0.32    below this W (underload) glances thin out, tanks drift
+                                  (UL 6.8 %, paper 6.3 %)
+RESMAN_OUT_OF_LOOP_S - / 32 / 24.265  new: after automation hands resource management back, the
+                                  operator leaves the tanks alone for this long (out of the loop): RB
+                                  switches resman automation on and off in overload
+RESMAN_SHED          - / - / 0.7     third calibration: task shedding. Glances at the tanks fall by up
+RESMAN_SHED_W0, _W1  - / - / 0.75, 1.0  to 70 % as W goes from 0.75 to 1.0 (resource management is the
+                                  task overloaded operators let go first): OL 4.1 % -> 6.0 % (paper 6.9)
+HEAR, HEAR_LOAD      0.98, 0.08 / own prompts missed 6 % of the time, independent of load
+                     0.94, 0.0
+SLIP, SLIP_LOAD      0.02, 0.08 / 0.07, 0.1 / 0.04, 0.45  wrong frequencies, more often under load
+COMM_URGENCY         4.0 / 2.7 / 3.5    urgency of a heard prompt once it can be answered (COMM_HEARD_S)
+COMM_READY_S         0 / 0.1 / 0.0      reaction after the frequency is heard (x response-time scale)
+COMM_HEARD_S         8 / 8 / 6.0      third calibration: the operator can start answering 6 s into the
+                                  8 s prompt, once its frequency has been said (it was the audio's
+                                  end): comms NL responses 15.0 s -> 14.0 s (paper 12.3)
+TUNE_LOAD            0.3 / 1.0 / 1.1    tuning slows with W
+TRACK_GAIN_LOAD      0.6 / 1.25   control gain falls more with W: tracking 22 / 25 / 25 px
+TRACK_NOISE(_LOAD)   0.12, 0.2 /  less motor noise at rest, more under load
+                     0.045, 0.32
+TRACK_URGENT(_PX)    0.6, 5 /     tracking urgency = error / max(target radius, 12 px) - 0.38: the
+                     0.38, 12     overload target (15 px) no longer makes tracking the top task
+==================== ============ ===============================================================
+
+``OUT_OF_LOOP_S`` (0 = off) is the same out-of-the-loop delay for every task; it is not used (for
+all tasks it made communications fail far more often than the paper's).
+``tasks.SystemMonitoring.TIMEOUT_S`` went from OpenMATB's 10 s to 18 s and then 30 s (see there).
 """
 
 from __future__ import annotations
