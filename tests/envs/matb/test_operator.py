@@ -216,3 +216,23 @@ def test_the_operator_answers_once_the_prompts_frequency_is_heard(monkeypatch):
     cm.start_prompt(100.0, own=True, radio=1, offset_tenths=55)
     op._hear(cm, 100.0, 0.5)
     assert op._responding and op._ready_at == pytest.approx(106.0)
+
+
+def test_tracking_turns_urgent_well_inside_a_wide_target_circle(monkeypatch):
+    """Operator.TRACK_URGENT_MAX_PX: the error that makes tracking urgent is scaled by the target
+    radius only up to this size, so a 75 px circle (UL) is not left to drift to its edge."""
+    from rlformulate.envs.matb.operator import Operator
+
+    monkeypatch.setattr(Operator, "TRACK_URGENT", 0.4)
+    monkeypatch.setattr(Operator, "TRACK_URGENT_PX", 10.0)
+    op, sm, trk, rm, cm = _operator_and_tasks()
+    trk.target_proportion, trk.x, trk.y = 0.75, 48.0, 0.0  # radius 75 px, error 48 px
+
+    def urgency(cap):
+        monkeypatch.setattr(Operator, "TRACK_URGENT_MAX_PX", cap)
+        return op._urgencies(sm, trk, rm, cm, 10.0, -1)[1]
+
+    assert urgency(float("inf")) == pytest.approx(48.0 / 75.0 - 0.4)  # the circle's own size
+    assert urgency(40.0) == pytest.approx(48.0 / 40.0 - 0.4)  # capped: 0.8, urgent (> 0.3)
+    trk.target_proportion, trk.x = 0.05, 6.0  # radius 5 px: the lower bound TRACK_URGENT_PX still holds
+    assert urgency(40.0) == pytest.approx(6.0 / 10.0 - 0.4)

@@ -20,7 +20,7 @@ peripheral noticing drops, control gain falls and motor noise grows, and slips (
 wrong frequencies, answering another callsign) become likelier. A second with no key press,
 toggle, radio action or joystick deflection is *idle*.
 
-The constants are class attributes, fitted in three calibrations against the paper's RB row
+The constants are class attributes, fitted in four calibrations against the paper's RB row
 (issue 19); the docstring of ``rlformulate.envs.matb.calibration`` gives each changed constant's
 values and why.
 """
@@ -149,8 +149,9 @@ class Operator:
     TRACK_PERIPH = 0.35  # gain share while another task is in focus
     TRACK_NOISE = 0.045  # motor noise sd (deflection) at W = 0 ...
     TRACK_NOISE_LOAD = 0.32  # ... plus this per unit of W
-    TRACK_URGENT = 0.38  # tracking urgency = error / max(target radius, TRACK_URGENT_PX) - TRACK_URGENT
+    TRACK_URGENT = 0.38  # tracking urgency = error / (target radius within the two bounds below) - TRACK_URGENT
     TRACK_URGENT_PX = 12.0
+    TRACK_URGENT_MAX_PX = 40.0  # a wide target circle is not left to drift to its edge
     SYSMON_RT_S = 1.381  # median time from noticing a failure to the key press (x response-time scale)
     SYSMON_RT_SIGMA = 0.35  # its log-normal spread
     SCAN_SYSMON = 0.832  # chance per second with nothing urgent to look over the gauges (focus sysmon)
@@ -216,7 +217,7 @@ class Operator:
             self._resman_seen = max((dev - self.RESMAN_DEV) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
             1.0 * len(self.noticed),
-            max(trk.error_px / max(trk.target_radius_px, self.TRACK_URGENT_PX) - self.TRACK_URGENT, 0.0),
+            max(trk.error_px / self._track_scale(trk) - self.TRACK_URGENT, 0.0),
             self._resman_seen,
             0.0,
         ]
@@ -230,6 +231,10 @@ class Operator:
             if t - since < self._loop_s[k]:
                 urg[k] = 0.0
         return urg
+
+    def _track_scale(self, trk: Tracking) -> float:
+        """The error (px) against which tracking's urgency is judged: the target radius, bounded."""
+        return min(max(trk.target_radius_px, self.TRACK_URGENT_PX), self.TRACK_URGENT_MAX_PX)
 
     def _hear(self, cm: Communications, t: float, load: float) -> None:
         """Judges each prompt once, at its onset: heard as own, missed, or mistaken as own."""
