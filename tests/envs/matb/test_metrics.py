@@ -1,5 +1,6 @@
 """The paper's per-session MATB-II metrics, on hand-made step logs with hand-computed answers."""
 
+import itertools
 import math
 
 import numpy as np
@@ -8,16 +9,26 @@ import pytest
 from rlformulate.envs.matb import METRICS, MATBEnv, SessionMetrics, rule_based_action
 from rlformulate.envs.matb.tasks import SystemMonitoring
 
+_CLOCK = itertools.count(5.0, 5.0)  # end times of the hand-made 5 s decisions
+
 
 def _info(cond, rmse=0.0, sys_rt=(), sys_auto_rt=(), misses=0, tank_s_out=0.0, com_rt=(), com_auto_rt=(),
-          timeouts=0, errors=0):
-    return {"condition": cond, "performance": {
+          timeouts=0, errors=0, t=None, resolved=None):
+    """One decision's info; its events began in the decision itself unless ``resolved`` gives
+    ``(sysmon, comm)`` lists of ``(onset, outcome, s from onset)`` explicitly."""
+    t = next(_CLOCK) if t is None else t
+    if resolved is None:
+        on = t - 1.0
+        resolved = ([(on, "hit", x) for x in sys_rt] + [(on, "auto", x) for x in sys_auto_rt] + [(on, "miss", 30.0)] * misses,
+                    [(on, "hit", x) for x in com_rt] + [(on, "auto", x) for x in com_auto_rt]
+                    + [(on, "timeout", 20.0)] * timeouts + [(on, "error", 15.0)] * errors)
+    return {"condition": cond, "t_s": t, "performance": {
         "track_rmse_px": rmse, "sysmon_hits": len(sys_rt), "sysmon_misses": misses, "sysmon_false_alarms": 3,
         "sysmon_auto_fixes": len(sys_auto_rt), "sysmon_response_times": list(sys_rt),
         "sysmon_auto_response_times": list(sys_auto_rt), "resman_tanks_out": 0, "resman_tank_s_out": tank_s_out,
         "comm_hits": len(com_rt), "comm_auto_hits": len(com_auto_rt), "comm_timeouts": timeouts,
         "comm_errors": errors, "comm_false_responses": 2, "comm_response_times": list(com_rt),
-        "comm_auto_response_times": list(com_auto_rt)}}
+        "comm_auto_response_times": list(com_auto_rt), "sysmon_resolved": resolved[0], "comm_resolved": resolved[1]}}
 
 
 def _table(m):
@@ -116,3 +127,41 @@ def test_metrics_of_a_simulated_session_agree_with_its_reward_components():
         assert t[(c, "resman_failure_pct")] == pytest.approx(100 * (1 - in_range[c] / (10 * n[c])))
     assert t[("overall", "automation_freq_sysmon")] == pytest.approx(np.mean(np.array(autos) == 1))
     assert math.isnan(t[("UL", "comms_response_s")])
+
+
+def test_an_event_counts_in_the_condition_of_its_onset_not_of_its_resolution():
+    """A prompt of OL's last seconds that times out in UL, and a failure of NL fixed in OL."""
+    m = SessionMetrics()
+    m.add(_info("OL", t=5.0, resolved=([], [])), 0)
+    m.add(_info("NL", t=10.0, resolved=([], [])), 0)  # both events begin here, at 7 s and 9 s
+    m.add(_info("UL", t=15.0, resolved=([], [(9.0, "timeout", 20.0)])), 0)
+    m.add(_info("OL", t=20.0, resolved=([(7.0, "hit", 12.5)], [(16.0, "hit", 3.0)])), 0)
+    t = _table(m)
+    assert math.isnan(t[("UL", "comms_failure_pct")])  # nothing began in UL
+    assert t[("NL", "comms_failure_pct")] == 100.0 and t[("NL", "sysmon_response_s")] == 12.5
+    assert t[("OL", "comms_response_s")] == 3.0 and math.isnan(t[("OL", "sysmon_response_s")])
+    assert t[("overall", "comms_failure_pct")] == 50.0
+    with pytest.raises(ValueError, match="out of order"):
+        m.add(_info("OL", t=10.0), 0)
+
+
+def test_a_simulated_session_has_no_comms_in_underload_and_counts_every_event_once():
+    """A prompt carried over from OL into UL (participant 0, seed 0, no automation) stays OL's."""
+    env = MATBEnv(schedule=[("OL", 60), ("UL", 30)], participant=0)
+    obs, _ = env.reset(seed=0)
+    m, trunc, counted, in_ul = SessionMetrics(), False, {"sys": 0, "com": 0}, 0
+    while not trunc:
+        obs, _, _, trunc, info = env.step(0)
+        m.add(info, 0)
+        p = info["performance"]
+        assert len(p["sysmon_resolved"]) == p["sysmon_hits"] + p["sysmon_auto_fixes"] + p["sysmon_misses"]
+        assert len(p["comm_resolved"]) == p["comm_hits"] + p["comm_auto_hits"] + p["comm_timeouts"] + p["comm_errors"]
+        counted["sys"] += len(p["sysmon_resolved"])
+        counted["com"] += len(p["comm_resolved"])
+        in_ul += len(p["comm_resolved"]) if info["condition"] == "UL" else 0
+    assert in_ul >= 1  # resolved during UL ...
+    t = _table(m)
+    assert math.isnan(t[("UL", "comms_failure_pct")]) and math.isnan(t[("UL", "comms_response_s")])  # ... counted in OL
+    by = m._by  # every event is in exactly one condition and in overall
+    assert by["OL"].com_resolved == by["overall"].com_resolved == counted["com"]
+    assert sum(by[c].sys_resolved for c in ("UL", "OL")) == by["overall"].sys_resolved == counted["sys"] > 0

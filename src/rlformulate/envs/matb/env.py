@@ -20,7 +20,8 @@ Reward: ``r3 = p * r1 + q * r2`` with the components and weights of ``rewards.py
 ``info`` also carries ground truth: ``latent_workload``, ``condition``, ``performance`` (the
 step's task counters; ``metrics.SessionMetrics`` turns a session of them into the paper's table:
 it reads the response times of the operator and of automation, ``resman_tank_s_out`` =
-tank-seconds A/B spent outside 2000-3000 in the step, and the hit/miss/timeout/error counts).
+tank-seconds A/B spent outside 2000-3000 in the step, and ``sysmon_resolved`` / ``comm_resolved``:
+each failure or own prompt ended in the step, as ``(onset s, outcome, s from onset)``).
 """
 
 from __future__ import annotations
@@ -320,10 +321,12 @@ class MATBEnv(gymnasium.Env):
                 "sysmon_hits": sm.hits, "sysmon_misses": sm.misses, "sysmon_false_alarms": sm.false_alarms,
                 "sysmon_auto_fixes": sm.auto_fixes, "sysmon_response_times": list(sm.response_times),
                 "sysmon_auto_response_times": list(sm.auto_response_times),
+                "sysmon_resolved": list(sm.resolved),
                 "resman_tanks_out": self.rm.tanks_out, "resman_tank_s_out": float(self._tank_s_out),
                 "comm_hits": cm.hits, "comm_auto_hits": cm.auto_hits, "comm_timeouts": cm.timeouts,
                 "comm_errors": cm.errors, "comm_false_responses": cm.false_responses,
                 "comm_response_times": list(cm.response_times),
                 "comm_auto_response_times": list(cm.auto_response_times),
+                "comm_resolved": list(cm.resolved),
             },
         }

@@ -3,8 +3,10 @@
 ``SessionMetrics`` accumulates one session, decision by decision, from the simulator's per-step
 ``info`` and the action taken, and gives the metrics per workload condition (``UL``, ``NL``,
 ``OL``) and ``overall`` (the whole session, pooled). A decision belongs to the condition of the
-block it starts in (``info["condition"]``); events (failures, prompts) count in the decision in
-which they are resolved.
+block it starts in (``info["condition"]``); an event (a system-monitoring failure, an own prompt)
+belongs to the condition of the decision its onset falls in, however late it is resolved: a prompt
+of the last seconds of an OL block that times out in the next UL block is an OL failure (UL has
+no prompts).
 
 The paper names the metrics but does not define them; these are our definitions:
 
@@ -41,6 +43,7 @@ paper's ``Overall`` column, which sits near its ``Overload`` one, suggests).
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import defaultdict
 from typing import Any
 
@@ -109,39 +112,53 @@ class SessionMetrics:
         self.step_s = float(step_s)  # simulated seconds per decision (the env's DECISION_S)
         self._by: dict[str, _Tally] = defaultdict(_Tally)
         self._prev: int | None = None
+        self._starts: list[float] = []  # start time (s) of each decision so far ...
+        self._conds: list[str] = []  # ... and its condition
+
+    def _condition_at(self, t: float) -> str:
+        """The condition of the decision that time ``t`` falls in (the first one's for earlier times)."""
+        return self._conds[max(bisect_right(self._starts, t + 1e-9) - 1, 0)]
 
     def add(self, info: dict[str, Any], action: int) -> None:
         """Adds one decision: the ``info`` of the ``env.step(action)`` that made it."""
         try:
             cond = str(info["condition"])
+            start = float(info["t_s"]) - self.step_s
             perf = info["performance"]
             err = float(perf["track_rmse_px"])
-            sys_rts = list(perf["sysmon_response_times"])
-            sys_hits, sys_auto, sys_miss = perf["sysmon_hits"], perf["sysmon_auto_fixes"], perf["sysmon_misses"]
             tank_s_out = float(perf["resman_tank_s_out"])
-            com_rts = list(perf["comm_response_times"])
-            com_ok = perf["comm_hits"] + perf["comm_auto_hits"]
-            com_bad = perf["comm_timeouts"] + perf["comm_errors"]
+            sysmon, comms = list(perf["sysmon_resolved"]), list(perf["comm_resolved"])
         except KeyError as e:
             raise KeyError(f"SessionMetrics.add: info lacks {e.args[0]!r} (pass the info of rlformulate/MATB-v0's "
                            "step; 'performance' holds the task counters)") from None
+        if self._starts and start < self._starts[-1]:
+            raise ValueError(f"SessionMetrics.add: decisions out of order (t_s {start + self.step_s} after "
+                             f"{self._starts[-1] + self.step_s}); use one SessionMetrics per session")
+        self._starts.append(start)
+        self._conds.append(cond)
         action = int(action)
         for tally in (self._by[cond], self._by["overall"]):
             tally.steps += 1
             tally.step_s += self.step_s
             tally.err2 += err * err
-            tally.sys_rts += sys_rts
-            tally.sys_resolved += sys_hits + sys_auto + sys_miss
-            tally.sys_missed += sys_miss
             tally.tank_s_out += tank_s_out
-            tally.com_rts += com_rts
-            tally.com_resolved += com_ok + com_bad
-            tally.com_failed += com_bad
             tally.actions[action] += 1
             if self._prev is not None:
                 tally.change_base += 1
                 tally.changes += action != self._prev
         self._prev = action
+        for onset, outcome, latency in sysmon:
+            for tally in (self._by[self._condition_at(onset)], self._by["overall"]):
+                tally.sys_resolved += 1
+                tally.sys_missed += outcome == "miss"
+                if outcome == "hit":
+                    tally.sys_rts.append(float(latency))
+        for onset, outcome, latency in comms:
+            for tally in (self._by[self._condition_at(onset)], self._by["overall"]):
+                tally.com_resolved += 1
+                tally.com_failed += outcome in ("error", "timeout")
+                if outcome == "hit":
+                    tally.com_rts.append(float(latency))
 
     def values(self, condition: str) -> dict[str, float]:
         """Metric -> value for ``condition`` (``UL``, ``NL``, ``OL`` or ``overall``); NaN if unseen."""

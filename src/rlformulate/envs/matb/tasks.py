@@ -53,10 +53,12 @@ class SystemMonitoring:
     def reset_counters(self) -> None:
         """Zeroes the event counters (the env does at each decision step): operator ``hits``,
         automation ``auto_fixes``, timed-out ``misses``, ``false_alarms``, hit response times (s)
-        and automation's fix times (s from onset)."""
+        and automation's fix times (s from onset), and ``resolved``: ``(onset, outcome, s from
+        onset)`` of each failure ended, outcome ``"hit"``, ``"auto"`` or ``"miss"``."""
         self.hits = self.auto_fixes = self.misses = self.false_alarms = 0
         self.response_times: list[float] = []
         self.auto_response_times: list[float] = []
+        self.resolved: list[tuple[float, str, float]] = []
 
     def set_automated(self, on: bool, t: float) -> None:
         if on and not self.automated:
@@ -88,6 +90,7 @@ class SystemMonitoring:
             return False
         self.hits += 1
         self.response_times.append(t - self.onset[gauge])
+        self.resolved.append((self.onset[gauge], "hit", t - self.onset[gauge]))
         self._stop(gauge)
         return True
 
@@ -100,9 +103,11 @@ class SystemMonitoring:
             if self.automated and t - max(onset, self._auto_since) >= self.AUTO_DELAY_S - _EPS:
                 self.auto_fixes += 1
                 self.auto_response_times.append(t - onset)
+                self.resolved.append((onset, "auto", t - onset))
                 self._stop(g)
             elif t - onset >= self.TIMEOUT_S - _EPS:
                 self.misses += 1
+                self.resolved.append((onset, "miss", t - onset))
                 self._stop(g)
         u = self.rng.uniform
         for s in range(4):
@@ -339,10 +344,13 @@ class Communications:
 
     def reset_counters(self) -> None:
         """Zeroes ``hits``, ``auto_hits``, ``errors`` (wrong setting confirmed),
-        ``false_responses``, ``timeouts``, the operator's response times and automation's (s from onset)."""
+        ``false_responses``, ``timeouts``, the operator's response times and automation's (s from onset),
+        and ``resolved``: ``(onset, outcome, s from onset)`` of each own prompt ended, outcome
+        ``"hit"``, ``"auto"``, ``"error"`` or ``"timeout"``."""
         self.hits = self.auto_hits = self.errors = self.false_responses = self.timeouts = 0
         self.response_times: list[float] = []
         self.auto_response_times: list[float] = []
+        self.resolved: list[tuple[float, str, float]] = []
 
     def start_prompt(self, t: float, own: bool, radio: int, offset_tenths: int) -> None:
         """A prompt at ``t``; a new own prompt replaces (times out) a pending one."""
@@ -351,6 +359,7 @@ class Communications:
             return
         if self.prompt is not None:
             self.timeouts += 1
+            self.resolved.append((self.prompt[0], "timeout", t - self.prompt[0]))
         cur = self.freq[radio]
         target = cur + offset_tenths if cur + offset_tenths <= self.F_MAX else cur - offset_tenths
         self.prompt = (t, radio, target)
@@ -387,6 +396,7 @@ class Communications:
         self.prompt = None
         if self.selected != radio or self.freq[radio] != target:
             self.errors += 1
+            self.resolved.append((onset, "error", t - onset))
             return "error"
         if by_automation:
             self.auto_hits += 1
@@ -394,6 +404,7 @@ class Communications:
         else:
             self.hits += 1
             self.response_times.append(t - onset)
+        self.resolved.append((onset, "auto" if by_automation else "hit", t - onset))
         return "hit"
 
     def update(self, t: float) -> None:
@@ -406,3 +417,4 @@ class Communications:
             self.confirm(t, by_automation=True)
         elif t - onset >= self.DEADLINE_S - _EPS:
             self.timeouts, self.prompt = self.timeouts + 1, None
+            self.resolved.append((onset, "timeout", t - onset))
