@@ -225,3 +225,25 @@ def test_register_policy_round_trip(store, tmp_path, monkeypatch):
     assert actions.dtype.kind == "i"
     with pytest.raises(KeyError, match="'b'"):
         loaded.predict(frame.drop(columns="b"))
+
+
+def test_a_continued_child_run_names_the_worker_that_continues_it(store):
+    """The state-space study trains in one task and assesses in another, maybe on another worker."""
+    from rlformulate import load_config
+    from rlformulate.child_runs import TrackingHandle, in_child_run
+
+    uri, exp_id = store
+    cfg = load_config(Path(__file__).parents[1] / "configs/lunarlander/state_space.quick.yaml")
+    parent = tracking.start_run(uri, exp_id, "study", {})
+    trainer = TrackingHandle(uri, exp_id, parent, tags=(("rlformulate.worker", "tcp://a:1"),))
+    assessor = TrackingHandle(uri, exp_id, parent, tags=(("rlformulate.worker", "tcp://b:2"),))
+    first = in_child_run(cfg, "S_orig", trainer, "k", lambda rec: {"name": "S_orig"}, keep_open=True)
+    run_id = first["mlflow_run_id"]
+    assert tracking.get_run_info(uri, run_id)["status"] == "RUNNING"
+    in_child_run(cfg, "S_orig", assessor, "k", lambda rec: {"name": "S_orig"}, run_id=run_id)
+    info = tracking.get_run_info(uri, run_id)
+    assert info["status"] == "FINISHED"
+    assert info["tags"]["rlformulate.worker"] == "tcp://b:2"
+    assert info["tags"]["rlformulate.worker.earlier"] == "tcp://a:1"
+    in_child_run(cfg, "S_orig", assessor, "k", lambda rec: {"name": "S_orig"}, run_id=run_id)  # same worker again
+    assert tracking.get_run_info(uri, run_id)["tags"]["rlformulate.worker.earlier"] == "tcp://a:1"

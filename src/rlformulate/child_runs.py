@@ -44,11 +44,14 @@ def in_child_run(cfg, name: str, handle: TrackingHandle, key: str, work, dataset
     The child run ends FINISHED, FAILED (error attached as the tag ``rlformulate.error``) or
     KILLED (Ctrl-C). Returns the candidate's entry with its run id; raises CandidateFailed.
     ``run_id`` continues a child run an earlier part of the candidate opened (it is marked RUNNING
-    again); ``keep_open`` leaves a successful run RUNNING for a later part. Shared by every study kind.
+    again, and takes the handle's tags: ``rlformulate.worker`` names the worker running it now, so a
+    run it leaves RUNNING blames the right one; a value an earlier part set is kept as ``<tag>.earlier``).
+    ``keep_open`` leaves a successful run RUNNING for a later part. Shared by every study kind.
     """
     uri, new = handle.tracking_uri, run_id is None
     if not new:
         tracking.reopen_run(uri, run_id)
+        _retag(uri, run_id, dict(handle.tags))
     else:
         run_id = tracking.start_run(
             uri, handle.experiment_id, run_name=f"{cfg.name}/{name}/{cfg.seed}",
@@ -96,3 +99,12 @@ def failed_entry(name: str, error: str, run_id: str | None, space: StateSpace | 
         "ground_truth": None,
         "error": error,
     }
+
+
+def _retag(uri: str, run_id: str, tags: dict[str, str]) -> None:
+    """Sets ``tags`` on a continued run, keeping a different earlier value of each as ``<tag>.earlier``."""
+    if not tags:
+        return
+    before = tracking.get_run_info(uri, run_id)["tags"]
+    earlier = {f"{k}.earlier": before[k] for k, v in tags.items() if before.get(k, v) != v}
+    tracking.set_tags(uri, run_id, {**tags, **earlier})
