@@ -130,7 +130,7 @@ def test_metrics_of_a_simulated_session_agree_with_its_reward_components():
 
 
 def test_an_event_counts_in_the_condition_of_its_onset_not_of_its_resolution():
-    """A prompt of OL's last seconds that times out in UL, and a failure of NL fixed in OL."""
+    """A prompt of an NL decision's last seconds that times out in UL, and a failure of NL fixed in OL."""
     m = SessionMetrics()
     m.add(_info("OL", t=5.0, resolved=([], [])), 0)
     m.add(_info("NL", t=10.0, resolved=([], [])), 0)  # both events begin here, at 7 s and 9 s
