@@ -17,6 +17,7 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import rlformulate.envs  # noqa: F401  (registers rlformulate/MATB-v0)
 from rlformulate.data import load_dataset
@@ -33,7 +34,13 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=76)
     ap.add_argument("--json", default=None, help="also write the figures here")
     args = ap.parse_args(argv)
-    res = json.load(open(args.result))
+    if args.episodes < 2:
+        ap.error(f"--episodes: {args.episodes}; a standard error needs at least 2 episodes")
+    try:
+        res = json.loads(Path(args.result).read_text())
+    except (OSError, ValueError) as e:
+        print(f"{args.result}: cannot read a result.json ({e})", file=sys.stderr)
+        return 2
     if res.get("kind") != "state_space":
         print(f"{args.result}: kind {res.get('kind')!r}, not a state_space study", file=sys.stderr)
         return 2
@@ -70,8 +77,8 @@ def main(argv=None) -> int:
               f"{'' if nxt is None else f'{gap:.2f}'} |")
     print(f"\n{len(rows)} candidates x {args.episodes} episodes in {time.perf_counter() - started:.0f} s")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"result": args.result, "episodes": args.episodes, "candidates": rows}, f, indent=1)
+        Path(args.json).write_text(json.dumps({"result": args.result, "episodes": args.episodes, "candidates": rows},
+                                              indent=1))
     return 0
 
 
