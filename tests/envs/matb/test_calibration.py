@@ -15,9 +15,9 @@ from rlformulate.envs.matb.calibration import (
     session_seeds,
 )
 
-#: Cells the calibrated simulator meets within 25% at 19 participants (bench/matb_calibration.py,
-#: 21 of 22); the README's "MATB-II calibration" names the one it does not (resman failures in NL).
-CALIBRATED = tuple((m, c) for m, cells in PAPER_RB.items() for c in cells if (m, c) != ("resman_failure_pct", "NL"))
+#: Cells the calibrated simulator meets within 25% at the README's 19 participants
+#: (bench/matb_calibration.py): all 22 since the fifth calibration.
+CALIBRATED = tuple((m, c) for m, cells in PAPER_RB.items() for c in cells)
 
 
 def test_calibration_table_compares_every_paper_cell():
@@ -69,7 +69,7 @@ def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
     assert rt[0] < rt[2] < rt[1]  # as in the paper, NL's responses are the slowest (vigilance decrement)
     track = [table[("tracking_rmse_px", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
     # tracking is worst under load, as in the paper; unlike the paper (24.3 / 31.9 px) NL and OL are about
-    # equal here (26.0 / 26.7 px at 19 participants): RB automates tracking and comms more in OL
+    # equal here (26.1 / 26.3 px at 19 participants): RB automates tracking and comms more in OL
     assert track[0] < min(track[1], track[2])
 
 

@@ -83,8 +83,9 @@ def test_physiology_moves_with_workload_within_plausible_ranges(population):
 def test_workload_estimate_in_the_study_ranges(population):
     wl = {c: _mean(population, c, "wl_overall") for c in ("UL", "NL", "OL")}
     # the study's ranges (UL 18-19, NL 27-34, OL 33-39) hold with the RB agent (test_env); with no
-    # automation the calibrated operator's overload estimate goes beyond them (about 44)
-    assert 17 <= wl["UL"] <= 21 and 26 <= wl["NL"] <= 34 and 33 <= wl["OL"] <= 46
+    # automation the calibrated operator's overload estimate goes beyond them: 46.4 here since the fifth
+    # calibration (a busy operator lets the tanks drift further, and their deviation adds demand)
+    assert 17 <= wl["UL"] <= 21 and 26 <= wl["NL"] <= 34 and 33 <= wl["OL"] <= 48
 
 
 def test_automation_reduces_latent_workload():
@@ -236,3 +237,27 @@ def test_tracking_turns_urgent_well_inside_a_wide_target_circle(monkeypatch):
     assert urgency(40.0) == pytest.approx(48.0 / 40.0 - 0.4)  # capped: 0.8, urgent (> 0.3)
     trk.target_proportion, trk.x = 0.05, 6.0  # radius 5 px: the lower bound TRACK_URGENT_PX still holds
     assert urgency(40.0) == pytest.approx(6.0 / 10.0 - 0.4)
+
+
+def test_the_tank_drift_the_operator_lets_pass_is_smallest_at_moderate_workload(monkeypatch):
+    """Operator.RESMAN_DEV(_LOAD, _W0, _UNDER, _WU): a glance at tanks 400 units from 2500 makes
+    resman urgent at moderate W, not when the operator is busy (W above _W0) or bored (below _WU)."""
+    from rlformulate.envs.matb.operator import Operator
+
+    for name, value in {"RESMAN_DEV": 300.0, "RESMAN_DEV_LOAD": 1000.0, "RESMAN_DEV_W0": 0.8,
+                        "RESMAN_DEV_UNDER": 400.0, "RESMAN_DEV_WU": 0.5}.items():
+        monkeypatch.setattr(Operator, name, value)
+    op, sm, trk, rm, cm = _operator_and_tasks()
+    rm.level[0], rm.level[1] = 2100.0, 2500.0  # tank A 400 units low, no pump failed
+
+    def urgency(w):
+        op.focus, op.W, op._resman_seen = 2, w, 0.0  # in focus: every second is a look at the tanks
+        return op._urgencies(sm, trk, rm, cm, 10.0, -1)[2]
+
+    assert urgency(0.6) == pytest.approx((400.0 - 300.0) / 300.0)  # between the bends: RESMAN_DEV alone
+    assert urgency(0.9) == pytest.approx((400.0 - 400.0) / 300.0)  # 0.1 above W0 tolerates 100 more
+    assert urgency(1.0) == 0.0
+    assert urgency(0.3) == pytest.approx((400.0 - 380.0) / 300.0)  # 0.2 below WU tolerates 80 more
+    monkeypatch.setattr(Operator, "RESMAN_DEV_UNDER", 0.0)
+    monkeypatch.setattr(Operator, "RESMAN_DEV_LOAD", 0.0)
+    assert urgency(0.3) == urgency(1.0) == urgency(0.6)  # both off: one criterion at every W

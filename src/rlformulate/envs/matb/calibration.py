@@ -38,8 +38,18 @@ once, the README's 19, the fresh 19 and 76 others (ids 600-675, seed 5), among c
 and changes to the tracking gain's load curve, the slips' onset and the tank constants (each of
 which lost a cell or the 5 SE margin on one sample): 21, 22 and 19 of 22 cells (20, 19, 19 before),
 with tracking UL +8 to +13 % (+20 to +27 % before).
+The fifth (2026-12-20, ``RESMAN_DEV`` and four new constants) makes the tank deviation the operator
+lets pass depend on workload: 310 units at moderate W, more when busy (task shedding by criterion:
+larger drifts are accepted under load) and more when bored (underload). It was chosen among about 60
+settings of these constants on the README's 19 and the fresh 19, checked on the 76, and then on two held-out samples
+of 38 (ids 800-837 and 900-937, seeds 7 and 8), where the fourth calibration met 18 and 20 cells and
+the fifth 21 and 21: 22, 21 and 21 of 22 on the README's 19, the fresh 19 and the 76 (21, 22, 19
+before). Resman NL failures, the fourth calibration's one miss (+91 % on the README's 19), are now
++20 %. Tried and not adopted: 36 settings of the shedding and pump-band constants (NL moved
+little), and a per-participant RESMAN_DEV (log-normal, sd 0.15-0.35), which raised every
+condition's mean without giving NL the paper's many zeros.
 Constants (before the first calibration / after it / after the second / now, and why; the
-fourth changed one):
+fourth changed one, the fifth one and four new):
 
 ==================== ============ ===============================================================
 constant             before/after why
@@ -68,7 +78,13 @@ SCAN_SYSMON          - / 0.08 / 0.77 / 0.832  with nothing urgent, a look over t
                                   fresh operator in underload finds failures in 3-4 s
 PERIPH_LOAD          0.35 / 0.21  glances at the tanks fall less with W
 RESMAN_GLANCE        0.25 / 0.28 / 0.35 glances at the tanks outside the focus
-RESMAN_DEV           350 / 310 / 360    tank deviation at which resman becomes urgent
+RESMAN_DEV           350 / 310 / 360 / 310  tank deviation at which resman becomes urgent, at moderate W
+RESMAN_DEV_LOAD      - / 1000, 0.8   fifth calibration: ... plus 1000 units per unit of W above 0.8
+RESMAN_DEV_W0                         (a busy operator accepts larger drifts: OL keeps its failures) ...
+RESMAN_DEV_UNDER     - / 400, 0.55   ... and plus 400 per unit of W below 0.55 (a bored one too: UL).
+RESMAN_DEV_WU                         NL, at W about 0.8, gets the tightest criterion: 3.0 % -> 1.9 %
+                                  (paper 1.6) on the README's 19, UL 5.5 -> 5.0 (6.3), OL 6.0 -> 7.7 (6.9).
+                                  A single lower RESMAN_DEV (250-330) took UL and OL down with NL
 RESMAN_BAND          200 / 290 / 235    the operator's pump hysteresis around 2500
 RESMAN_AWAKE_W       - / 0.45 / 0.32    below this W (underload) glances thin out, tanks drift
                                   (UL 6.8 %, paper 6.3 %)

@@ -20,7 +20,7 @@ peripheral noticing drops, control gain falls and motor noise grows, and slips (
 wrong frequencies, answering another callsign) become likelier. A second with no key press,
 toggle, radio action or joystick deflection is *idle*.
 
-The constants are class attributes, fitted in four calibrations against the paper's RB row
+The constants are class attributes, fitted in five calibrations against the paper's RB row
 (issue 19); the docstring of ``rlformulate.envs.matb.calibration`` gives each changed constant's
 values and why.
 """
@@ -131,7 +131,11 @@ class Operator:
     PERIPH_LOAD = 0.21  # peripheral glances (resman) fall by this share per unit of W
     SYSMON_LOAD = 0.8  # peripheral noticing of sysmon failures falls by this share per unit of W
     RESMAN_GLANCE = 0.35  # x peripheral: a glance at the tanks outside the focus
-    RESMAN_DEV = 360.0  # tank deviation from 2500 (units) at which resman becomes urgent
+    RESMAN_DEV = 310.0  # tank deviation from 2500 (units) at which resman becomes urgent, at moderate W ...
+    RESMAN_DEV_LOAD = 1000.0  # ... plus this per unit of W above RESMAN_DEV_W0 (busy: larger drifts pass)
+    RESMAN_DEV_W0 = 0.8
+    RESMAN_DEV_UNDER = 400.0  # ... plus this per unit of W below RESMAN_DEV_WU (underload: a bored operator)
+    RESMAN_DEV_WU = 0.55
     RESMAN_AWAKE_W = 0.32  # below this W glances at the tanks thin out in proportion (0: never)
     RESMAN_BAND = 235.0  # the operator's pump hysteresis around 2500 (units), before skill and load
     HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
@@ -214,7 +218,7 @@ class Operator:
         shed = 1.0 - self.RESMAN_SHED * min(max((load - self.RESMAN_SHED_W0) / (self.RESMAN_SHED_W1 - self.RESMAN_SHED_W0), 0.0), 1.0)
         if self.focus == 2 or u() < self.RESMAN_GLANCE * periph * awake * shed:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
-            self._resman_seen = max((dev - self.RESMAN_DEV) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
+            self._resman_seen = max((dev - self._tank_tolerance(load)) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
             1.0 * len(self.noticed),
             max(trk.error_px / self._track_scale(trk) - self.TRACK_URGENT, 0.0),
@@ -231,6 +235,12 @@ class Operator:
             if t - since < self._loop_s[k]:
                 urg[k] = 0.0
         return urg
+
+    def _tank_tolerance(self, load: float) -> float:
+        """The tank deviation (units from 2500) the operator lets pass unattended at workload ``load``."""
+        over = self.RESMAN_DEV_LOAD * max(load - self.RESMAN_DEV_W0, 0.0)
+        under = self.RESMAN_DEV_UNDER * max(self.RESMAN_DEV_WU - load, 0.0)
+        return self.RESMAN_DEV + over + under
 
     def _track_scale(self, trk: Tracking) -> float:
         """The error (px) against which tracking's urgency is judged: the target radius, bounded."""
