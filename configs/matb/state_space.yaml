@@ -61,7 +61,7 @@ ope:
 
 ground_truth:
   env: rlformulate/MATB-v0
-  episodes: 27
+  episodes: 76
   n_envs: 9
 
 runtime:
