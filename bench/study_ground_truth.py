@@ -24,8 +24,9 @@ from rlformulate.data import load_dataset
 from rlformulate.policies import RandomPolicy
 from rlformulate.rollout import rollout
 from rlformulate.studies.state_space.config import StudyConfig
-from rlformulate.studies.state_space.evaluate import is_baseline, load_saved_policy
+from rlformulate.studies.state_space.evaluate import is_baseline
 from rlformulate.studies.state_space.plan import plan_study
+from rlformulate.tracking.registry import load_checked_policy
 
 
 def main(argv=None) -> int:
@@ -54,7 +55,7 @@ def main(argv=None) -> int:
         if cand["status"] != "finished":
             continue
         algo = (RandomPolicy(dataset.schema.action_size, cfg.seed) if is_baseline(cfg, name)
-                else load_saved_policy(cand["policy_dir"]))
+                else load_checked_policy(cand["policy_dir"])[1])
         gt = rollout(algo, plan.spaces[name], g.env, args.episodes, cfg.gamma, g.seed, n_envs=g.n_envs,
                      max_episode_steps=g.max_episode_steps, reward=plan.reward)
         study = cand["ground_truth"] or {}

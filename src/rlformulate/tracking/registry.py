@@ -45,6 +45,17 @@ def check_policy_sha256(policy_dir: Path, recorded: str | None) -> None:
                                 "changed since, and a policy file is a pickle: it is not loaded")
 
 
+def load_checked_policy(policy_dir: str | Path, device: str | None = "cpu:0") -> tuple[dict[str, Any], Any]:
+    """``policy.json``'s spec and the d3rlpy algorithm ``save_policy`` wrote into ``policy_dir``, loaded
+    only after ``check_policy_sha256`` (raises PolicyFileChanged)."""
+    import d3rlpy
+
+    policy_dir = Path(policy_dir)
+    spec = json.loads((policy_dir / "policy.json").read_text())
+    check_policy_sha256(policy_dir, spec.get("sha256"))  # before anything is unpickled
+    return spec, d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device=device)
+
+
 class PolicyModel(mlflow.pyfunc.PythonModel):
     """Pyfunc wrapper of a d3rlpy policy saved as ``policy_dir/policy.d3``.
 
@@ -55,16 +66,11 @@ class PolicyModel(mlflow.pyfunc.PythonModel):
     """
 
     def load_context(self, context: Any) -> None:
-        import d3rlpy
-
-        policy_dir = Path(context.artifacts["policy_dir"])
-        spec = json.loads((policy_dir / "policy.json").read_text())
-        check_policy_sha256(policy_dir, spec.get("sha256"))  # before anything is unpickled
+        spec, self.algo = load_checked_policy(context.artifacts["policy_dir"], device=None)
         self.features: list[str] = list(spec["features"])
         self.action_size = int(spec["action_size"])
         labels = spec.get("action_labels")
         self.action_labels = None if labels is None else np.asarray(labels, dtype=object)  # (action_size,)
-        self.algo = d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device=None)
 
     # A DataFrame type hint turns off MLflow's input validation (no signature is
     # logged), so extra columns and any column order reach predict unchanged.

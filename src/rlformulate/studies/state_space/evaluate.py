@@ -25,7 +25,7 @@ from rlformulate.spaces import StateSpace, offline_observations, projection_indi
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.plan import plan_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.tracking.registry import check_policy_sha256
+from rlformulate.tracking.registry import load_checked_policy
 from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
 from rlformulate.utilization import state_utilization
 from rlformulate.version import __version__
@@ -97,7 +97,7 @@ def assess_candidate(
     space = plan.spaces[name]
     started = time.perf_counter()
     baseline = is_baseline(cfg, name)
-    algo = RandomPolicy(dataset.schema.action_size, cfg.seed) if baseline else load_saved_policy(trained["policy_dir"])
+    algo = RandomPolicy(dataset.schema.action_size, cfg.seed) if baseline else load_checked_policy(trained["policy_dir"])[1]
     rewards = plan.reward.relabel(dataset)
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     init_obs = union_obs[dataset.initial_rows()]
@@ -155,16 +155,6 @@ def score_candidate(
     """
     rec = recorder or NullRecorder()
     return assess_candidate(cfg, name, dataset, train_candidate(cfg, name, dataset, policy_dir, rec), rec)
-
-
-def load_saved_policy(policy_dir: str | Path):
-    """The d3rlpy algorithm ``save_policy`` wrote into ``policy_dir``, after checking its recorded sha256."""
-    import d3rlpy
-
-    policy_dir = Path(policy_dir)
-    meta = json.loads((policy_dir / "policy.json").read_text())
-    check_policy_sha256(policy_dir, meta.get("sha256"))
-    return d3rlpy.load_learnable(str(policy_dir / "policy.d3"), device="cpu:0")
 
 
 def is_baseline(cfg: StudyConfig, name: str) -> bool:
