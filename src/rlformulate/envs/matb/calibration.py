@@ -40,11 +40,11 @@ which lost a cell or the 5 SE margin on one sample): 21, 22 and 19 of 22 cells (
 with tracking UL +8 to +13 % (+20 to +27 % before).
 The fifth (2026-12-20, ``RESMAN_DEV`` and four new constants) makes the tank deviation the operator
 lets pass depend on workload: 310 units at moderate W, more when busy (task shedding by criterion:
-larger drifts are accepted under load) and more when bored (underload). It was chosen among about 60
-settings of these constants on the README's 19 and the fresh 19, checked on the 76, and then on two held-out samples
-of 38 (ids 800-837 and 900-937, seeds 7 and 8), where the fourth calibration met 18 and 20 cells and
-the fifth 21 and 21: 22, 21 and 21 of 22 on the README's 19, the fresh 19 and the 76 (21, 22, 19
-before). Resman NL failures, the fourth calibration's one miss (+91 % on the README's 19), are now
+larger drifts are accepted under load) and more when bored (underload). It was chosen among about
+60 settings of these constants on the README's 19 and the fresh 19, checked on the 76, and then on
+two held-out samples of 38 (ids 800-837 and 900-937, seeds 7 and 8), where the fourth calibration
+met 18 and 20 cells and the fifth 21 and 21: 22, 21 and 21 of 22 on the README's 19, the fresh 19
+and the 76 (21, 22, 19 before). Resman NL failures, the fourth calibration's one miss (+91 % on the README's 19), are now
 +20 %. Tried and not adopted: 36 settings of the shedding and pump-band constants (NL moved
 little), and a per-participant RESMAN_DEV (log-normal, sd 0.15-0.35), which raised every
 condition's mean without giving NL the paper's many zeros.
