@@ -101,7 +101,8 @@ def assess_candidate(
     rewards = plan.reward.relabel(dataset)
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     init_obs = union_obs[dataset.initial_rows()]
-    policy = ProjectedPolicy(algo, projection_indices(space, plan.union))
+    own_columns = projection_indices(space, plan.union)
+    policy = ProjectedPolicy(algo, own_columns)
     fqe, curve, fits = fit_fqe_ensemble(
         policy, union_obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
         logger_adapter=rec.adapter("fqe"), show_progress=_bars(cfg), label=f"{name} FQE",
@@ -130,8 +131,8 @@ def assess_candidate(
         rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
         entry["ground_truth"] = gt.to_dict()
     if not baseline:
-        obs = offline_observations(space, dataset.frame, cfg.seed)
-        su = state_utilization(algo, obs[: min(len(obs), 2048)], space.columns, dataset.schema.features, cfg.seed)
+        obs = union_obs[:2048, own_columns]  # the space's own observations (tests/test_spaces.py)
+        su = state_utilization(algo, obs, space.columns, dataset.schema.features, cfg.seed)
         entry["state_utilization"] = su
         rec.metrics({f"su.{g}": v for g, v in su["groups"].items()})
         rec.figure(plot_utilization(su, name), "state_utilization.png")
