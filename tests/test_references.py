@@ -40,6 +40,8 @@ def sha(path):
 
 @pytest.mark.parametrize("text, kind, target, candidate", [
     ("random", "random", "", ""),
+    ("constant:0", "constant", "0", ""),
+    ("constant:3", "constant", "3", ""),
     ("checkpoint:ddqn_best", "checkpoint", "ddqn_best", ""),
     ("train:worst", "train", "worst", ""),
     ("models:/lunarlander-state-space-policy@champion", "models", "models:/lunarlander-state-space-policy@champion", ""),
@@ -54,6 +56,9 @@ def test_parse(text, kind, target, candidate):
 
 @pytest.mark.parametrize("text, message", [
     ("best", "unknown form"),
+    ("constant:", "needs an action index"),
+    ("constant:-1", "needs an action index"),
+    ("constant:none", "needs an action index"),
     ("checkpoint:", "needs a name"),
     ("train:a b", "needs a name"),
     ("models:/p", "expected models:/<name>@<alias>"),
@@ -76,6 +81,21 @@ def test_random(dataset):
     actions = policy.predict(np.zeros((4000, 3), np.float32))
     assert set(actions.tolist()) == {0, 1, 2, 3}
     assert policy.impl.predict_best_action(torch.zeros(5, 3)).shape == (5,)
+
+
+def test_constant_takes_its_action_in_every_state_and_names_an_action_out_of_range(dataset):
+    handle = resolve_reference("constant:2", dataset)
+    assert (handle.kind, handle.path, handle.features, handle.fingerprint) == ("constant", None, (), "constant:2")
+    assert PolicyHandle.from_dict(handle.to_dict()) == handle  # plain data between tasks
+    space = build_space(CandidateConfig(name="S", groups=["g1", "g2"]), GROUPS, 0)
+    policy = ProjectedPolicy(load_policy(handle), policy_index(handle, space))
+    np.testing.assert_array_equal(policy.predict(np.random.default_rng(0).normal(size=(50, 3)).astype(np.float32)),
+                                  np.full(50, 2))
+    assert policy.impl.predict_best_action(torch.zeros(5, 3)).tolist() == [2] * 5
+    probs = policy.algo.target_action_probs(torch.zeros(3, 3))  # FQE's expected target: one-hot
+    assert probs.tolist() == [[0.0, 0.0, 1.0, 0.0]] * 3
+    with pytest.raises(ConfigError, match=r"'constant:4'.*action 4 is not one of the dataset's 4 actions \(0 to 3\)"):
+        resolve_reference("constant:4", dataset)
 
 
 def test_checkpoint_sees_the_dataset_features_and_projects(dataset):

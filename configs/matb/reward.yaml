@@ -1,7 +1,9 @@
 # The paper's MATB-II reward study (table "Reward function selection via DM-FQE ... NASA-MATB-II"):
 # r1 (penalties, the paper's a-g), r2 (rewards, h-m) and r3 = p*r1 + q*r2 with p = q = 1, all weighted
 # sums of the simulator's logged reward components (weights: rlformulate.envs.matb.R1_WEIGHTS / R2_WEIGHTS).
-# As in the paper, the good policy is a CQL agent on S_task+physio+wl and the bad one is random.
+# As in the paper, the good policy is a CQL agent on S_task+physio+wl. The paper's bad one is random; on the
+# calibrated simulator random automation is the best policy of all (README, "MATB-II calibration"), so the bad
+# one here is no automation (constant:0), which the truth puts far below both.
 name: matb-reward
 kind: reward
 seed: 0
@@ -27,7 +29,7 @@ rewards:
 
 good: train:best               # CQL on S_task+physio+wl with reward r3, the `train` budget
 policy_reward: {name: r3, weights: {sysmon_gauges_out: 1.0, sysmon_lights_out: 1.0, track_error: 0.02, resman_out_of_range: 0.002, comm_timeout: 0.1, human_idle: 0.5, automation_on: 0.2, sysmon_fixes: 2.0, track_bonus: 0.02, resman_in_range: 0.5, comm_ok: 0.5, human_active: 0.25, no_automation: 0.2}}   # what train:best learns from (the default, every component at weight 1, is not r3)
-bad: random
+bad: constant:0               # no automation
 
 train:
   n_steps: 40000

@@ -109,6 +109,32 @@ class RandomPolicy:
         return torch.full((x.shape[0], self.action_size), 1.0 / self.action_size, device=x.device)
 
 
+class ConstantPolicy:
+    """The same action in every state (e.g. MATB's 0, no automation), shaped like a d3rlpy algorithm."""
+
+    observation_scaler = None
+
+    def __init__(self, action: int, action_size: int):
+        if not 0 <= int(action) < int(action_size):
+            raise ValueError(f"action {action} is not one of the {action_size} actions (0 to {int(action_size) - 1})")
+        self.action, self.action_size = int(action), int(action_size)
+        self.impl = self
+
+    def predict_best_action(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B,)
+        return torch.full((x.shape[0],), self.action, dtype=torch.int64, device=x.device)
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return np.full(len(x), self.action, dtype=np.int64)
+
+    sample_action = predict
+
+    def target_action_probs(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, A): one-hot
+        """pi(. | s) for FQE's expected target (``rlformulate.expected_fqe``)."""
+        probs = torch.zeros((x.shape[0], self.action_size), device=x.device)
+        probs[:, self.action] = 1.0
+        return probs
+
+
 def save_policy(algo, space: StateSpace, action_size: int, out_dir: Path,
                 action_labels: list[str] | None = None) -> Path:
     """A self-describing policy: ``policy.d3`` plus the features it expects, in order.

@@ -1,6 +1,8 @@
 """Policy references: the good and bad policies of a reward study, named by a string.
 
 - ``random``: uniform over the actions; sees no features.
+- ``constant:<action>``: the same action in every state (MATB's ``constant:0`` is no automation);
+  sees no features.
 - ``checkpoint:<name>``: a data-collection checkpoint ``<dataset dir>/policies/<name>.d3``; it sees
   the dataset's base features in table order (or those listed in ``<name>.json``, if present).
 - ``models:/<name>@<alias>`` or ``models:/<name>/<version>``: a policy registered in MLflow
@@ -31,11 +33,12 @@ import numpy as np
 
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
-from rlformulate.policies import RandomPolicy
+from rlformulate.policies import ConstantPolicy, RandomPolicy
 from rlformulate.records import file_sha256
 
-Kind = Literal["random", "checkpoint", "models", "study", "train"]
-FORMS = "'random', 'checkpoint:<name>', 'models:/<name>@<alias>', 'study:<study-dir>/<candidate>' or 'train:<name>'"
+Kind = Literal["random", "constant", "checkpoint", "models", "study", "train"]
+FORMS = ("'random', 'constant:<action>', 'checkpoint:<name>', 'models:/<name>@<alias>', "
+         "'study:<study-dir>/<candidate>' or 'train:<name>'")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -53,8 +56,12 @@ def parse_reference(text: str) -> PolicyReference:
     if text == "random":
         return PolicyReference(text, "random")
     scheme, sep, rest = text.partition(":")
-    if not sep or scheme not in ("checkpoint", "models", "study", "train"):
+    if not sep or scheme not in ("constant", "checkpoint", "models", "study", "train"):
         raise ValueError(f"policy reference {text!r}: unknown form; expected {FORMS}")
+    if scheme == "constant":
+        if not rest.isdigit():
+            raise ValueError(f"policy reference {text!r}: constant: needs an action index like constant:0")
+        return PolicyReference(text, "constant", str(int(rest)))
     if scheme in ("checkpoint", "train"):
         if not _NAME.match(rest):
             raise ValueError(f"policy reference {text!r}: {scheme}: needs a name like {scheme}:best")
@@ -76,11 +83,11 @@ class PolicyHandle:
 
     reference: str
     kind: Kind
-    path: str | None  # the .d3 file; None for random
+    path: str | None  # the .d3 file; None for random and constant
     features: tuple[str, ...]
     action_size: int
     derived: tuple[dict, ...] = ()  # specs of the derived features among ``features``
-    fingerprint: str = "random"  # sha256 of the .d3 file
+    fingerprint: str = "random"  # sha256 of the .d3 file ("random", "constant:<action>" for those)
     source: dict = field(default_factory=dict)  # where it came from (model version, study, training)
 
     def to_dict(self) -> dict:
@@ -195,6 +202,12 @@ def resolve_reference(
     action_size = dataset.schema.action_size
     if ref.kind == "random":
         return random_handle(text, action_size)
+    if ref.kind == "constant":
+        if int(ref.target) >= action_size:
+            raise ConfigError(f"policy reference {text!r}: action {ref.target} is not one of the dataset's "
+                              f"{action_size} actions (0 to {action_size - 1})")
+        return PolicyHandle(text, "constant", None, (), action_size, (), f"constant:{ref.target}",
+                            {"action": int(ref.target)})
     if ref.kind == "checkpoint":
         path = checkpoint_path(ref, dataset.path)
         if not path.is_file():
@@ -229,7 +242,9 @@ def resolve_reference(
 
 
 def load_policy(handle: PolicyHandle, seed: int = 0):
-    """The policy object: a d3rlpy algorithm, or ``RandomPolicy`` for ``random``."""
+    """The policy object: a d3rlpy algorithm, ``RandomPolicy`` for ``random``, ``ConstantPolicy`` for ``constant:``."""
+    if handle.kind == "constant":
+        return ConstantPolicy(handle.source["action"], handle.action_size)
     if handle.path is None:
         return RandomPolicy(handle.action_size, seed)
     import d3rlpy

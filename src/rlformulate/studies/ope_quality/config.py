@@ -49,8 +49,8 @@ class PolicySpecConfig(StrictModel):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", description="Policy name (column of the table).")
     reference: str | None = Field(
         None,
-        description="An existing policy: 'random', 'checkpoint:<name>' (a collection checkpoint such as "
-        "checkpoint:ddqn_best), 'models:/<name>@<alias>' or 'study:<study-dir>/<candidate>'.",
+        description="An existing policy: 'random', 'constant:<action>', 'checkpoint:<name>' (a collection "
+        "checkpoint such as checkpoint:ddqn_best), 'models:/<name>@<alias>' or 'study:<study-dir>/<candidate>'.",
     )
     train: PolicyTrainConfig | None = Field(
         None, description="Train CQL here instead: {data_fraction, ...overrides of `train`}."

@@ -77,8 +77,8 @@ class RewardStudyConfig(StudyBase):
     )
     good: str = Field(
         "train:best",
-        description="The good policy pi+: 'random', 'checkpoint:<name>', 'models:/<name>@<alias>', "
-        "'study:<study-dir>/<candidate>' or 'train:<name>'.",
+        description="The good policy pi+: 'random', 'constant:<action>', 'checkpoint:<name>', "
+        "'models:/<name>@<alias>', 'study:<study-dir>/<candidate>' or 'train:<name>'.",
     )
     bad: str = Field("train:worst", description="The bad policy pi- (same reference forms as `good`).")
     policies: dict[str, TrainedPolicyConfig] = Field(
