@@ -59,6 +59,7 @@ def test_parse(text, kind, target, candidate):
     ("constant:", "needs an action index"),
     ("constant:-1", "needs an action index"),
     ("constant:none", "needs an action index"),
+    ("constant:\u00b2", "needs an action index"),  # a digit to str.isdigit, not to int()
     ("checkpoint:", "needs a name"),
     ("train:a b", "needs a name"),
     ("models:/p", "expected models:/<name>@<alias>"),

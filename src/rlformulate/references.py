@@ -59,7 +59,7 @@ def parse_reference(text: str) -> PolicyReference:
     if not sep or scheme not in ("constant", "checkpoint", "models", "study", "train"):
         raise ValueError(f"policy reference {text!r}: unknown form; expected {FORMS}")
     if scheme == "constant":
-        if not rest.isdigit():
+        if not re.fullmatch(r"[0-9]+", rest):
             raise ValueError(f"policy reference {text!r}: constant: needs an action index like constant:0")
         return PolicyReference(text, "constant", str(int(rest)))
     if scheme in ("checkpoint", "train"):
