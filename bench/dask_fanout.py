@@ -72,7 +72,8 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=8000, help="CQL and FQE steps per candidate")
     args = p.parse_args()
 
-    from rlformulate import load_config, sources
+    from rlformulate import load_config
+    from rlformulate.data import sources
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "outputs"

@@ -32,7 +32,7 @@ def main() -> None:
 
     from rlformulate import load_config
     from rlformulate.collect.ddqn import train_ddqn
-    from rlformulate.train import quiet_d3rlpy_logs
+    from rlformulate.training.epochs import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
     torch.set_num_threads(1)

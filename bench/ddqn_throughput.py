@@ -118,7 +118,7 @@ def main() -> None:
 
     import torch
 
-    from rlformulate.train import quiet_d3rlpy_logs
+    from rlformulate.training.epochs import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
     torch.set_num_threads(1)

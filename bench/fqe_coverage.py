@@ -32,8 +32,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/ helpers: 
 
 from rlformulate.config.sections import FQEConfig  # noqa: E402
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean  # noqa: E402
-from rlformulate.train import quiet_d3rlpy_logs  # noqa: E402
-from tests.mdp import COVERAGE_MU, COVERAGE_TABLE, coverage_runs, fqe_initial_values, make_coverage_mdp  # noqa: E402
+from rlformulate.training.epochs import quiet_d3rlpy_logs  # noqa: E402
+from tests.mdp import (  # noqa: E402
+    COVERAGE_MU,
+    COVERAGE_TABLE,
+    coverage_runs,
+    fqe_initial_values,
+    make_coverage_mdp,
+)
 from tests.test_policies import GAMMA, TABLE, dp_value, logged_chain  # noqa: E402
 
 

@@ -29,7 +29,12 @@ from multiprocessing import Pool
 
 import numpy as np
 
-from rlformulate.envs.matb.calibration import AGENTS, calibration_table, run_session, session_seeds
+from rlformulate.envs.matb.calibration import (
+    AGENTS,
+    calibration_table,
+    run_session,
+    session_seeds,
+)
 from rlformulate.envs.matb.metrics import METRICS
 
 

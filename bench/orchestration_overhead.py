@@ -42,9 +42,10 @@ def main() -> None:
 
     import torch
 
-    from rlformulate import load_config, sources
+    from rlformulate import load_config
+    from rlformulate.data import sources
     from rlformulate.studies.state_space import score_candidate
-    from rlformulate.train import quiet_d3rlpy_logs
+    from rlformulate.training.epochs import quiet_d3rlpy_logs
 
     quiet_d3rlpy_logs()
     with tempfile.TemporaryDirectory() as tmp:

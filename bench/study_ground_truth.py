@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 import rlformulate.envs  # noqa: F401  (registers rlformulate/MATB-v0)
-from rlformulate.data import load_dataset
-from rlformulate.policies import RandomPolicy
-from rlformulate.rollout import rollout
+from rlformulate.data.table import load_dataset
+from rlformulate.evaluation.ground_truth import rollout
+from rlformulate.policies.wrappers import RandomPolicy
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.evaluate import is_baseline
 from rlformulate.studies.state_space.plan import plan_study

@@ -230,13 +230,16 @@ def main() -> None:
 
         import torch
 
-        from rlformulate import load_config, sources
-        from rlformulate.data import to_mdp_dataset
-        from rlformulate.fast import TransitionSampler
-        from rlformulate.policies import ProjectedPolicy
-        from rlformulate.spaces import offline_observations
+        from rlformulate import load_config
+        from rlformulate.data import sources
+        from rlformulate.data.table import to_mdp_dataset
+        from rlformulate.formulation.spaces import offline_observations
+        from rlformulate.ope.fqe.fit import fit_fqe
+        from rlformulate.policies.wrappers import ProjectedPolicy
         from rlformulate.studies.state_space import plan_study
-        from rlformulate.train import fit_cql, fit_fqe, quiet_d3rlpy_logs
+        from rlformulate.training.cql import fit_cql
+        from rlformulate.training.epochs import quiet_d3rlpy_logs
+        from rlformulate.training.fast import TransitionSampler
 
         quiet_d3rlpy_logs()
         cfg = load_config(QUICK_CONFIG, overrides(size, 1, size["epoch"] * size["epochs"], "bench-throughput"))

@@ -14,12 +14,22 @@ from pathlib import Path
 from prefect import flow, unmapped
 from prefect.futures import wait
 
-from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
-from rlformulate.records import contained
+from rlformulate.data import sources
+from rlformulate.files import contained
+from rlformulate.flows.runtime import (
+    for_workers,
+    gather,
+    retry_unless_diverged,
+    run_study_flow,
+)
 from rlformulate.studies.online_eval import OnlineEvalConfig, plan_sessions
 from rlformulate.tasks.dataset import collect_dataset
-from rlformulate.tasks.online_eval import open_online_study, record_online_study, resolve_agent, run_session
+from rlformulate.tasks.online_eval import (
+    open_online_study,
+    record_online_study,
+    resolve_agent,
+    run_session,
+)
 
 
 @flow(name="online-eval-study", log_prints=True)

@@ -13,12 +13,26 @@ from pathlib import Path
 from prefect import flow, unmapped
 from prefect.futures import wait
 
-from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
-from rlformulate.records import contained
-from rlformulate.studies.ope_quality import OPEQualityStudyConfig, build_quality_result, plan_quality_study
+from rlformulate.data import sources
+from rlformulate.files import contained
+from rlformulate.flows.runtime import (
+    for_workers,
+    gather,
+    retry_unless_diverged,
+    run_study_flow,
+)
+from rlformulate.studies.ope_quality import (
+    OPEQualityStudyConfig,
+    build_quality_result,
+    plan_quality_study,
+)
 from rlformulate.tasks.dataset import collect_dataset
-from rlformulate.tasks.ope_quality import evaluate_policy, open_quality_study, prepare_behavior, record_quality
+from rlformulate.tasks.ope_quality import (
+    evaluate_policy,
+    open_quality_study,
+    prepare_behavior,
+    record_quality,
+)
 
 
 @flow(name="ope-quality-study", log_prints=True)

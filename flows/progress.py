@@ -19,7 +19,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 from rich.table import Table
 
 from rlformulate import tracking
-from rlformulate.records import load_record
+from rlformulate.runs.record import load_record
 
 FINAL = ("done", "reused", "failed")
 

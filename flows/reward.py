@@ -13,12 +13,26 @@ from pathlib import Path
 from prefect import flow, unmapped
 from prefect.futures import wait
 
-from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
-from rlformulate.records import contained
-from rlformulate.studies.reward import RewardStudyConfig, build_reward_result, plan_reward_study
+from rlformulate.data import sources
+from rlformulate.files import contained
+from rlformulate.flows.runtime import (
+    for_workers,
+    gather,
+    retry_unless_diverged,
+    run_study_flow,
+)
+from rlformulate.studies.reward import (
+    RewardStudyConfig,
+    build_reward_result,
+    plan_reward_study,
+)
 from rlformulate.tasks.dataset import collect_dataset
-from rlformulate.tasks.reward import evaluate_reward, open_reward_study, prepare_policies, record_reward_selection
+from rlformulate.tasks.reward import (
+    evaluate_reward,
+    open_reward_study,
+    prepare_policies,
+    record_reward_selection,
+)
 
 
 @flow(name="reward-study", log_prints=True)

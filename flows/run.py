@@ -21,9 +21,9 @@ from rlformulate.flows.progress import LiveProgress
 from rlformulate.flows.runtime import check_scheduler, local_api, stop_workers
 from rlformulate.flows.settings import configure_prefect
 from rlformulate.flows.settings import tracking_uri as default_tracking_uri
-from rlformulate.session import interrupt_session
+from rlformulate.runs.execution import interrupt_session
 from rlformulate.studies import load_config, registry, render
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 EXIT_OK, EXIT_FAILED = 0, 1
 

@@ -15,12 +15,16 @@ from prefect.exceptions import ExternalSignal, UnfinishedRun
 from prefect.settings import PREFECT_API_URL, temporary_settings
 from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 
-from rlformulate.child_runs import CandidateFailed, failed_entry
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
-from rlformulate.remote_workers import localize_policy, publish_dataset, publish_files
-from rlformulate.session import attach_reused, end_stale_children
-from rlformulate.train import TrainingDiverged
+from rlformulate.runs.child_runs import CandidateFailed, failed_entry
+from rlformulate.runs.execution import attach_reused, end_stale_children
+from rlformulate.runs.remote_workers import (
+    localize_policy,
+    publish_dataset,
+    publish_files,
+)
+from rlformulate.training.epochs import TrainingDiverged
 
 _SERVERS: list = []  # local API servers started by this process
 LOG = logging.getLogger("rlformulate")
@@ -126,7 +130,7 @@ def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, arti
 
 def for_workers(config, dataset, session: dict, artifact_root: str | None, files=()) -> dict:
     """The session the candidate tasks get. On Dask it also names the dataset, and the other ``files`` the flow
-    prepared for every task, published by content (``rlformulate.remote_workers``): workers that do not see
+    prepared for every task, published by content (``rlformulate.runs.remote_workers``): workers that do not see
     the flow's paths fetch them from MLflow."""
     if config.runtime.task_runner != "dask":
         return session

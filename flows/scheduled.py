@@ -21,9 +21,9 @@ from prefect.exceptions import TerminationSignal
 
 from rlformulate.flows.run import artifact_root
 from rlformulate.flows.settings import tracking_uri as default_tracking_uri
-from rlformulate.session import interrupt_session
+from rlformulate.runs.execution import interrupt_session
 from rlformulate.studies import load_config, registry, validate
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 
 class StudyIncomplete(RuntimeError):

@@ -13,12 +13,22 @@ from pathlib import Path
 from prefect import flow, unmapped
 from prefect.futures import as_completed, wait
 
-from rlformulate import sources
-from rlformulate.flows.runtime import for_workers, gather, retry_unless_diverged, run_study_flow
-from rlformulate.records import contained
+from rlformulate.data import sources
+from rlformulate.files import contained
+from rlformulate.flows.runtime import (
+    for_workers,
+    gather,
+    retry_unless_diverged,
+    run_study_flow,
+)
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
-from rlformulate.tasks.state_space import assess_candidate, open_study, record_selection, train_candidate
+from rlformulate.tasks.state_space import (
+    assess_candidate,
+    open_study,
+    record_selection,
+    train_candidate,
+)
 
 
 @flow(name="state-space-study", log_prints=True)

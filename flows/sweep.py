@@ -21,13 +21,19 @@ import torch
 
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
+from rlformulate.files import contained, write_json_atomic
 from rlformulate.flows.run import artifact_root, run_flow
-from rlformulate.records import contained, write_json_atomic
-from rlformulate.session import interrupt_session
+from rlformulate.runs.execution import interrupt_session
 from rlformulate.studies import load_config
-from rlformulate.sweep import render_sweep, seed_entry, seed_overrides, summarize, varied_keys
+from rlformulate.studies.state_space.sweep import (
+    render_sweep,
+    seed_entry,
+    seed_overrides,
+    summarize,
+    varied_keys,
+)
 from rlformulate.tracking.runs import PARENT_RUN_TAG
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 SWEEP_FILE = "sweep.json"
 

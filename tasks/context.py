@@ -7,8 +7,8 @@ import socket
 
 from prefect.runtime import deployment, flow_run
 
-from rlformulate.child_runs import TrackingHandle
-from rlformulate.session import FlowRun
+from rlformulate.runs.child_runs import TrackingHandle
+from rlformulate.runs.execution import FlowRun
 
 
 def current_flow_run() -> FlowRun:

@@ -8,8 +8,8 @@ from pathlib import Path
 
 from prefect import task
 
-from rlformulate import sources
 from rlformulate.config.sections import DatasetConfig
+from rlformulate.data import sources
 
 
 def _collect_cache_key(context, parameters) -> str | None:

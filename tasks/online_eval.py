@@ -8,13 +8,16 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir, worker_file
+from rlformulate.data import sources
+from rlformulate.runs.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import online_eval
 from rlformulate.studies.online_eval import OnlineEvalConfig, ParticipantSession
-from rlformulate.studies.online_eval.plan import open_online_eval_session, resolve_rl_agent
+from rlformulate.studies.online_eval.plan import (
+    open_online_eval_session,
+    resolve_rl_agent,
+)
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 
 @task(name="resolve-rl-agent", cache_policy=NO_CACHE)

@@ -8,13 +8,13 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import sources
-from rlformulate.remote_workers import open_worker_dataset, worker_dir, worker_file
+from rlformulate.data import sources
+from rlformulate.runs.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.reward.plan import open_reward_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 
 @task(name="prepare-policies", cache_policy=NO_CACHE)

@@ -8,13 +8,17 @@ from pathlib import Path
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 
-from rlformulate import sources
-from rlformulate.remote_workers import localize_policy, open_worker_dataset, worker_dir
+from rlformulate.data import sources
+from rlformulate.runs.remote_workers import (
+    localize_policy,
+    open_worker_dataset,
+    worker_dir,
+)
 from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.train import quiet_d3rlpy_logs
+from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 
 @task(name="open-study", cache_policy=NO_CACHE)

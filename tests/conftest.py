@@ -5,7 +5,7 @@ import pandas as pd
 import pytest
 
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
+from rlformulate.data.table import LoggedDataset, fingerprint_frame, validate_frame
 
 FEATURES = ["a", "b", "c"]
 

@@ -23,7 +23,7 @@ import pandas as pd
 import torch
 
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
+from rlformulate.data.table import LoggedDataset, fingerprint_frame, validate_frame
 
 
 def logged_dataset(rows: list[dict], features: list[str], action_size: int, name: str) -> LoggedDataset:
@@ -124,9 +124,13 @@ COVERAGE_TABLE = np.array([1, 2, 0, 2, 1, 0])  # the evaluated deterministic pol
 def fqe_initial_values(data: LoggedDataset, table: np.ndarray, cfg, gamma: float, seed: int) -> np.ndarray:
     """V(s0) of each logged initial state under ``cfg.ensemble`` FQE fits of the table policy, (K, n0)."""
     from rlformulate.config.sections import CandidateConfig
-    from rlformulate.policies import ProjectedPolicy
-    from rlformulate.spaces import build_space, offline_observations, projection_indices
-    from rlformulate.train import fit_fqe_ensemble
+    from rlformulate.formulation.spaces import (
+        build_space,
+        offline_observations,
+        projection_indices,
+    )
+    from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+    from rlformulate.policies.wrappers import ProjectedPolicy
 
     features = data.schema.features["state"]
     space = build_space(CandidateConfig(name="S", features=features), data.schema.features, 0)

@@ -12,9 +12,9 @@ from pathlib import Path
 import d3rlpy
 import pytest
 
-from rlformulate.policies import RandomPolicy, save_policy
-from rlformulate.records import write_atomic, write_json_atomic
-from rlformulate.spaces import StateSpace
+from rlformulate.files import write_atomic, write_json_atomic
+from rlformulate.formulation.spaces import StateSpace
+from rlformulate.policies.wrappers import RandomPolicy, save_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,7 @@ def test_one_helper_writes_files():
     """No module keeps its own copy of the temporary-file-and-rename dance."""
     src = ROOT / "src/rlformulate"
     copies = [str(p.relative_to(ROOT)) for p in sorted(src.rglob("*.py"))
-              if p.name != "records.py" and re.search(r"mkstemp|def _write_atomic", p.read_text())]
+              if p.name != "files.py" and re.search(r"mkstemp|def _write_atomic", p.read_text())]
     assert copies == []
     quality = (src / "studies/ope_quality/results.py").read_text()
     assert 'open(path, "w"' not in quality and ".write_text(" not in quality  # the tables, in place

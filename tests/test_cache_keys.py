@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-import rlformulate.version as version
+import rlformulate.fingerprint as fingerprint
 from rlformulate import load_config
 from rlformulate.studies.ope_quality.plan import policy_key
 from rlformulate.studies.reward.plan import reward_key
@@ -24,25 +24,25 @@ PACKAGE = ROOT / "src/rlformulate"
 def test_source_fingerprint_follows_every_module_and_is_computed_once(tmp_path):
     copy = tmp_path / "rlformulate"
     shutil.copytree(PACKAGE, copy, symlinks=False, ignore=shutil.ignore_patterns("__pycache__"))
-    assert version.tree_fingerprint(copy) == version.source_fingerprint()  # flows/ and tasks/ links followed
+    assert fingerprint.tree_fingerprint(copy) == fingerprint.source_fingerprint()  # flows/ and tasks/ links followed
     (copy / "__pycache__").mkdir(exist_ok=True)
     (copy / "__pycache__" / "x.py").write_text("ignored")
-    assert version.tree_fingerprint(copy) == version.source_fingerprint()
+    assert fingerprint.tree_fingerprint(copy) == fingerprint.source_fingerprint()
     estimators = copy / "ope/estimators.py"
     estimators.write_text(estimators.read_text() + "\n# an estimator fix\n")
-    assert version.tree_fingerprint(copy) != version.source_fingerprint()
+    assert fingerprint.tree_fingerprint(copy) != fingerprint.source_fingerprint()
     task = copy / "tasks/state_space.py"  # the Prefect side counts too
     task.write_text(task.read_text().replace("def ", "def  ", 1))
-    assert version.tree_fingerprint(copy) != version.source_fingerprint()
-    assert version.source_fingerprint.cache_info().misses <= 1  # functools.cache: once per process
-    assert re.fullmatch(r"0\.1\.0\+src\.[0-9a-f]{16}", version.cache_version())
+    assert fingerprint.tree_fingerprint(copy) != fingerprint.source_fingerprint()
+    assert fingerprint.source_fingerprint.cache_info().misses <= 1  # functools.cache: once per process
+    assert re.fullmatch(r"0\.1\.0\+src\.[0-9a-f]{16}", fingerprint.cache_version())
 
 
 @pytest.fixture
 def other_source(monkeypatch):
     """The same package after a code change: another source fingerprint."""
     def change():
-        monkeypatch.setattr(version, "source_fingerprint", lambda: "0123456789abcdef")
+        monkeypatch.setattr(fingerprint, "source_fingerprint", lambda: "0123456789abcdef")
     return change
 
 
@@ -86,6 +86,6 @@ def test_run_and_rerun_offer_no_reuse():
 
 def test_no_reuse_switches_saved_policies_off(monkeypatch):
     monkeypatch.delenv("RLFORMULATE_NO_REUSE", raising=False)
-    assert version.reuse_saved()
+    assert fingerprint.reuse_saved()
     monkeypatch.setenv("RLFORMULATE_NO_REUSE", "1")
-    assert not version.reuse_saved()
+    assert not fingerprint.reuse_saved()

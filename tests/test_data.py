@@ -1,7 +1,13 @@
 import numpy as np
 import pytest
 
-from rlformulate.data import DatasetError, fingerprint_frame, load_dataset, to_mdp_dataset, validate_frame
+from rlformulate.data.table import (
+    DatasetError,
+    fingerprint_frame,
+    load_dataset,
+    to_mdp_dataset,
+    validate_frame,
+)
 from tests.conftest import make_frame
 
 

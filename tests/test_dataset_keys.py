@@ -2,7 +2,8 @@
 
 from pathlib import Path
 
-from rlformulate import load_config, sources
+from rlformulate import load_config
+from rlformulate.data import sources
 
 MATB = load_config(Path(__file__).resolve().parents[1] / "configs/matb/state_space.quick.yaml").dataset
 

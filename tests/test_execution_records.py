@@ -12,8 +12,9 @@ import sys
 import threading
 
 from rlformulate import tracking
-from rlformulate.records import load_record, replace_dir, staging_dir, update_record
-from rlformulate.session import resumable_parent
+from rlformulate.files import replace_dir, staging_dir
+from rlformulate.runs.execution import resumable_parent
+from rlformulate.runs.record import load_record, update_record
 
 
 def test_two_executions_keep_their_own_records(tmp_path):

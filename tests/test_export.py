@@ -8,8 +8,8 @@ import pytest
 
 from rlformulate.cli import main
 from rlformulate.config.sections import DatasetConfig
-from rlformulate.data import load_dataset
-from rlformulate.sources import open_dataset
+from rlformulate.data.sources import open_dataset
+from rlformulate.data.table import load_dataset
 from rlformulate.studies import load_config
 from tests.conftest import make_frame
 from tests.own_logs import LABELS, sessions_frame, write_config
@@ -78,7 +78,7 @@ def test_an_unknown_format_is_refused_by_the_parser(tmp_path, fmt):
 
 
 def test_a_study_exports_to_minari_with_its_reward_and_reads_back(tmp_path, monkeypatch, capsys):
-    from rlformulate.minari_source import read_minari
+    from rlformulate.data.minari_source import read_minari
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     study, data = _study_dir(tmp_path, sessions_frame(n_sessions=3, n_steps=4))

@@ -12,7 +12,7 @@ import yaml
 from minari.data_collector.episode_buffer import EpisodeBuffer
 
 from rlformulate.config.sections import DatasetConfig
-from rlformulate.sources import dataset_path, open_dataset
+from rlformulate.data.sources import dataset_path, open_dataset
 from tests.flows.test_own_logs_example import ROOT, TINY
 from tests.test_user_file_rejected import run_rejected
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from rlformulate import ConfigError, load_config
-from rlformulate.records import contained
+from rlformulate.files import contained
 from tests.flows.tiny import QUICK, TINY
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,8 +10,20 @@ from scipy.stats import mannwhitneyu
 
 from rlformulate import ConfigError, load_config
 from rlformulate.cli import main
-from rlformulate.studies.online_eval import analyze, assign_agents, block_schedule, mann_whitney, plan_sessions
-from rlformulate.studies.online_eval.analysis import check_table, mean_sd, read_table, stars, summarize
+from rlformulate.studies.online_eval import (
+    analyze,
+    assign_agents,
+    block_schedule,
+    mann_whitney,
+    plan_sessions,
+)
+from rlformulate.studies.online_eval.analysis import (
+    check_table,
+    mean_sd,
+    read_table,
+    stars,
+    summarize,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs/matb/online_eval.yaml"
@@ -180,7 +192,7 @@ def test_shipped_configs_validate(capsys):
 
 
 def test_an_rl_reference_not_in_the_registry_is_refused_naming_agents_rl(tmp_path):
-    from rlformulate.data import load_dataset
+    from rlformulate.data.table import load_dataset
     from rlformulate.studies.online_eval.plan import resolve_rl_agent
 
     cfg = load_config(QUICK, ["agents.rl=models:/nope-policy@champion"])

@@ -7,16 +7,17 @@ import pandas as pd
 import pytest
 
 from rlformulate import load_config
-from rlformulate.collect.matb import MATBCollectConfig, collect_matb
+from rlformulate.collect.matb import collect_matb
+from rlformulate.config.collect import MATBCollectConfig
 from rlformulate.config.sections import CandidateConfig, CQLConfig, DatasetConfig
+from rlformulate.data.sources import open_dataset
 from rlformulate.envs.matb import FEATURES
 from rlformulate.envs.matb.metrics import METRICS
-from rlformulate.rewards import build_reward
-from rlformulate.sources import open_dataset
-from rlformulate.spaces import build_space, offline_observations
+from rlformulate.formulation.rewards import build_reward
+from rlformulate.formulation.spaces import build_space, offline_observations
+from rlformulate.policies.trained import train_cql_policy
 from rlformulate.studies.online_eval import plan_sessions, run_session
 from rlformulate.studies.online_eval.evaluate import FinetunedAgent, PolicyAgent
-from rlformulate.trained_policy import train_cql_policy
 
 QUICK = Path(__file__).resolve().parents[1] / "configs/matb/online_eval.quick.yaml"
 COLLECT = {"env": "rlformulate/MATB-v0", "participants": 2, "block_s": 10.0}

@@ -5,10 +5,15 @@ import pytest
 import torch
 
 from rlformulate.config.sections import CandidateConfig, FQEConfig
-from rlformulate.data import LoggedDataset, to_mdp_dataset
-from rlformulate.policies import ProjectedPolicy
-from rlformulate.spaces import build_space, offline_observations, projection_indices, union_space
-from rlformulate.train import fit_fqe, initial_state_values
+from rlformulate.data.table import LoggedDataset, to_mdp_dataset
+from rlformulate.formulation.spaces import (
+    build_space,
+    offline_observations,
+    projection_indices,
+    union_space,
+)
+from rlformulate.ope.fqe.fit import fit_fqe, initial_state_values
+from rlformulate.policies.wrappers import ProjectedPolicy
 from tests.mdp import OneHotTablePolicy, logged_dataset
 
 GAMMA = 0.9
@@ -89,7 +94,7 @@ def test_fqe_on_union_space_matches_dynamic_programming():
 
 
 def test_random_policy_is_uniform_for_fqe_and_rollouts():
-    from rlformulate.policies import RandomPolicy
+    from rlformulate.policies.wrappers import RandomPolicy
 
     p = RandomPolicy(5, seed=0)
     a = p.impl.predict_best_action(torch.zeros(50000, 0))
@@ -102,7 +107,7 @@ def test_random_policy_is_uniform_for_fqe_and_rollouts():
 
 def test_epsilon_soft_policy_rollouts_have_the_dynamic_programming_value_of_the_epsilon_soft_target():
     """The IS family's truth: rollouts of EpsilonSoftPolicy on a tabular MDP equal DP's V(pi_eps)."""
-    from rlformulate.policies import EpsilonSoftPolicy
+    from rlformulate.policies.wrappers import EpsilonSoftPolicy
     from tests.ope.tabular import make_mdp
 
     mdp, eps, n = make_mdp(), 0.3, 40_000
@@ -145,8 +150,8 @@ def _uniform_dp_value(s0=0):
 
 
 def test_expected_value_fqe_of_a_stochastic_policy_matches_dynamic_programming():
-    from rlformulate.expected_fqe import ExpectedDiscreteFQEImpl
-    from rlformulate.policies import RandomPolicy
+    from rlformulate.ope.fqe.expected import ExpectedDiscreteFQEImpl
+    from rlformulate.policies.wrappers import RandomPolicy
 
     dataset = logged_chain()
     cand = build_space(CandidateConfig(name="S", features=["s0", "s1", "s2"]), dataset.schema.features, 0)
@@ -178,8 +183,13 @@ def test_expected_value_fqe_of_a_stochastic_policy_matches_dynamic_programming()
 
 def test_expected_value_fqe_of_an_epsilon_soft_target_matches_dynamic_programming():
     """DR and WDR's Q: FQE of pi_eps with the expected target equals DP's V(pi_eps), not the greedy value."""
-    from rlformulate.policies import EpsilonSoftPolicy
-    from tests.mdp import COVERAGE_MU, COVERAGE_TABLE, OneHotTablePolicy, make_coverage_mdp
+    from rlformulate.policies.wrappers import EpsilonSoftPolicy
+    from tests.mdp import (
+        COVERAGE_MU,
+        COVERAGE_TABLE,
+        OneHotTablePolicy,
+        make_coverage_mdp,
+    )
 
     mdp, eps = make_coverage_mdp(), 0.5
     greedy_pi = np.eye(mdp.n_actions)[COVERAGE_TABLE]

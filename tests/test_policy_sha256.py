@@ -17,9 +17,9 @@ import d3rlpy
 import pytest
 
 from rlformulate import ConfigError
-from rlformulate.policies import save_policy
-from rlformulate.references import handle_from_policy_dir, load_policy
-from rlformulate.spaces import StateSpace
+from rlformulate.formulation.spaces import StateSpace
+from rlformulate.policies.references import handle_from_policy_dir, load_policy
+from rlformulate.policies.wrappers import save_policy
 
 ROOT = Path(__file__).resolve().parents[1]
 FEATURES = ("x", "y", "vx", "vy", "angle", "angular_velocity", "left_leg", "right_leg")

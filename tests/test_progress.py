@@ -6,7 +6,7 @@ from rich.console import Console
 
 from rlformulate import tracking
 from rlformulate.flows.progress import _view, stages
-from rlformulate.records import update_record
+from rlformulate.runs.record import update_record
 from tests.flows.tiny import tiny_config
 
 

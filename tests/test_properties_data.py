@@ -21,8 +21,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import DatasetError, fingerprint_frame, validate_frame
-from rlformulate.user_files import read_user_file
+from rlformulate.data.table import DatasetError, fingerprint_frame, validate_frame
+from rlformulate.data.user_files import read_user_file
 
 FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
 FEATURES, COMPONENTS, ACTIONS = ["f0", "f1"], ["c0"], 3

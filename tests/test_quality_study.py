@@ -8,9 +8,10 @@ import pytest
 from rlformulate import ConfigError, load_config
 from rlformulate.config.sections import FQEConfig
 from rlformulate.ope.episodes import EpisodeBatch
-from rlformulate.ope.estimators import FQEQModel
-from rlformulate.policies import ProjectedPolicy
-from rlformulate.references import PolicyHandle
+from rlformulate.ope.fqe.fit import fit_fqe, initial_state_values
+from rlformulate.ope.fqe.qmodel import FQEQModel
+from rlformulate.policies.references import PolicyHandle
+from rlformulate.policies.wrappers import ProjectedPolicy
 from rlformulate.studies.ope_quality.evaluate import (
     UniformPolicy,
     _CachedQ,
@@ -19,7 +20,6 @@ from rlformulate.studies.ope_quality.evaluate import (
     target_policies,
 )
 from rlformulate.studies.ope_quality.results import quality_summary
-from rlformulate.train import fit_fqe, initial_state_values
 from tests.test_policies import GAMMA, TablePolicy, dp_value, logged_chain
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +72,7 @@ def test_quality_pipelines_dm_matches_dynamic_programming():
     policy = ProjectedPolicy(TablePolicy(), np.arange(3))
     fqe_cfg = FQEConfig(n_steps=3000, n_steps_per_epoch=1500, learning_rate=1e-3, batch_size=64,
                         target_update_interval=100, hidden_units=[64, 64])
-    from rlformulate.data import to_mdp_dataset
+    from rlformulate.data.table import to_mdp_dataset
 
     init = obs[dataset.initial_rows()]
     fqe, _ = fit_fqe(policy, to_mdp_dataset(obs, dataset, rewards), fqe_cfg, GAMMA, seed=0, initial_observations=init)

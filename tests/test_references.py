@@ -9,15 +9,15 @@ import torch
 
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import CandidateConfig
-from rlformulate.policies import ProjectedPolicy, RandomPolicy
-from rlformulate.references import (
+from rlformulate.formulation.spaces import build_space
+from rlformulate.policies.references import (
     PolicyHandle,
     load_policy,
     parse_reference,
     policy_index,
     resolve_reference,
 )
-from rlformulate.spaces import build_space
+from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy
 
 GROUPS = {"g1": ["a", "b"], "g2": ["c"]}  # the `dataset` fixture's feature groups
 

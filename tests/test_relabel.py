@@ -8,9 +8,14 @@ import pytest
 
 from rlformulate import load_config
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import LoggedDataset, fingerprint_frame, validate_frame
-from rlformulate.envs.lunarlander import FEATURES, REWARD_COMPONENTS, heuristic_action, make_env
-from rlformulate.rewards import build_reward
+from rlformulate.data.table import LoggedDataset, fingerprint_frame, validate_frame
+from rlformulate.envs.lunarlander import (
+    FEATURES,
+    REWARD_COMPONENTS,
+    heuristic_action,
+    make_env,
+)
+from rlformulate.formulation.rewards import build_reward
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs/lunarlander/reward.quick.yaml"
 

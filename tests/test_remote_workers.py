@@ -3,8 +3,14 @@
 import pytest
 
 from rlformulate.config.sections import DatasetConfig
-from rlformulate.data import DatasetError, load_dataset
-from rlformulate.remote_workers import cached_path, fetch_dataset, open_worker_dataset, publish_dataset, worker_dir
+from rlformulate.data.table import DatasetError, load_dataset
+from rlformulate.runs.remote_workers import (
+    cached_path,
+    fetch_dataset,
+    open_worker_dataset,
+    publish_dataset,
+    worker_dir,
+)
 from tests.conftest import make_frame
 
 
@@ -63,7 +69,7 @@ def test_a_worker_writes_in_the_study_dir_only_if_it_sees_the_flow_s_record(tmp_
 
 
 def test_a_prepared_file_is_published_by_sha256_fetched_once_and_checked(tmp_path, store, monkeypatch):
-    from rlformulate.remote_workers import publish_files, worker_file
+    from rlformulate.runs.remote_workers import publish_files, worker_file
 
     uri, art = store
     flow_file = tmp_path / "flow/outputs/study/behavior/mu-abc.npy"

@@ -10,7 +10,8 @@ from importlib.metadata import version as installed
 from mlflow import MlflowClient
 
 from rlformulate import tracking
-from rlformulate.version import __version__, source_fingerprint
+from rlformulate.fingerprint import source_fingerprint
+from rlformulate.version import __version__
 
 
 def test_every_run_is_tagged_with_versions_and_the_source_fingerprint_and_a_copy_keeps_its_sources(tmp_path):

@@ -6,9 +6,13 @@ import numpy as np
 import pytest
 
 from rlformulate import ConfigError, load_config
-from rlformulate.policies import ProjectedPolicy, RandomPolicy
-from rlformulate.studies.reward import plan_reward_study, policy_values, validate_reward_study
-from rlformulate.trained_policy import episode_subset
+from rlformulate.policies.trained import episode_subset
+from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy
+from rlformulate.studies.reward import (
+    plan_reward_study,
+    policy_values,
+    validate_reward_study,
+)
 
 QUICK = Path(__file__).resolve().parents[1] / "configs/lunarlander/reward.quick.yaml"
 

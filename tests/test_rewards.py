@@ -3,7 +3,7 @@ import pytest
 
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RewardConfig
-from rlformulate.rewards import build_reward
+from rlformulate.formulation.rewards import build_reward
 
 
 def test_weighted_sum_of_components(dataset):

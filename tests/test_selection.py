@@ -1,6 +1,6 @@
 import pytest
 
-from rlformulate.selection import rank, rank_by_ground_truth
+from rlformulate.evaluation.selection import rank, rank_by_ground_truth
 
 
 def entry(name, value, low, status="finished", gt=None):
@@ -21,7 +21,12 @@ def _cand(name, value, lo, hi, truth, se):
 
 
 def test_verdict_matches_within_noise_and_does_not_match_on_hand_made_numbers():
-    from rlformulate.selection import ope_ties, verdict, verdict_text, z_value
+    from rlformulate.evaluation.selection import (
+        ope_ties,
+        verdict,
+        verdict_text,
+        z_value,
+    )
 
     assert z_value(0.95) == pytest.approx(1.959964, abs=1e-5)
     close = [_cand("A", 10, 8, 12, 50.0, 3.0), _cand("B", 9, 7, 11, 52.0, 4.0), _cand("C", 1, 0, 2, 10.0, 1.0)]
@@ -43,7 +48,7 @@ def test_verdict_matches_within_noise_and_does_not_match_on_hand_made_numbers():
 
 
 def test_ground_truth_standard_errors():
-    from rlformulate.rollout import GroundTruth
+    from rlformulate.evaluation.ground_truth import GroundTruth
 
     gt = GroundTruth(return_mean=1.0, return_std=4.0, discounted_mean=2.0, discounted_std=3.0, length_mean=5.0,
                      episodes=9).to_dict()
@@ -51,7 +56,7 @@ def test_ground_truth_standard_errors():
 
 
 def test_fqe_convergence_flag_on_synthetic_curves():
-    from rlformulate.ope.convergence import fqe_convergence
+    from rlformulate.ope.fqe.convergence import fqe_convergence
 
     settled = fqe_convergence([1.0, 20.0, 40.0, 49.0, 50.0, 50.5], window=3, tolerance=0.05)
     assert settled["converged"] is True and settled["drift"] == pytest.approx(1.5 / 50.5)

@@ -4,7 +4,12 @@ from pathlib import Path
 
 import pytest
 
-from rlformulate.selection import rank, score, selection_metric, selection_rule
+from rlformulate.evaluation.selection import (
+    rank,
+    score,
+    selection_metric,
+    selection_rule,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -65,7 +70,7 @@ def test_json_records_hold_null_never_nan_or_infinity(tmp_path):
 
     import numpy as np
 
-    from rlformulate.records import json_safe, write_json_atomic
+    from rlformulate.files import json_safe, write_json_atomic
 
     obj = {"a": float("nan"), "b": [float("inf"), -np.inf, np.float32(0.5), np.float64("nan")], "c": (1, "x"),
            "d": {"e": np.int64(3), "f": np.bool_(True), "g": None, "h": 1.5}}
@@ -84,9 +89,12 @@ def test_an_undefined_cohens_d_is_null_in_a_valid_result_and_ranked_last(tmp_pat
 
     import jsonschema
 
-    from rlformulate.records import write_json_atomic
+    from rlformulate.files import write_json_atomic
     from rlformulate.studies.reward.report import render_reward
-    from rlformulate.studies.reward.results import rank_by_separation, select_by_separation
+    from rlformulate.studies.reward.results import (
+        rank_by_separation,
+        select_by_separation,
+    )
     from rlformulate.studies.reward.separation import separation
 
     seps = {"flat": separation([2.0, 2.0, 2.0], [1.0, 1.0, 1.0], paired=True, n_resamples=20).to_dict(),
@@ -115,7 +123,10 @@ def test_an_undefined_cohens_d_is_null_in_a_valid_result_and_ranked_last(tmp_pat
 def test_separation_is_told_whether_samples_are_paired_not_guessing_from_sizes():
     import numpy as np
 
-    from rlformulate.studies.reward.separation import bootstrap_mean_difference, separation
+    from rlformulate.studies.reward.separation import (
+        bootstrap_mean_difference,
+        separation,
+    )
 
     values = np.random.default_rng(1).normal(size=40)
     with pytest.raises(TypeError):
@@ -139,9 +150,9 @@ def test_an_agent_that_uses_no_feature_has_undefined_utilization(tmp_path):
     import numpy as np
     from rich.console import Console
 
-    from rlformulate.records import write_json_atomic
+    from rlformulate.evaluation.utilization import state_utilization
+    from rlformulate.files import write_json_atomic
     from rlformulate.studies.state_space.report import _render_utilization
-    from rlformulate.utilization import state_utilization
 
     class ConstantQ:
         action_size = 2

@@ -3,7 +3,13 @@ import pytest
 
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import CandidateConfig
-from rlformulate.spaces import build_space, observe, offline_observations, projection_indices, union_space
+from rlformulate.formulation.spaces import (
+    build_space,
+    observe,
+    offline_observations,
+    projection_indices,
+    union_space,
+)
 
 GROUPS = {"g1": ["a", "b"], "g2": ["c"]}
 NOISE = {"name": "n0", "transform": "gaussian_noise", "params": {"std": 2.0}}

@@ -149,7 +149,7 @@ def _saved_policy(algo, path: Path) -> Path:
 
 
 def test_a_winning_baseline_registers_no_champion_but_names_the_best_trained_candidate(store, tmp_path):
-    from rlformulate.results import register_champion
+    from rlformulate.runs.fan_in import register_champion
 
     uri, exp_id = store
     algo, _, _ = _fit_tiny(d3rlpy.logging.NoopAdapterFactory())
@@ -230,7 +230,7 @@ def test_register_policy_round_trip(store, tmp_path, monkeypatch):
 def test_a_continued_child_run_names_the_worker_that_continues_it(store):
     """The state-space study trains in one task and assesses in another, maybe on another worker."""
     from rlformulate import load_config
-    from rlformulate.child_runs import TrackingHandle, in_child_run
+    from rlformulate.runs.child_runs import TrackingHandle, in_child_run
 
     uri, exp_id = store
     cfg = load_config(Path(__file__).parents[1] / "configs/lunarlander/state_space.quick.yaml")

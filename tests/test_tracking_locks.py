@@ -12,7 +12,7 @@ import pytest
 from mlflow.exceptions import MlflowException
 
 from rlformulate import tracking
-from rlformulate.session import resumable_parent
+from rlformulate.runs.execution import resumable_parent
 from rlformulate.tracking.runs import is_locked
 
 
@@ -110,8 +110,8 @@ def test_the_fluent_model_log_of_a_registration_is_retried_while_the_store_is_lo
     import mlflow.models
     from sqlalchemy.exc import OperationalError
 
-    from rlformulate.policies import save_policy
-    from rlformulate.spaces import StateSpace
+    from rlformulate.formulation.spaces import StateSpace
+    from rlformulate.policies.wrappers import save_policy
 
     algo = d3rlpy.algos.DiscreteCQLConfig(encoder_factory=d3rlpy.models.VectorEncoderFactory([8])).create(device="cpu:0")
     algo.create_impl((2,), 2)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import DatasetError, load_dataset
+from rlformulate.data.table import DatasetError, load_dataset
+from rlformulate.data.user_files import read_user_file
 from rlformulate.studies import load_config, validate
-from rlformulate.user_files import read_user_file
 from tests.conftest import make_frame
 from tests.own_logs import LABELS, SCHEMA, sessions_frame, write_config
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rlformulate.utilization import state_utilization
+from rlformulate.evaluation.utilization import state_utilization
 
 
 class LinearQ:

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from rlformulate.collect.matb import COMPONENT_PREFIX, MATBCollectConfig, collect_matb
+from rlformulate.collect.matb import COMPONENT_PREFIX, collect_matb
+from rlformulate.config.collect import MATBCollectConfig
 from rlformulate.envs.matb import ACTION_MEANINGS, DECISION_S, REWARD_COMPONENTS
 
 OUT = Path(__file__).with_name("own_logs.csv")

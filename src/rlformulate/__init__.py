@@ -30,8 +30,8 @@ _EXPORTS = {  # public name -> (module, attribute)
     "get_estimator": ("rlformulate.ope.estimators", "get_estimator"),
     "estimator_names": ("rlformulate.ope.estimators", "estimator_names"),
     "bootstrap_mean": ("rlformulate.ope.bootstrap", "bootstrap_mean"),
-    "fit_cql": ("rlformulate.train", "fit_cql"),
-    "fit_fqe": ("rlformulate.train", "fit_fqe"),
+    "fit_cql": ("rlformulate.training.cql", "fit_cql"),
+    "fit_fqe": ("rlformulate.ope.fqe.fit", "fit_fqe"),
     "make_lunarlander": ("rlformulate.envs.lunarlander", "make_env"),
     "make_matb": ("rlformulate.envs.matb", "make_env"),
     "StudyKind": ("rlformulate.studies.registry", "StudyKind"),
@@ -52,11 +52,12 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazi
     from rlformulate.flows.run import run_study
     from rlformulate.ope.bootstrap import bootstrap_mean
     from rlformulate.ope.estimators import estimator_names, get_estimator
+    from rlformulate.ope.fqe.fit import fit_fqe
     from rlformulate.studies import load_config, parse_config, render
     from rlformulate.studies import validate as validate_config
     from rlformulate.studies.registry import StudyKind
     from rlformulate.studies.registry import register as register_kind
-    from rlformulate.train import fit_cql, fit_fqe
+    from rlformulate.training.cql import fit_cql
 
 
 def __getattr__(name: str):

@@ -127,7 +127,7 @@ def _no_reuse(args) -> None:
 
 
 def cmd_rerun(args) -> int:
-    from rlformulate.records import load_record
+    from rlformulate.runs.record import load_record
     from rlformulate.studies import parse_config
 
     out = _output_dir(args.output_dir)
@@ -182,7 +182,7 @@ def cmd_serve(args) -> int:
 
 def cmd_sweep(args) -> int:
     from rlformulate.studies import load_config, validate
-    from rlformulate.sweep import parse_seeds, varied_keys
+    from rlformulate.studies.state_space.sweep import parse_seeds, varied_keys
 
     seeds = parse_seeds(args.seeds)
     cfg = load_config(args.config, args.overrides)
@@ -241,7 +241,12 @@ def _ui_urls(uri: str, ui: str) -> list[str]:
 
 
 def cmd_export(args) -> int:
-    from rlformulate.export import dataset_to_export, export_minari, export_parquet, reward_weights
+    from rlformulate.data.export import (
+        dataset_to_export,
+        export_minari,
+        export_parquet,
+        reward_weights,
+    )
 
     data = dataset_to_export(args.target)  # ConfigError before anything is written
     if args.to == "minari":

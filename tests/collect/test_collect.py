@@ -9,9 +9,19 @@ import pytest
 from pydantic import ValidationError
 
 import rlformulate.collect.logger as collect_logger
-from rlformulate.collect import BehaviorSpec, CollectConfig, DDQNConfig, collect_lunarlander
+from rlformulate.collect import (
+    BehaviorSpec,
+    CollectConfig,
+    DDQNConfig,
+    collect_lunarlander,
+)
 from rlformulate.collect.rollout import env_reset_seed, episode_seeds
-from rlformulate.envs.lunarlander import FEATURES, REWARD_COMPONENTS, heuristic_action, make_env
+from rlformulate.envs.lunarlander import (
+    FEATURES,
+    REWARD_COMPONENTS,
+    heuristic_action,
+    make_env,
+)
 
 BEHAVIORS = [
     {"policy": "ddqn_best", "epsilon": 0.3, "episodes": 3},
@@ -235,7 +245,7 @@ def test_ddqn_options_that_need_the_fast_trainer():
 
 def test_checkpoints_are_hashed_when_saved_and_a_changed_one_is_not_unpickled(collected, tmp_path):
     from rlformulate.collect.ddqn import load_policy
-    from rlformulate.records import file_sha256
+    from rlformulate.files import file_sha256
 
     out, _ = collected
     saved = json.loads((out / "collect.json").read_text())["ddqn"]["checkpoints"]

@@ -1,9 +1,16 @@
 import numpy as np
 import pandas as pd
 
-from rlformulate.collect.matb import MATBCollectConfig, collect_matb
-from rlformulate.data import load_dataset
-from rlformulate.envs.matb import ACTION_SIZE, FEATURE_GROUPS, REWARD_COMPONENTS, r3_weights, rule_based_action
+from rlformulate.collect.matb import collect_matb
+from rlformulate.config.collect import MATBCollectConfig
+from rlformulate.data.table import load_dataset
+from rlformulate.envs.matb import (
+    ACTION_SIZE,
+    FEATURE_GROUPS,
+    REWARD_COMPONENTS,
+    r3_weights,
+    rule_based_action,
+)
 
 CFG = dict(participants=2, schedule=["UL", "OL"], block_s=60.0, epsilon=0.3)
 

@@ -7,9 +7,10 @@ import pytest
 import torch
 
 from rlformulate.config.sections import CQLConfig, FQEConfig
-from rlformulate.fast.loop import CompiledLosses, SharedForward
-from rlformulate.policies import ProjectedPolicy
-from rlformulate.train import fit_cql, fit_fqe
+from rlformulate.ope.fqe.fit import fit_fqe
+from rlformulate.policies.wrappers import ProjectedPolicy
+from rlformulate.training.cql import fit_cql
+from rlformulate.training.fast.loop import CompiledLosses, SharedForward
 from tests.fast.test_training import CQL, D_UNION, FQE, SUBSET, Recorder, synthetic
 
 pytestmark = pytest.mark.slow  # a cold inductor compile takes 10-20 s per graph
@@ -72,11 +73,11 @@ def _matmuls(fn) -> int:
 def test_the_compiled_cql_loss_runs_q_s_once_when_shared(share):
     import d3rlpy
 
-    from rlformulate.fast import TransitionSampler
-    from rlformulate.train import _encoder
+    from rlformulate.training.epochs import encoder_factory
+    from rlformulate.training.fast import TransitionSampler
 
     d3rlpy.seed(0)
-    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, encoder_factory=_encoder([8])).create(device="cpu:0")
+    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, encoder_factory=encoder_factory([8])).create(device="cpu:0")
     ds = synthetic(n=400)
     algo.create_impl((D_UNION,), 3)
     impl = algo.impl

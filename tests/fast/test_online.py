@@ -12,8 +12,8 @@ from d3rlpy.dataset import TransitionMiniBatch
 from d3rlpy.models.encoders import VectorEncoderFactory
 
 from rlformulate.envs.lunarlander import make_env
-from rlformulate.fast.loop import FusedAdam
-from rlformulate.fast.online import ReplayTable, fit_online_fast
+from rlformulate.training.fast.loop import FusedAdam
+from rlformulate.training.fast.online import ReplayTable, fit_online_fast
 
 
 def _algo(seed: int = 3, target_update_interval: int = 2):
@@ -153,7 +153,7 @@ def test_fit_online_fast_trains_and_calls_back_every_step():
 
 
 def test_soft_target_is_polyak_averaging_and_replaces_hard_copies():
-    from rlformulate.fast.online import _SoftTarget
+    from rlformulate.training.fast.online import _SoftTarget
 
     table = _filled_table()
     algo = _algo(target_update_interval=2)

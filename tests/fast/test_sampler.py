@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.stats import chisquare
 
-from rlformulate.fast import TransitionSampler, UnsupportedDataset
+from rlformulate.training.fast import TransitionSampler, UnsupportedDataset
 
 # (length, end) of each episode; a timeout episode of length 1 has no transition at all
 EPISODES = [(4, "terminal"), (3, "timeout"), (1, "terminal"), (1, "timeout"), (5, "timeout"), (2, "terminal")]

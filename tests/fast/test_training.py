@@ -5,10 +5,12 @@ import pytest
 import torch
 
 from rlformulate.config.sections import CQLConfig, FQEConfig
-from rlformulate.fast import fast_fitter
-from rlformulate.fast.loop import SharedForward
-from rlformulate.policies import ProjectedPolicy
-from rlformulate.train import TrainingDiverged, fit_cql, fit_fqe
+from rlformulate.ope.fqe.fit import fit_fqe
+from rlformulate.policies.wrappers import ProjectedPolicy
+from rlformulate.training.cql import fit_cql
+from rlformulate.training.epochs import TrainingDiverged
+from rlformulate.training.fast import fast_fitter
+from rlformulate.training.fast.loop import SharedForward
 
 D_UNION, ACTIONS = 5, 3
 SUBSET = np.array([0, 2, 3])
@@ -85,14 +87,14 @@ def train_cql(trainer, dataset, recorder=None):
 def test_fast_fitter_with_sampling_only_is_bit_identical_to_d3rlpys_fitter():
     import d3rlpy
 
-    from rlformulate.train import _encoder
+    from rlformulate.training.epochs import encoder_factory
 
     ds = synthetic(n=1500, dim=D_UNION)
     runs = []
     for kind in ("stock", "fast"):
         d3rlpy.seed(7)
         algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=32, target_update_interval=30, learning_rate=3e-4,
-                                              encoder_factory=_encoder([32, 32])).create(device="cpu:0")
+                                              encoder_factory=encoder_factory([32, 32])).create(device="cpu:0")
         kw = dict(n_steps=200, n_steps_per_epoch=50, experiment_name="x", with_timestamp=False,
                   logger_adapter=d3rlpy.logging.NoopAdapterFactory(), show_progress=False, save_interval=10**9)
         epochs = algo.fitter(ds, **kw) if kind == "stock" else fast_fitter(algo, ds, share_forward=False, fused_adam=False, **kw)
@@ -142,13 +144,13 @@ def test_precomputed_target_actions_are_the_policys_actions_on_each_batch():
     from d3rlpy.ope import DiscreteFQE
     from d3rlpy.ope import FQEConfig as D3FQEConfig
 
-    from rlformulate.fast import TransitionSampler
-    from rlformulate.fast.loop import TargetPolicyActions
-    from rlformulate.train import _encoder
+    from rlformulate.training.epochs import encoder_factory
+    from rlformulate.training.fast import TransitionSampler
+    from rlformulate.training.fast.loop import TargetPolicyActions
 
     union = synthetic(dim=D_UNION)
     policy = ProjectedPolicy(train_cql("fast", synthetic(dim=len(SUBSET), seed=4)), SUBSET)
-    fqe = DiscreteFQE(algo=policy, config=D3FQEConfig(encoder_factory=_encoder([32, 32])), device="cpu:0")
+    fqe = DiscreteFQE(algo=policy, config=D3FQEConfig(encoder_factory=encoder_factory([32, 32])), device="cpu:0")
     fqe.create_impl((D_UNION,), ACTIONS)
     sampler = TransitionSampler(union)
     targets = TargetPolicyActions(fqe.impl, sampler, chunk=1000)
@@ -215,10 +217,10 @@ def test_shared_forward_is_a_no_op_when_disabled():
 def test_fused_adam_is_used_while_training_and_hands_its_state_back():
     import d3rlpy
 
-    from rlformulate.train import _encoder
+    from rlformulate.training.epochs import encoder_factory
 
     d3rlpy.seed(0)
-    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, encoder_factory=_encoder([8])).create(device="cpu:0")
+    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, encoder_factory=encoder_factory([8])).create(device="cpu:0")
     epochs = fast_fitter(algo, synthetic(n=400), n_steps=40, n_steps_per_epoch=20, show_progress=False)
     next(epochs)
     wrapper = algo.impl.modules.optim

@@ -21,8 +21,14 @@ import pytest
 from distributed import Client
 from mlflow import MlflowClient
 
-from rlformulate.data import load_dataset
-from tests.flows.stack import can_hide_directories, dask_scheduler, dask_worker, mlflow_server, wait_for_workers
+from rlformulate.data.table import load_dataset
+from tests.flows.stack import (
+    can_hide_directories,
+    dask_scheduler,
+    dask_worker,
+    mlflow_server,
+    wait_for_workers,
+)
 from tests.flows.tiny import QUICK, TINY
 
 REWARD_QUICK = QUICK.with_name("reward.quick.yaml")

@@ -4,10 +4,10 @@ import pytest
 from mlflow import MlflowClient
 from prefect.states import Failed
 
-from rlformulate.child_runs import CandidateFailed
 from rlformulate.flows.runtime import retry_unless_diverged
 from rlformulate.flows.state_space import run_state_space_study
-from rlformulate.train import TrainingDiverged
+from rlformulate.runs.child_runs import CandidateFailed
+from rlformulate.training.epochs import TrainingDiverged
 from tests.flows.test_failures import DIVERGE
 from tests.flows.tiny import tiny_config
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from mlflow import MlflowClient
 
+from rlformulate.evaluation.selection import rank
 from rlformulate.flows.state_space import run_state_space_study
-from rlformulate.selection import rank
 from tests.flows.stack import ROOT, free_port, service, wait_http
 from tests.flows.tiny import tiny_config
 

@@ -13,14 +13,15 @@ import pytest
 from mlflow import MlflowClient
 
 from rlformulate import load_config, tracking
-from rlformulate.collect.matb import MATBCollectConfig, collect_matb
+from rlformulate.collect.matb import collect_matb
+from rlformulate.config.collect import MATBCollectConfig
 from rlformulate.config.sections import CandidateConfig, CQLConfig, DatasetConfig
-from rlformulate.references import resolve_reference
-from rlformulate.rewards import build_reward
-from rlformulate.sources import open_dataset
-from rlformulate.spaces import build_space
+from rlformulate.data.sources import open_dataset
+from rlformulate.formulation.rewards import build_reward
+from rlformulate.formulation.spaces import build_space
+from rlformulate.policies.references import resolve_reference
+from rlformulate.policies.trained import train_cql_policy
 from rlformulate.studies.online_eval import plan_sessions, run_session
-from rlformulate.trained_policy import train_cql_policy
 
 ROOT = Path(__file__).resolve().parents[2]
 SCHEMA = json.loads((ROOT / "tests/data/result.schema.json").read_text())

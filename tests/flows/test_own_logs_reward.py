@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from rlformulate.config.sections import RewardConfig, TableSchemaConfig
-from rlformulate.rewards import build_reward
-from rlformulate.user_files import read_user_file
+from rlformulate.data.user_files import read_user_file
+from rlformulate.formulation.rewards import build_reward
 from tests.flows.test_own_logs_example import ROOT, TINY
 from tests.own_logs import FEATURES, REWARDS, SCHEMA, sessions_frame, write_kind_config
 from tests.test_user_file_rejected import run_rejected

@@ -12,9 +12,10 @@ from importlib.metadata import version as installed
 import pytest
 from mlflow import MlflowClient
 
+from rlformulate.fingerprint import source_fingerprint
 from rlformulate.flows.state_space import run_state_space_study
 from rlformulate.tracking.runs import PROVENANCE_PACKAGES
-from rlformulate.version import __version__, source_fingerprint
+from rlformulate.version import __version__
 from tests.flows.tiny import tiny_config
 
 pytestmark = pytest.mark.slow

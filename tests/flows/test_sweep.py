@@ -8,7 +8,7 @@ from mlflow import MlflowClient
 import rlformulate.studies.state_space.evaluate
 from rlformulate.config.load import ConfigError
 from rlformulate.flows.sweep import run_sweep
-from rlformulate.sweep import parse_seeds, summarize
+from rlformulate.studies.state_space.sweep import parse_seeds, summarize
 from tests.flows.tiny import QUICK, TINY
 
 pytestmark = pytest.mark.slow
@@ -97,7 +97,7 @@ def test_cli_sweep_rejects_bad_seeds_with_exit_2_and_writes_nothing(tmp_path):
 
 def test_sweep_rejects_other_kinds_and_vary_data_without_a_collector(tmp_path):
     from rlformulate.studies import load_config
-    from rlformulate.sweep import varied_keys
+    from rlformulate.studies.state_space.sweep import varied_keys
 
     cfg = load_config(QUICK, TINY)
     assert varied_keys(cfg, True) == ["seed", "dataset.collect.seed"]

@@ -14,7 +14,7 @@ import numpy as np
 
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import get_estimator
-from rlformulate.ope.policies import TabularPolicy
+from rlformulate.ope.targets import TabularPolicy
 
 
 def state_of(observations: np.ndarray) -> np.ndarray:  # (N, 2) -> (N,)

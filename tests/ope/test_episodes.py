@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from rlformulate.ope.episodes import EpisodeBatch
-from rlformulate.ope.policies import EpsilonSoftGreedy, TabularPolicy
+from rlformulate.ope.targets import EpsilonSoftGreedy, TabularPolicy
 
 
 def three_episodes() -> EpisodeBatch:

@@ -3,9 +3,10 @@ import pytest
 import torch
 
 from rlformulate.ope.episodes import EpisodeBatch
-from rlformulate.ope.estimators import FQEQModel, get_estimator
-from rlformulate.ope.policies import EpsilonSoftGreedy
-from rlformulate.train import initial_state_values
+from rlformulate.ope.estimators import get_estimator
+from rlformulate.ope.fqe.fit import initial_state_values
+from rlformulate.ope.fqe.qmodel import FQEQModel
+from rlformulate.ope.targets import EpsilonSoftGreedy
 
 N, D, A = 64, 3, 4
 

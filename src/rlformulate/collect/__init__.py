@@ -1,8 +1,8 @@
 """Logging Lunar Lander data sets from behaviour policies (random, heuristic, Double DQN)."""
 
-from rlformulate.collect.config import BehaviorSpec, CollectConfig, DDQNConfig
 from rlformulate.collect.ddqn import train_ddqn
 from rlformulate.collect.logger import collect_lunarlander, dataset_schema_json
+from rlformulate.config.collect import BehaviorSpec, CollectConfig, DDQNConfig
 
 __all__ = [
     "BehaviorSpec",

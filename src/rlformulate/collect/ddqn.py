@@ -19,19 +19,13 @@ from d3rlpy.algos import DoubleDQNConfig, LinearDecayEpsilonGreedy
 from d3rlpy.dataset import FIFOBuffer, ReplayBuffer
 from d3rlpy.models.encoders import VectorEncoderFactory
 
-from rlformulate.collect.config import CollectConfig
 from rlformulate.collect.rollout import QPolicy, episode_seeds, run_episodes
+from rlformulate.config.collect import POLICY_FILES, CollectConfig
 from rlformulate.envs.lunarlander import make_env
-from rlformulate.fast.online import fit_online_fast
-from rlformulate.records import file_sha256
+from rlformulate.files import file_sha256
+from rlformulate.training.fast.online import fit_online_fast
 
 __all__ = ["POLICY_FILES", "evaluate_greedy", "load_policy", "train_ddqn"]
-
-#: Checkpoint file of each DDQN behaviour policy, relative to the output directory.
-POLICY_FILES: dict[str, str] = {
-    "ddqn_best": "policies/ddqn_best.d3",
-    "ddqn_avg": "policies/ddqn_avg.d3",
-}
 
 # SeedSequence namespaces under cfg.seed (logging uses namespace 0).
 _EVAL_NAMESPACE = 1
@@ -72,7 +66,7 @@ def load_policy(path: Path, sha256: str | None = None) -> Any:
 def train_ddqn(cfg: CollectConfig, out_dir: Path, show_progress: bool = True) -> dict[str, Any]:
     """Trains d3rlpy DoubleDQN online and saves the behaviour checkpoints.
 
-    ``ddqn.trainer`` picks the loop: ``fast`` (the default; ``rlformulate.fast.fit_online_fast``:
+    ``ddqn.trainer`` picks the loop: ``fast`` (the default; ``rlformulate.training.fast.fit_online_fast``:
     d3rlpy's update, ``ddqn.n_envs`` envs in lockstep, a tensor replay, the compiled loss) or
     ``d3rlpy`` (stock ``fit_online``). Either way there is one gradient step per environment step.
 

@@ -25,7 +25,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from tqdm.auto import tqdm
 
-from rlformulate.collect.config import CollectConfig
 from rlformulate.collect.ddqn import POLICY_FILES, load_policy, train_ddqn
 from rlformulate.collect.rollout import (
     EpisodeLog,
@@ -36,6 +35,7 @@ from rlformulate.collect.rollout import (
     episode_seeds,
     run_episodes,
 )
+from rlformulate.config.collect import CollectConfig
 from rlformulate.envs.lunarlander import ACTION_SIZE, FEATURES, REWARD_COMPONENTS
 
 __all__ = ["COMPONENT_PREFIX", "DATASET_SCHEMA", "collect_lunarlander", "dataset_schema_json"]

@@ -18,31 +18,14 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field
 from tqdm.auto import tqdm
 
+from rlformulate.config.collect import MATBCollectConfig
+
 COMPONENT_PREFIX = "r."
-
-
-class MATBCollectConfig(BaseModel):
-    """What to log from the MATB-II simulator."""
-
-    model_config = ConfigDict(extra="forbid")
-
-    env: Literal["rlformulate/MATB-v0"] = Field("rlformulate/MATB-v0", description="The simulator.")
-    seed: int = Field(0, ge=0, description="Seeds participants' sessions and the exploration.")
-    participants: int = Field(9, ge=1, description="Simulated participants (the study had 9 for the offline data).")
-    first_participant: int = Field(0, ge=0, description="Id of the first participant (ids are consecutive).")
-    sessions_per_participant: int = Field(1, ge=1, description="Sessions logged per participant.")
-    schedule: list[str] = Field(["OL", "UL", "OL", "NL", "UL", "NL", "OL"],
-                                description="Workload condition of each block (UL, NL, OL).")
-    block_s: float = Field(450.0, gt=0, description="Block length in seconds (7.5 min in the study).")
-    epsilon: float = Field(0.2, ge=0, le=1, description="Probability of a uniform random automation action.")
-    threshold: float = Field(33.0, description="Rule-based agent: automate when estimated overall workload >= this.")
 
 
 def matb_schema_json() -> dict:
@@ -58,7 +41,13 @@ def matb_schema_json() -> dict:
 
 def collect_matb(cfg: MATBCollectConfig, out_dir: Path, show_progress: bool = True) -> Path:
     """Run the sessions and write the logged table into ``out_dir``. Returns the parquet path."""
-    from rlformulate.envs.matb import ACTION_SIZE, FEATURES, REWARD_COMPONENTS, make_env, rule_based_action
+    from rlformulate.envs.matb import (
+        ACTION_SIZE,
+        FEATURES,
+        REWARD_COMPONENTS,
+        make_env,
+        rule_based_action,
+    )
 
     out_dir = Path(out_dir)
     out_dir.parent.mkdir(parents=True, exist_ok=True)

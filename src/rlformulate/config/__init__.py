@@ -6,7 +6,12 @@ from them. Each study kind's own model lives in its package (``rlformulate.studi
 ``rlformulate.studies.load_config`` reads a config of any kind.
 """
 
-from rlformulate.config.load import ConfigError, apply_overrides, read_config, validate_model
+from rlformulate.config.load import (
+    ConfigError,
+    apply_overrides,
+    read_config,
+    validate_model,
+)
 from rlformulate.config.sections import (
     BootstrapConfig,
     CandidateConfig,

@@ -10,8 +10,7 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
-from rlformulate.collect.config import CollectConfig
-from rlformulate.collect.matb import MATBCollectConfig
+from rlformulate.config.collect import CollectConfig, MATBCollectConfig
 
 MAX_SEED = 2**32 - 1  # d3rlpy.seed seeds numpy's legacy generator, which takes 0 .. 2**32 - 1
 PositiveInt = Annotated[int, Field(ge=1)]

@@ -15,7 +15,7 @@ import numpy as np
 from rlformulate.ope.bootstrap import Estimate
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import Estimator, QModel
-from rlformulate.ope.policies import TargetPolicy
+from rlformulate.ope.targets import TargetPolicy
 
 
 def resample_counts(n_episodes: int, n_resamples: int, seed: int = 0) -> np.ndarray:  # (B, E)

@@ -13,8 +13,8 @@ from pathlib import Path
 import yaml
 
 from rlformulate import tracking
-from rlformulate.records import write_atomic
-from rlformulate.results import recorded
+from rlformulate.files import write_atomic
+from rlformulate.runs.fan_in import recorded
 from rlformulate.studies.registry import get
 
 _STYLE = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}

@@ -34,7 +34,12 @@ from rlformulate.tracking.runs import (
     set_tags,
     start_run,
 )
-from rlformulate.tracking.views import compare_url, experiment_url, share_view, study_experiments
+from rlformulate.tracking.views import (
+    compare_url,
+    experiment_url,
+    share_view,
+    study_experiments,
+)
 
 __all__ = [
     "MLflowAdapter", "retry_locked", "run_exists", "MLflowAdapterFactory", "MLflowRecorder", "NullRecorder", "PolicyModel", "artifact_location", "child_runs", "copy_run", "end_run",

@@ -15,9 +15,13 @@ import mlflow.pyfunc
 import numpy as np
 import pandas as pd
 from mlflow.exceptions import MlflowException
-from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, ErrorCode
+from mlflow.protos.databricks_pb2 import (
+    ALREADY_EXISTS,
+    RESOURCE_ALREADY_EXISTS,
+    ErrorCode,
+)
 
-from rlformulate.records import file_sha256
+from rlformulate.files import file_sha256
 from rlformulate.tracking.runs import _client, retry_locked
 
 _GLOBAL_URI_LOCK = threading.Lock()
@@ -32,7 +36,7 @@ def check_policy_sha256(policy_dir: Path, recorded: str | None) -> None:
     """Refuse a ``policy.d3`` other than the one saved: it is a pickle, and unpickling runs code.
 
     ``save_policy`` records its sha256 in ``policy.json``; the ``study:`` and ``models:/`` references
-    check it too (``rlformulate.references``). Raises PolicyFileChanged.
+    check it too (``rlformulate.policies.references``). Raises PolicyFileChanged.
     """
     d3 = Path(policy_dir) / "policy.d3"
     if not recorded:

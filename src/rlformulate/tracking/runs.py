@@ -20,7 +20,12 @@ import mlflow.pyfunc
 import numpy as np
 from mlflow.entities import DatasetInput, InputTag, Metric, Param, RunTag
 from mlflow.exceptions import MlflowException
-from mlflow.protos.databricks_pb2 import ALREADY_EXISTS, RESOURCE_ALREADY_EXISTS, RESOURCE_DOES_NOT_EXIST, ErrorCode
+from mlflow.protos.databricks_pb2 import (
+    ALREADY_EXISTS,
+    RESOURCE_ALREADY_EXISTS,
+    RESOURCE_DOES_NOT_EXIST,
+    ErrorCode,
+)
 from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT
 
 MAX_PARAM_VALUE_LENGTH = 6000  # mlflow.utils.validation.MAX_PARAM_VAL_LENGTH
@@ -196,14 +201,15 @@ def provenance_tags() -> dict[str, str]:
     """What produced a run: rlformulate's version and source fingerprint, Python's and each package's version.
 
     ``rlformulate.source`` is the fingerprint of the package's own source that every cache key
-    holds (``rlformulate.version.source_fingerprint``); ``rlformulate.versions.<package>`` are the
+    holds (``rlformulate.fingerprint.source_fingerprint``); ``rlformulate.versions.<package>`` are the
     installed distributions' versions (read from their metadata, nothing is imported).
     """
     import platform
     from importlib.metadata import PackageNotFoundError
     from importlib.metadata import version as installed
 
-    from rlformulate.version import __version__, source_fingerprint
+    from rlformulate.fingerprint import source_fingerprint
+    from rlformulate.version import __version__
 
     tags = {"rlformulate.version": __version__, "rlformulate.source": source_fingerprint(),
             "rlformulate.versions.python": platform.python_version()}

@@ -8,12 +8,25 @@
 - ``results``: the long-format table, its analysis and the record; ``report``: the printed tables.
 """
 
-from rlformulate.studies.online_eval.analysis import Analysis, analyze, mann_whitney, read_table, summarize
+from rlformulate.studies.online_eval.analysis import (
+    Analysis,
+    analyze,
+    mann_whitney,
+    read_table,
+    summarize,
+)
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
 from rlformulate.studies.online_eval.evaluate import evaluate_session, run_session
-from rlformulate.studies.online_eval.plan import block_schedule, plan_sessions, validate_online_eval
+from rlformulate.studies.online_eval.plan import (
+    block_schedule,
+    plan_sessions,
+    validate_online_eval,
+)
 from rlformulate.studies.online_eval.report import render_online_eval
-from rlformulate.studies.online_eval.results import build_online_result, record_online_result
+from rlformulate.studies.online_eval.results import (
+    build_online_result,
+    record_online_result,
+)
 from rlformulate.studies.online_eval.sessions import ParticipantSession, assign_agents
 from rlformulate.studies.registry import StudyKind, register
 

@@ -28,8 +28,8 @@ import numpy as np
 import pandas as pd
 
 from rlformulate.config.load import ConfigError
+from rlformulate.files import write_atomic
 from rlformulate.plotting import pyplot, save_figure
-from rlformulate.records import write_atomic
 
 COLUMNS = ("participant", "agent", "condition", "metric", "value")
 CONDITION_ORDER = ("UL", "NL", "OL", "overall")

@@ -13,7 +13,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from rlformulate.config.sections import RewardConfig, StrictModel, StudyBase
-from rlformulate.references import parse_reference
+from rlformulate.policies.references import parse_reference
 from rlformulate.studies.online_eval.sessions import participant_sessions
 
 CONDITIONS = ("UL", "NL", "OL")

@@ -26,18 +26,23 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from rlformulate.child_runs import TrackingHandle, in_child_run
 from rlformulate.config.sections import CandidateConfig, DerivedFeatureConfig
-from rlformulate.data import LoggedDataset
-from rlformulate.records import write_atomic
-from rlformulate.references import PolicyHandle, load_policy
-from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.spaces import StateSpace, build_space, observe, offline_observations
+from rlformulate.data.table import LoggedDataset
+from rlformulate.files import write_atomic
+from rlformulate.formulation.rewards import RewardFunction, build_reward
+from rlformulate.formulation.spaces import (
+    StateSpace,
+    build_space,
+    observe,
+    offline_observations,
+)
+from rlformulate.policies.references import PolicyHandle, load_policy
+from rlformulate.runs.child_runs import TrackingHandle, in_child_run
 from rlformulate.studies.online_eval.config import FinetuneConfig, OnlineEvalConfig
 from rlformulate.studies.online_eval.plan import block_schedule
 from rlformulate.studies.online_eval.sessions import ParticipantSession
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import TrainingDiverged
+from rlformulate.training.epochs import TrainingDiverged
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")
@@ -165,7 +170,7 @@ def finetune_cql(algo, observations: np.ndarray, actions: np.ndarray, rewards: n
                   with_timestamp=False, logger_adapter=NoopAdapterFactory(), show_progress=False,
                   save_interval=10**9)
     if cfg.trainer == "fast":
-        from rlformulate.fast import fast_fitter
+        from rlformulate.training.fast import fast_fitter
 
         epochs = fast_fitter(algo, data, **kwargs)
     else:

@@ -10,14 +10,17 @@ from pathlib import Path
 
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
-from rlformulate.data import LoggedDataset
-from rlformulate.references import PolicyHandle, resolve_reference
-from rlformulate.rewards import build_reward
-from rlformulate.session import FlowRun, open_session
+from rlformulate.data.schemas import dataset_schema
+from rlformulate.data.table import LoggedDataset
+from rlformulate.fingerprint import cache_version
+from rlformulate.formulation.rewards import build_reward
+from rlformulate.policies.references import PolicyHandle, resolve_reference
+from rlformulate.runs.execution import FlowRun, open_session
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
-from rlformulate.studies.online_eval.sessions import ParticipantSession, participant_sessions
-from rlformulate.validate import dataset_schema
-from rlformulate.version import cache_version
+from rlformulate.studies.online_eval.sessions import (
+    ParticipantSession,
+    participant_sessions,
+)
 
 AGENTS = ("RB", "RL", "RLFT")
 DECISION_S = 5.0  # simulated seconds per env step (rlformulate.envs.matb.DECISION_S)

@@ -13,7 +13,13 @@ import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
-from rlformulate.studies.online_eval.analysis import CONDITION_ORDER, analyze, in_order, read_table, summary_table
+from rlformulate.studies.online_eval.analysis import (
+    CONDITION_ORDER,
+    analyze,
+    in_order,
+    read_table,
+    summary_table,
+)
 
 
 def render_summary(summary: pd.DataFrame, console: Console, title: str = "") -> None:

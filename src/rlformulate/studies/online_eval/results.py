@@ -13,9 +13,9 @@ from pathlib import Path
 import pandas as pd
 
 from rlformulate import tracking
-from rlformulate.data import LoggedDataset
-from rlformulate.records import write_atomic
-from rlformulate.results import close_record, open_record, recorded, table_note
+from rlformulate.data.table import LoggedDataset
+from rlformulate.files import write_atomic
+from rlformulate.runs.fan_in import close_record, open_record, recorded, table_note
 from rlformulate.studies.online_eval.analysis import COLUMNS, analyze
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
 from rlformulate.studies.online_eval.plan import plan_sessions

@@ -10,7 +10,11 @@
 from rlformulate.studies.ope_quality.behavior import prepare_behavior
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.evaluate import evaluate_policy, score_policy
-from rlformulate.studies.ope_quality.plan import QualityPlan, plan_quality_study, validate_ope_quality
+from rlformulate.studies.ope_quality.plan import (
+    QualityPlan,
+    plan_quality_study,
+    validate_ope_quality,
+)
 from rlformulate.studies.ope_quality.report import render_ope_quality
 from rlformulate.studies.ope_quality.results import build_quality_result, record_quality
 from rlformulate.studies.registry import StudyKind, register

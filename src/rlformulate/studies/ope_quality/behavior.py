@@ -8,13 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
-from rlformulate.data import LoggedDataset
+from rlformulate.data.table import LoggedDataset
+from rlformulate.files import write_atomic
+from rlformulate.fingerprint import cache_version, reuse_saved
+from rlformulate.formulation.spaces import offline_observations
 from rlformulate.ope.behavior import behavior_probs
-from rlformulate.records import write_atomic
-from rlformulate.spaces import offline_observations
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
-from rlformulate.studies.ope_quality.plan import _behavior_source, _digest, plan_quality_study
-from rlformulate.version import cache_version, reuse_saved
+from rlformulate.studies.ope_quality.plan import (
+    _behavior_source,
+    _digest,
+    plan_quality_study,
+)
 
 LOG = logging.getLogger("rlformulate")
 

@@ -11,11 +11,24 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
-from rlformulate.config.sections import CandidateConfig, CQLConfig, OPEConfig, RewardConfig, StrictModel, StudyBase
+from rlformulate.config.sections import (
+    CandidateConfig,
+    CQLConfig,
+    OPEConfig,
+    RewardConfig,
+    StrictModel,
+    StudyBase,
+)
 from rlformulate.ope.estimators import estimator_names
-from rlformulate.references import parse_reference
+from rlformulate.policies.references import parse_reference
 
 
 def _all_estimators() -> list[str]:

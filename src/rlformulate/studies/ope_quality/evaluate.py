@@ -20,23 +20,34 @@ from pathlib import Path
 
 import numpy as np
 
-from rlformulate.child_runs import TrackingHandle, in_child_run
-from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.data.table import LoggedDataset, to_mdp_dataset
+from rlformulate.evaluation.ground_truth import rollout
+from rlformulate.formulation.spaces import offline_observations
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.episodes import EpisodeBatch
-from rlformulate.ope.estimators import FQEQModel, get_estimator
+from rlformulate.ope.estimators import get_estimator
+from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
+from rlformulate.ope.fqe.fit import fit_fqe, fit_fqe_ensemble
+from rlformulate.ope.fqe.qmodel import FQEQModel
 from rlformulate.ope.intervals import bootstrap_estimator
-from rlformulate.ope.policies import EpsilonSoftGreedy
-from rlformulate.ope.terms import ImportanceWeightOverflow, effective_sample_size, per_decision_weights
-from rlformulate.policies import EpsilonSoftPolicy, ProjectedPolicy
-from rlformulate.references import PolicyHandle, load_policy, policy_index, resolve_reference
-from rlformulate.rollout import rollout
-from rlformulate.spaces import offline_observations
+from rlformulate.ope.targets import EpsilonSoftGreedy
+from rlformulate.ope.terms import (
+    ImportanceWeightOverflow,
+    effective_sample_size,
+    per_decision_weights,
+)
+from rlformulate.policies.references import (
+    PolicyHandle,
+    load_policy,
+    policy_index,
+    resolve_reference,
+)
+from rlformulate.policies.trained import train_cql_policy
+from rlformulate.policies.wrappers import EpsilonSoftPolicy, ProjectedPolicy
+from rlformulate.runs.child_runs import TrackingHandle, in_child_run
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import QualityPlan, plan_quality_study
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import check_convergence, convergence_metrics, fit_fqe, fit_fqe_ensemble
-from rlformulate.trained_policy import train_cql_policy
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")

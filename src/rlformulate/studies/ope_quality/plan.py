@@ -15,14 +15,15 @@ from pathlib import Path
 from rlformulate import tracking
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import TableSchemaConfig
-from rlformulate.data import LoggedDataset
-from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.session import FlowRun, open_session
-from rlformulate.spaces import StateSpace, study_space
+from rlformulate.data.schemas import dataset_schema
+from rlformulate.data.table import LoggedDataset
+from rlformulate.fingerprint import cache_version
+from rlformulate.formulation.rewards import RewardFunction, build_reward
+from rlformulate.formulation.spaces import StateSpace, study_space
+from rlformulate.policies.references import check_reference
+from rlformulate.runs.execution import FlowRun, open_session
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.truth import read_given_truth
-from rlformulate.validate import check_reference, dataset_schema
-from rlformulate.version import cache_version
 
 
 @dataclass(frozen=True)

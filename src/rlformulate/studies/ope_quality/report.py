@@ -11,7 +11,7 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
-from rlformulate.selection import verdict_text
+from rlformulate.evaluation.selection import verdict_text
 
 TRUTH = "discounted_mean"  # the estimators estimate the discounted return from the initial states
 

@@ -7,13 +7,8 @@ import io
 from pathlib import Path
 
 from rlformulate import tracking
-from rlformulate.data import LoggedDataset
-from rlformulate.ope.estimators import get_estimator
-from rlformulate.ope.quality import METRICS, estimator_quality
-from rlformulate.plotting import plot_estimates_vs_truth
-from rlformulate.records import write_atomic
-from rlformulate.results import close_record, log_plot, log_training_curves, open_record, recorded, table_note
-from rlformulate.selection import (
+from rlformulate.data.table import LoggedDataset
+from rlformulate.evaluation.selection import (
     estimate_columns,
     ope_ties,
     rank,
@@ -21,6 +16,18 @@ from rlformulate.selection import (
     selection_metric,
     selection_rule,
     verdict,
+)
+from rlformulate.files import write_atomic
+from rlformulate.ope.estimators import get_estimator
+from rlformulate.ope.quality import METRICS, estimator_quality
+from rlformulate.plotting import plot_estimates_vs_truth
+from rlformulate.runs.fan_in import (
+    close_record,
+    log_plot,
+    log_training_curves,
+    open_record,
+    recorded,
+    table_note,
 )
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.report import TRUTH, render_ope_quality

@@ -10,10 +10,17 @@
 from rlformulate.studies.registry import StudyKind, register
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.studies.reward.evaluate import evaluate_reward, score_reward
-from rlformulate.studies.reward.plan import RewardPlan, plan_reward_study, validate_reward_study
-from rlformulate.studies.reward.policies import policy_values, prepare_policies
+from rlformulate.studies.reward.plan import (
+    RewardPlan,
+    plan_reward_study,
+    validate_reward_study,
+)
+from rlformulate.studies.reward.policy_pair import policy_values, prepare_policies
 from rlformulate.studies.reward.report import render_reward
-from rlformulate.studies.reward.results import build_reward_result, record_reward_selection
+from rlformulate.studies.reward.results import (
+    build_reward_result,
+    record_reward_selection,
+)
 
 KIND = register(StudyKind(
     name="reward",

@@ -11,8 +11,14 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator, model_validator
 
-from rlformulate.config.sections import CandidateConfig, CQLConfig, RewardConfig, StrictModel, StudyBase
-from rlformulate.references import parse_reference
+from rlformulate.config.sections import (
+    CandidateConfig,
+    CQLConfig,
+    RewardConfig,
+    StrictModel,
+    StudyBase,
+)
+from rlformulate.policies.references import parse_reference
 
 
 class TrainedPolicyConfig(StrictModel):

@@ -13,20 +13,22 @@ import logging
 import time
 from pathlib import Path
 
-from rlformulate.child_runs import TrackingHandle, in_child_run
-from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.data.table import LoggedDataset, to_mdp_dataset
+from rlformulate.evaluation.ground_truth import rollout
+from rlformulate.files import contained
+from rlformulate.formulation.spaces import offline_observations
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
-from rlformulate.policies import ProjectedPolicy, save_policy
-from rlformulate.records import contained
-from rlformulate.references import PolicyHandle, load_policy, policy_index
-from rlformulate.rollout import rollout
-from rlformulate.spaces import offline_observations
+from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
+from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.policies.references import PolicyHandle, load_policy, policy_index
+from rlformulate.policies.wrappers import ProjectedPolicy, save_policy
+from rlformulate.runs.child_runs import TrackingHandle, in_child_run
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.studies.reward.plan import ROLES, plan_reward_study
 from rlformulate.studies.reward.report import plot_separation
 from rlformulate.studies.reward.separation import separation
 from rlformulate.tracking import NullRecorder
-from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
+from rlformulate.training.cql import fit_cql
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")

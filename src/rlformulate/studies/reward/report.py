@@ -9,7 +9,11 @@ from rich.table import Table
 
 from rlformulate.plotting import confidence_label, pyplot, save_figure
 from rlformulate.studies.reward.config import SeparationConfig
-from rlformulate.studies.reward.separation import Separation, histogram_distributions, pooled_standardize
+from rlformulate.studies.reward.separation import (
+    Separation,
+    histogram_distributions,
+    pooled_standardize,
+)
 
 
 def plot_separation(good, bad, sep: Separation, cfg: SeparationConfig, title: str, path: Path) -> Path:

@@ -5,8 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 from rlformulate import tracking
-from rlformulate.data import LoggedDataset
-from rlformulate.results import close_record, log_training_curves, open_record, register_champion, table_note
+from rlformulate.data.table import LoggedDataset
+from rlformulate.runs.fan_in import (
+    close_record,
+    log_training_curves,
+    open_record,
+    register_champion,
+    table_note,
+)
 from rlformulate.studies.reward.config import RewardStudyConfig
 from rlformulate.studies.reward.report import render_reward
 

@@ -15,8 +15,8 @@ from rlformulate.config.sections import (
     SelectionConfig,
     StudyBase,
 )
-from rlformulate.spaces import group_candidates
-from rlformulate.validate import dataset_groups
+from rlformulate.data.schemas import dataset_groups
+from rlformulate.formulation.spaces import group_candidates
 
 
 class StudyConfig(StudyBase):

@@ -14,20 +14,26 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from rlformulate.child_runs import TrackingHandle, in_child_run, run_info_or_none
-from rlformulate.data import LoggedDataset, to_mdp_dataset
+from rlformulate.data.table import LoggedDataset, to_mdp_dataset
+from rlformulate.evaluation.ground_truth import rollout
+from rlformulate.evaluation.utilization import state_utilization
+from rlformulate.files import contained
+from rlformulate.formulation.spaces import (
+    StateSpace,
+    offline_observations,
+    projection_indices,
+)
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
+from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 from rlformulate.plotting import plot_utilization
-from rlformulate.policies import ProjectedPolicy, RandomPolicy, save_policy
-from rlformulate.records import contained
-from rlformulate.rollout import rollout
-from rlformulate.spaces import StateSpace, offline_observations, projection_indices
+from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy, save_policy
+from rlformulate.runs.child_runs import TrackingHandle, in_child_run, run_info_or_none
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.plan import plan_study
 from rlformulate.tracking import NullRecorder
 from rlformulate.tracking.registry import load_checked_policy
-from rlformulate.train import check_convergence, convergence_metrics, fit_cql, fit_fqe_ensemble
-from rlformulate.utilization import state_utilization
+from rlformulate.training.cql import fit_cql
 from rlformulate.version import __version__
 
 LOG = logging.getLogger("rlformulate")

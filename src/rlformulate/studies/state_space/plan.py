@@ -11,13 +11,13 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from rlformulate.data import LoggedDataset
-from rlformulate.rewards import RewardFunction, build_reward
-from rlformulate.session import FlowRun, open_session
-from rlformulate.spaces import StateSpace, build_space, union_space
+from rlformulate.data.schemas import dataset_schema
+from rlformulate.data.table import LoggedDataset
+from rlformulate.fingerprint import cache_version
+from rlformulate.formulation.rewards import RewardFunction, build_reward
+from rlformulate.formulation.spaces import StateSpace, build_space, union_space
+from rlformulate.runs.execution import FlowRun, open_session
 from rlformulate.studies.state_space.config import StudyConfig
-from rlformulate.validate import dataset_schema
-from rlformulate.version import cache_version
 
 
 @dataclass(frozen=True)

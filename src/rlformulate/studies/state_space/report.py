@@ -5,8 +5,8 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
+from rlformulate.evaluation.selection import verdict_text
 from rlformulate.plotting import confidence_label
-from rlformulate.selection import verdict_text
 
 
 def _fmt(x: float | None, digits: int = 1) -> str:

@@ -5,10 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from rlformulate import tracking
-from rlformulate.data import LoggedDataset
-from rlformulate.plotting import plot_estimates, plot_utilization_shares
-from rlformulate.results import close_record, log_plot, log_training_curves, open_record, register_champion, table_note
-from rlformulate.selection import (
+from rlformulate.data.table import LoggedDataset
+from rlformulate.evaluation.selection import (
     estimate_columns,
     ope_ties,
     rank,
@@ -16,6 +14,15 @@ from rlformulate.selection import (
     selection_metric,
     selection_rule,
     verdict,
+)
+from rlformulate.plotting import plot_estimates, plot_utilization_shares
+from rlformulate.runs.fan_in import (
+    close_record,
+    log_plot,
+    log_training_curves,
+    open_record,
+    register_champion,
+    table_note,
 )
 from rlformulate.studies.state_space.config import StudyConfig
 from rlformulate.studies.state_space.report import render_state_space

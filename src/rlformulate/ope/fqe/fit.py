@@ -1,0 +1,123 @@
+"""Fitting FQE with d3rlpy: DiscreteFQE on the union space, one fit or a bootstrap ensemble, and V(s0).
+
+The fits run through the same checked epoch loop as CQL (``rlformulate.training.epochs``). A
+stochastic target policy is fitted with the expected target (``rlformulate.ope.fqe.expected``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rlformulate.config.sections import FQEConfig
+from rlformulate.training.epochs import (
+    EpochLog,
+    check_finite,
+    encoder_factory,
+    fit_epochs,
+)
+
+
+def fit_fqe(
+    policy,  # ProjectedPolicy over the union space
+    dataset,  # d3rlpy MDPDataset on the union space
+    cfg: FQEConfig,
+    gamma: float,
+    seed: int,
+    initial_observations: np.ndarray,  # (n0, D_union)
+    logger_adapter=None,
+    show_progress: bool = False,
+    label: str = "fqe",
+):
+    """Fit d3rlpy DiscreteFQE for ``policy``. Returns (fqe, per-epoch mean initial-state values).
+
+    A stochastic ``policy`` (one with ``target_action_probs``, such as the random baseline) is
+    evaluated with the expected target sum_a pi(a|s') Q(s', a) (``rlformulate.ope.fqe.expected``).
+    """
+    import d3rlpy
+    from d3rlpy.ope import DiscreteFQE
+    from d3rlpy.ope import FQEConfig as D3FQEConfig
+
+    from rlformulate.ope.fqe.expected import (
+        ExpectedDiscreteFQE,
+        StochasticTarget,
+        is_stochastic,
+    )
+
+    d3rlpy.seed(seed)
+    stochastic = is_stochastic(policy)
+    fqe = (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
+        algo=StochasticTarget(policy) if stochastic else policy,
+        config=D3FQEConfig(
+            learning_rate=cfg.learning_rate,
+            batch_size=cfg.batch_size,
+            gamma=gamma,
+            target_update_interval=cfg.target_update_interval,
+            encoder_factory=encoder_factory(cfg.hidden_units),
+        ),
+        device="cpu:0",
+    )
+    logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
+    curve: list[float] = []
+    log = EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
+    for epoch, metrics in fit_epochs(
+        fqe, dataset, cfg,
+        experiment_name="fqe",
+        with_timestamp=False,
+        logger_adapter=logger_adapter,
+        show_progress=show_progress,
+        save_interval=10**9,
+    ):
+        check_finite("FQE", epoch, metrics)
+        curve.append(float(initial_state_values(fqe, initial_observations, policy).mean()))
+        log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
+    return fqe, curve
+
+
+def bootstrap_episode_rows(episodes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Rows of a bootstrap resample of whole episodes (drawn with replacement), episode after episode, (N',)."""
+    ids, first, counts = np.unique(episodes, return_index=True, return_counts=True)
+    order = np.argsort(episodes, kind="stable")  # rows grouped by episode, in their logged order
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    chosen = rng.integers(0, len(ids), size=len(ids))
+    return np.concatenate([order[starts[i]:starts[i] + counts[i]] for i in chosen])
+
+
+def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,
+                     seed: int, initial_observations: np.ndarray, **fit_kwargs):
+    """``cfg.ensemble`` FQE fits; returns (first fit, its curve, V(s0) of every fit (K, n0)).
+
+    With ``ensemble: 1``, one fit on all the data. With K > 1, fit k learns from a bootstrap resample
+    of the episodes with seed ``seed + k``, so the spread of the K fits holds FQE's fitting and
+    data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them).
+    """
+    import dataclasses
+
+    from rlformulate.data.table import to_mdp_dataset
+
+    if cfg.ensemble == 1:
+        fqe, curve = fit_fqe(policy, to_mdp_dataset(observations, dataset, rewards), cfg, gamma, seed,
+                             initial_observations, **fit_kwargs)
+        return fqe, curve, initial_state_values(fqe, initial_observations, policy)[None, :]
+    episodes = dataset.frame[dataset.schema.episode].to_numpy()
+    fits, values = [], []
+    for k in range(cfg.ensemble):
+        rows = bootstrap_episode_rows(episodes, np.random.default_rng([seed, k]))
+        sub = dataclasses.replace(dataset, frame=dataset.frame.iloc[rows].reset_index(drop=True))
+        kwargs = fit_kwargs if k == 0 else {**fit_kwargs, "logger_adapter": None}  # fit 0's curve is logged
+        label = f"{fit_kwargs.get('label', 'fqe')} [{k + 1}/{cfg.ensemble}]"
+        fqe, curve = fit_fqe(policy, to_mdp_dataset(observations[rows], sub, rewards[rows]), cfg, gamma, seed + k,
+                             initial_observations, **{**kwargs, "label": label})
+        fits.append((fqe, curve))
+        values.append(initial_state_values(fqe, initial_observations, policy))
+    return fits[0][0], fits[0][1], np.stack(values)
+
+
+def initial_state_values(fqe, observations: np.ndarray, policy=None) -> np.ndarray:
+    """V(s0) = Q(s0, pi(s0)) for each initial state, shape (n0,); sum_a pi(a|s0) Q(s0, a) for a stochastic policy."""
+    from rlformulate.ope.fqe.expected import expected_values, is_stochastic
+
+    if policy is not None and is_stochastic(policy):
+        return expected_values(fqe, policy, observations)
+    obs = np.asarray(observations, dtype=np.float32)
+    actions = fqe.predict(obs)
+    return np.asarray(fqe.predict_value(obs, actions), dtype=np.float64).reshape(-1)
