@@ -36,7 +36,6 @@ from rlformulate.config.collect import POLICY_FILES
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import DatasetConfig, TableSchemaConfig
 from rlformulate.files import file_sha256
-from rlformulate.policies.wrappers import ConstantPolicy, RandomPolicy
 
 Kind = Literal["random", "constant", "checkpoint", "models", "study", "train"]
 FORMS = ("'random', 'constant:<action>', 'checkpoint:<name>', 'models:/<name>@<alias>', "
@@ -245,6 +244,8 @@ def resolve_reference(
 
 def load_policy(handle: PolicyHandle, seed: int = 0):
     """The policy object: a d3rlpy algorithm, ``RandomPolicy`` for ``random``, ``ConstantPolicy`` for ``constant:``."""
+    from rlformulate.policies.wrappers import ConstantPolicy, RandomPolicy  # torch: loaded with a policy, not a config
+
     if handle.kind == "constant":
         return ConstantPolicy(handle.source["action"], handle.action_size)
     if handle.path is None:

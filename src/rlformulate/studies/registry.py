@@ -51,6 +51,21 @@ def get(name: str) -> StudyKind:
         raise KeyError(f"unknown study kind {name!r}; known: {known_kinds()}") from None
 
 
+def lazy_exports(package: str, exports: dict[str, str]) -> Callable[[str], object]:
+    """A module ``__getattr__`` (PEP 562) for a kind's package: ``name`` loads from ``package.<exports[name]>`` on first use.
+
+    A kind registers its config model, validator and renderer on import, and nothing heavier:
+    reading a config needs neither d3rlpy nor torch, which its ``evaluate`` module imports.
+    """
+
+    def __getattr__(name: str):
+        if name not in exports:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        return getattr(importlib.import_module(f"{package}.{exports[name]}"), name)
+
+    return __getattr__
+
+
 def kinds() -> list[StudyKind]:
     """Every registered kind, in registration order."""
     return list(_KINDS.values())

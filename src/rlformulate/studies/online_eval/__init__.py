@@ -8,27 +8,14 @@
 - ``results``: the long-format table, its analysis and the record; ``report``: the printed tables.
 """
 
-from rlformulate.studies.online_eval.analysis import (
-    Analysis,
-    analyze,
-    mann_whitney,
-    read_table,
-    summarize,
-)
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
-from rlformulate.studies.online_eval.evaluate import evaluate_session, run_session
 from rlformulate.studies.online_eval.plan import (
     block_schedule,
     plan_sessions,
     validate_online_eval,
 )
 from rlformulate.studies.online_eval.report import render_online_eval
-from rlformulate.studies.online_eval.results import (
-    build_online_result,
-    record_online_result,
-)
-from rlformulate.studies.online_eval.sessions import ParticipantSession, assign_agents
-from rlformulate.studies.registry import StudyKind, register
+from rlformulate.studies.registry import StudyKind, lazy_exports, register
 
 KIND = register(StudyKind(
     name="online_eval",
@@ -41,3 +28,18 @@ KIND = register(StudyKind(
 __all__ = ["KIND", "Analysis", "OnlineEvalConfig", "ParticipantSession", "analyze", "assign_agents", "block_schedule",
            "build_online_result", "evaluate_session", "mann_whitney", "plan_sessions", "read_table",
            "record_online_result", "render_online_eval", "run_session", "summarize", "validate_online_eval"]
+
+# The rest loads on first use (``evaluate`` imports d3rlpy and torch): reading a config needs neither.
+__getattr__ = lazy_exports(__name__, {
+    "Analysis": "analysis",
+    "analyze": "analysis",
+    "mann_whitney": "analysis",
+    "read_table": "analysis",
+    "summarize": "analysis",
+    "evaluate_session": "evaluate",
+    "run_session": "evaluate",
+    "build_online_result": "results",
+    "record_online_result": "results",
+    "ParticipantSession": "sessions",
+    "assign_agents": "sessions",
+})

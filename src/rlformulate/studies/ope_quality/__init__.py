@@ -7,17 +7,14 @@
 - ``results``: each estimator's quality against the ground truth and the record; ``report``: the tables.
 """
 
-from rlformulate.studies.ope_quality.behavior import prepare_behavior
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
-from rlformulate.studies.ope_quality.evaluate import evaluate_policy, score_policy
 from rlformulate.studies.ope_quality.plan import (
     QualityPlan,
     plan_quality_study,
     validate_ope_quality,
 )
 from rlformulate.studies.ope_quality.report import render_ope_quality
-from rlformulate.studies.ope_quality.results import build_quality_result, record_quality
-from rlformulate.studies.registry import StudyKind, register
+from rlformulate.studies.registry import StudyKind, lazy_exports, register
 
 KIND = register(StudyKind(
     name="ope_quality",
@@ -30,3 +27,12 @@ KIND = register(StudyKind(
 __all__ = ["KIND", "OPEQualityStudyConfig", "QualityPlan", "build_quality_result", "evaluate_policy",
            "plan_quality_study", "prepare_behavior", "record_quality", "render_ope_quality", "score_policy",
            "validate_ope_quality"]
+
+# The rest loads on first use (``evaluate`` imports d3rlpy and torch): reading a config needs neither.
+__getattr__ = lazy_exports(__name__, {
+    "prepare_behavior": "behavior",
+    "evaluate_policy": "evaluate",
+    "score_policy": "evaluate",
+    "build_quality_result": "results",
+    "record_quality": "results",
+})

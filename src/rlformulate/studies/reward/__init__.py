@@ -7,20 +7,14 @@
 - ``results``: ranking by separation and its record; ``report``: the printed table and plot.
 """
 
-from rlformulate.studies.registry import StudyKind, register
+from rlformulate.studies.registry import StudyKind, lazy_exports, register
 from rlformulate.studies.reward.config import RewardStudyConfig
-from rlformulate.studies.reward.evaluate import evaluate_reward, score_reward
 from rlformulate.studies.reward.plan import (
     RewardPlan,
     plan_reward_study,
     validate_reward_study,
 )
-from rlformulate.studies.reward.policy_pair import policy_values, prepare_policies
 from rlformulate.studies.reward.report import render_reward
-from rlformulate.studies.reward.results import (
-    build_reward_result,
-    record_reward_selection,
-)
 
 KIND = register(StudyKind(
     name="reward",
@@ -33,3 +27,13 @@ KIND = register(StudyKind(
 __all__ = ["KIND", "RewardPlan", "RewardStudyConfig", "build_reward_result", "evaluate_reward", "plan_reward_study",
            "policy_values", "prepare_policies", "record_reward_selection", "render_reward", "score_reward",
            "validate_reward_study"]
+
+# The rest loads on first use (``evaluate`` imports d3rlpy and torch): reading a config needs neither.
+__getattr__ = lazy_exports(__name__, {
+    "evaluate_reward": "evaluate",
+    "score_reward": "evaluate",
+    "policy_values": "policy_pair",
+    "prepare_policies": "policy_pair",
+    "build_reward_result": "results",
+    "record_reward_selection": "results",
+})

@@ -6,19 +6,10 @@
 - ``results``: ranking, selection and its record; ``report``: the printed table.
 """
 
-from rlformulate.studies.registry import StudyKind, register
+from rlformulate.studies.registry import StudyKind, lazy_exports, register
 from rlformulate.studies.state_space.config import StudyConfig
-from rlformulate.studies.state_space.evaluate import (
-    assess_candidate,
-    assess_in_child_run,
-    is_baseline,
-    score_candidate,
-    train_candidate,
-    train_in_child_run,
-)
 from rlformulate.studies.state_space.plan import StudyPlan, plan_study, validate_study
 from rlformulate.studies.state_space.report import render_state_space
-from rlformulate.studies.state_space.results import build_result, record_selection
 
 KIND = register(StudyKind(
     name="state_space",
@@ -31,3 +22,15 @@ KIND = register(StudyKind(
 __all__ = ["KIND", "StudyConfig", "StudyPlan", "assess_candidate", "assess_in_child_run", "build_result", "is_baseline",
            "plan_study", "record_selection", "render_state_space", "score_candidate", "train_candidate",
            "train_in_child_run", "validate_study"]
+
+# The rest loads on first use (``evaluate`` imports d3rlpy and torch): reading a config needs neither.
+__getattr__ = lazy_exports(__name__, {
+    "assess_candidate": "evaluate",
+    "assess_in_child_run": "evaluate",
+    "is_baseline": "evaluate",
+    "score_candidate": "evaluate",
+    "train_candidate": "evaluate",
+    "train_in_child_run": "evaluate",
+    "build_result": "results",
+    "record_selection": "results",
+})
