@@ -9,7 +9,7 @@ The estimand is the population value J = sum_s d0(s) V(s): each dataset draws it
 and the interval's initial-state bootstrap is there to account for that. The coverage of the
 "logged" truth (the DP value averaged over the dataset's own initial states) is printed too.
 
-Optionally (``--chain-datasets``), the same on the deterministic 4-state chain of tests/test_policies.py:
+Optionally (``--chain-datasets``), the same on the deterministic 4-state chain of tests/policies/test_wrappers.py:
 one initial state and no noise, so its intervals are about 0 wide and only show FQE's truncation bias.
 
 Prints a table and one JSON line.
@@ -40,7 +40,7 @@ from tests.mdp import (  # noqa: E402
     fqe_initial_values,
     make_coverage_mdp,
 )
-from tests.test_policies import GAMMA, TABLE, dp_value, logged_chain  # noqa: E402
+from tests.policies.test_wrappers import GAMMA, TABLE, dp_value, logged_chain  # noqa: E402
 
 
 def summarise(runs: dict, truth: float) -> dict:
@@ -107,7 +107,7 @@ def main() -> None:
     if args.chain_datasets:
         chain_cfg = cfg.model_copy(update={"n_steps": 1000, "n_steps_per_epoch": 1000})
         chain = summarise(chain_runs(chain_cfg, ensembles, args.chain_datasets, 40, args.confidence), dp_value())
-        print_table(f"deterministic chain (tests/test_policies.py), truth {dp_value():.3f}, {args.chain_datasets} "
+        print_table(f"deterministic chain (tests/policies/test_wrappers.py), truth {dp_value():.3f}, {args.chain_datasets} "
                     "datasets of 40 episodes, FQE 1000 steps:", chain, args.confidence)
         result["chain"] = {"datasets": args.chain_datasets, "truth": dp_value(), "by_ensemble": chain}
     result["seconds"] = round(time.perf_counter() - started, 1)

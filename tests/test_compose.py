@@ -1,6 +1,6 @@
 """docker-compose.yml and the Dockerfile, checked without a Docker engine.
 
-- the compose file against the Compose Specification's JSON schema (tests/data/compose-spec.json);
+- the compose file against the Compose Specification's JSON schema (tests/fixtures/compose-spec.json);
 - the stack's shape: services, health checks, volumes, loopback-only ports, no secret in git;
 - every command a project-image service runs exists, with the options it is given, in the package
   as the Dockerfile installs it (tests/flows/test_stack.py runs those same commands on loopback);
@@ -21,7 +21,7 @@ import pytest
 from tests.flows.stack import compose, service_command
 
 ROOT = Path(__file__).resolve().parents[1]
-SCHEMA = json.loads((ROOT / "tests/data/compose-spec.json").read_text())
+SCHEMA = json.loads((ROOT / "tests/fixtures/compose-spec.json").read_text())
 BIN = Path(sys.executable).parent
 
 

@@ -24,7 +24,7 @@ from rlformulate.policies.trained import train_cql_policy
 from rlformulate.studies.online_eval import plan_sessions, run_session
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMA = json.loads((ROOT / "tests/data/result.schema.json").read_text())
+SCHEMA = json.loads((ROOT / "tests/fixtures/result.schema.json").read_text())
 QUICK = ROOT / "configs/matb/online_eval.quick.yaml"
 COLLECT = {"env": "rlformulate/MATB-v0", "participants": 2, "block_s": 20.0}
 

@@ -15,7 +15,7 @@ from rlformulate.studies import render
 from tests.flows.tiny import TINY
 
 ROOT = Path(__file__).resolve().parents[2]
-SCHEMA = json.loads((ROOT / "tests/data/result.schema.json").read_text())  # the repo's copy, always there
+SCHEMA = json.loads((ROOT / "tests/fixtures/result.schema.json").read_text())  # the repo's copy, always there
 QUICK = ROOT / "configs/lunarlander/ope_quality.quick.yaml"
 ESTIMATORS = ["dm", "is", "pdis", "wis", "wpdis", "dr", "wdr"]
 POLICIES = (

@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 from scipy import stats
 
+from tests.data.test_user_file_rejected import run_rejected
 from tests.flows.test_ope_quality_flow import SCHEMA
 from tests.flows.test_own_logs_example import ROOT, TINY
 from tests.own_logs import sessions_frame, write_kind_config
-from tests.test_user_file_rejected import run_rejected
 
 POLICIES = [{"name": "random", "reference": "random"}, {"name": "cql_half", "train": {"data_fraction": 0.5}},
             {"name": "cql_full", "train": {}}]

@@ -10,9 +10,9 @@ import pytest
 from rlformulate.config.sections import RewardConfig, TableSchemaConfig
 from rlformulate.data.user_files import read_user_file
 from rlformulate.formulation.rewards import build_reward
+from tests.data.test_user_file_rejected import run_rejected
 from tests.flows.test_own_logs_example import ROOT, TINY
 from tests.own_logs import FEATURES, REWARDS, SCHEMA, sessions_frame, write_kind_config
-from tests.test_user_file_rejected import run_rejected
 
 REWARD_STUDY = {"rewards": REWARDS, "good": "train:best", "bad": "random"}
 

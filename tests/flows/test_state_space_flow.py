@@ -10,7 +10,7 @@ from mlflow import MlflowClient
 from rlformulate.flows.state_space import run_state_space_study
 from tests.flows.tiny import tiny_config
 
-SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "data/result.schema.json").read_text())  # the repo's copy
+SCHEMA = json.loads((Path(__file__).resolve().parents[1] / "fixtures/result.schema.json").read_text())  # the repo's copy
 
 pytestmark = pytest.mark.slow
 

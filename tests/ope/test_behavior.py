@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 from sklearn.metrics import log_loss
@@ -8,6 +10,8 @@ from rlformulate.ope.behavior import behavior_probs, fit_behavior_model
 E, T, D, A = 400, 50, 3, 3
 W_TRUE = np.array([[1.5, -1.0, 0.0], [0.0, 1.0, -1.0], [-1.0, 0.5, 1.0]])
 B_TRUE = np.array([0.2, 0.0, -0.3])
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def softmax_behaviour(x):  # (N, D) -> (N, A), the known propensities
@@ -115,3 +119,17 @@ def test_expected_calibration_error_on_known_numbers():
     probs = np.array([[0.9, 0.1]] * 10 + [[0.6, 0.4]] * 10)
     actions = np.array([0] * 9 + [1] + [0] * 3 + [1] * 7)  # 90% right at 0.9; 30% right at 0.6
     assert expected_calibration_error(probs, actions) == pytest.approx(0.5 * 0.0 + 0.5 * 0.3)
+
+
+def test_the_scikit_learn_floor_has_what_the_behaviour_model_uses():
+    """``ope/behavior.py`` uses ``sklearn.frozen`` (1.6) and ``CalibratedClassifierCV(method="temperature")`` (1.8)."""
+    import tomllib
+
+    from packaging.requirements import Requirement
+    from packaging.version import Version
+
+    deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+    spec = next(Requirement(d).specifier for d in deps if Requirement(d).name == "scikit-learn")
+    assert not spec.contains(Version("1.7.2")) and spec.contains(Version("1.8.0"))
+    source = (ROOT / "src/rlformulate/ope/behavior.py").read_text()
+    assert "sklearn.frozen" in source and 'method="temperature"' in source  # what the floor is for

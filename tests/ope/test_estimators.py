@@ -1,4 +1,4 @@
-"""Every registered estimator through the shared tabular tester (tests/ope/tabular.py)."""
+"""Every registered estimator through the shared tabular tester (tests/mdp.py)."""
 
 from dataclasses import replace
 
@@ -9,7 +9,7 @@ from rlformulate.ope.bootstrap import bootstrap_mean
 from rlformulate.ope.estimators import estimator_names, get_estimator
 from rlformulate.ope.intervals import bootstrap_estimator, resample_counts
 from rlformulate.ope.terms import ImportanceWeightOverflow
-from tests.ope.tabular import (
+from tests.mdp import (
     MU,
     PI,
     TabularQModel,

@@ -137,7 +137,7 @@ def assess_candidate(
         rec.metrics({f"gt.{k}": v for k, v in gt.to_dict().items()})
         entry["ground_truth"] = gt.to_dict()
     if not baseline:
-        obs = union_obs[:2048, own_columns]  # the space's own observations (tests/test_spaces.py)
+        obs = union_obs[:2048, own_columns]  # the space's own observations (tests/formulation/test_spaces.py)
         su = state_utilization(algo, obs, space.columns, dataset.schema.features, cfg.seed)
         entry["state_utilization"] = su
         rec.metrics({f"su.{g}": v for g, v in su["groups"].items()})

@@ -23,7 +23,7 @@ per-epoch means, the same ``time_*`` metrics). What changes is how the work is d
   3 s from inductor's on-disk cache), so it pays off on long fits only (docs/performance.md).
 
 ``share_forward=False, fused_adam=False`` leaves only the sampling change: from the same seed the
-losses and weights are then bit-identical to stock ``fit``'s (tests/fast/test_training.py).
+losses and weights are then bit-identical to stock ``fit``'s (tests/training/fast/test_training.py).
 """
 
 from __future__ import annotations

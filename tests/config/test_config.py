@@ -1,0 +1,84 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from rlformulate import ConfigError, load_config
+from rlformulate.config import apply_overrides
+
+ROOT = Path(__file__).resolve().parents[2]
+QUICK = ROOT / "configs/lunarlander/state_space.quick.yaml"
+
+
+def test_shipped_configs_load():
+    for path in sorted((ROOT / "configs").rglob("*.yaml")):
+        cfg = load_config(path)
+        assert cfg.candidates
+
+
+def test_overrides_parse_yaml_values():
+    cfg = load_config(QUICK, ["train.n_steps=3000", "train.learning_rate=1e-3", "candidates.0.name=S_x",
+                              "ground_truth.enabled=false"])
+    assert cfg.train.n_steps == 3000 and cfg.train.learning_rate == 1e-3
+    assert cfg.candidates[0].name == "S_x" and cfg.ground_truth.enabled is False
+    with pytest.raises(ConfigError, match="not a valid list index"):
+        apply_overrides({"candidates": []}, ["candidates.3.name=x"])
+    with pytest.raises(ConfigError, match="expected key.path=value"):
+        apply_overrides({}, ["train.n_steps"])
+
+
+@pytest.mark.parametrize(
+    "override, expect",
+    [
+        ("train.n_stepz=5", "train.n_stepz: unknown key"),
+        ("train.n_steps_per_epoch=999999", "n_steps_per_epoch must be <= n_steps"),
+        ("kind=bandit", "kind: 'bandit' is not a study kind; expected one of ["),
+        ("candidates.1.name=S_orig", "duplicate candidate name 'S_orig'"),
+        ("dataset.collect.behavior.0.episodes=0", "dataset.collect.lunarlander.behavior.0.episodes"),
+    ],
+)
+def test_bad_config_names_the_field(override, expect):
+    with pytest.raises(ConfigError) as err:
+        load_config(QUICK, [override])
+    assert expect in str(err.value)
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "rlformulate.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_rejects_bad_config_with_exit_2_and_no_traceback(tmp_path):
+    proc = _cli("run", str(QUICK), "--set", "candidates.2.features.0=altitude", "--output-dir", str(tmp_path / "o"),
+                cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "candidates[2].features[0]" in proc.stderr and "'altitude'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "o").exists()  # nothing half-written
+    proc = _cli("validate", str(tmp_path / "missing.yaml"), cwd=tmp_path)
+    assert proc.returncode == 2 and "config file not found" in proc.stderr
+
+
+def test_cli_validate_ok(tmp_path):
+    proc = _cli("validate", str(QUICK), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "noise_0" in proc.stdout and "3 candidates" in proc.stdout
+
+
+def test_readme_config_reference_is_current():
+    from rlformulate.studies.config_reference import markdown
+
+    assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.studies.config_reference"
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_a_saved_config_parses_again(path):
+    """What ``rerun`` does: the config.json a study saved (every field set, defaults included) is a valid config."""
+    import json
+
+    from rlformulate.studies import load_config, parse_config
+
+    cfg = load_config(path)
+    saved = json.loads(json.dumps(cfg.model_dump(mode="json", by_alias=True)))
+    assert parse_config(saved, f"saved {path.name}") == cfg
