@@ -28,7 +28,7 @@ class SystemMonitoring:
     *false alarm*. OpenMATB's default timeout is 10 s, but the paper's RB response times average
     8.6-17.6 s per condition (table "Individual task performance"), which a 10 s timeout cannot
     produce; the first calibration set 18 s, the second 30 s, which NL's mean of 13-17.6 s with
-    about 15 % failures needs (calibration.py, "Operator constants"). The schedule still spaces
+    about 15 % failures needs (docs/matb-calibration.md). The schedule still spaces
     failures by OpenMATB's 11 s slots, so a failure scheduled on a gauge that is still failing is
     ignored (``start_failure`` returns False).
     When automated, every failure is fixed 1 s after it starts (or after automation starts).
