@@ -1,10 +1,13 @@
 """The simulated operator: individual differences, workload monotonicity, physiology, RB agent."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from rlformulate.envs.matb import FEATURES, MATBEnv, rule_based_action
 from rlformulate.envs.matb.operator import Participant
+from rlformulate.envs.matb.operator_params import CALIBRATED
 from rlformulate.envs.matb.physiology import SIGNALS, PhysiologySimulator
 
 PIDS = range(9)
@@ -131,9 +134,9 @@ def test_rule_based_agent_automates_the_farthest_task_when_overloaded():
         rule_based_action(np.zeros(3))
 
 
-def _late_nl_sysmon_rt(pid):
+def _late_nl_sysmon_rt(pid, params=CALIBRATED):
     """Mean sysmon response time in an NL block that starts 30 min into a session (UL before it)."""
-    env = MATBEnv(schedule=[("UL", 1800), ("NL", 450)], participant=pid)
+    env = MATBEnv(schedule=[("UL", 1800), ("NL", 450)], participant=pid, operator_params=params)
     env.reset(seed=2000 + pid)
     rts, trunc = [], False
     while not trunc:
@@ -143,51 +146,40 @@ def _late_nl_sysmon_rt(pid):
     return float(np.mean(rts))
 
 
-def test_vigilance_decrement_slows_late_sysmon_responses(monkeypatch):
-    """Time on task (Operator.VIGIL_*) slows system monitoring: the same late NL block, same events."""
-    from rlformulate.envs.matb.operator import Operator
-
+def test_vigilance_decrement_slows_late_sysmon_responses():
+    """Time on task (OperatorParams.vigil_*) slows system monitoring: the same late NL block, same events."""
     with_decrement = [_late_nl_sysmon_rt(pid) for pid in range(4)]
-    monkeypatch.setattr(Operator, "VIGIL_PER_MIN", 0.0)
-    monkeypatch.setattr(Operator, "VIGIL_RT_PER_MIN", 0.0)
-    without = [_late_nl_sysmon_rt(pid) for pid in range(4)]
+    no_decrement = replace(CALIBRATED, vigil_per_min=0.0, vigil_rt_per_min=0.0)
+    without = [_late_nl_sysmon_rt(pid, no_decrement) for pid in range(4)]
     assert np.mean(with_decrement) > 1.3 * np.mean(without), (with_decrement, without)
 
 
-def _operator_and_tasks(pid=0, seed=5):
-    env = MATBEnv(participant=pid)
+def _operator_and_tasks(pid=0, seed=5, params=CALIBRATED):
+    env = MATBEnv(participant=pid, operator_params=params)
     env.reset(seed=seed)
     u = env.unwrapped
     return u.op, u.sm, u.trk, u.rm, u.cm
 
 
-def test_the_vigilance_decrement_is_smaller_under_low_workload(monkeypatch):
-    """Operator.VIGIL_FULL_W: the decrement's term scales with W up to VIGIL_FULL_W (resource theory)."""
-    from rlformulate.envs.matb.operator import Operator
-
-    monkeypatch.setattr(Operator, "VIGIL_PER_MIN", 0.06)
-    monkeypatch.setattr(Operator, "VIGIL_POWER", 1.5)
-    monkeypatch.setattr(Operator, "VIGIL_FULL_W", 0.8)
-    op, sm, trk, rm, cm = _operator_and_tasks()
+def test_the_vigilance_decrement_is_smaller_under_low_workload():
+    """OperatorParams.vigil_full_w: the decrement's term scales with W up to vigil_full_w (resource theory)."""
+    op, sm, trk, rm, cm = _operator_and_tasks(
+        params=replace(CALIBRATED, vigil_per_min=0.06, vigil_power=1.5, vigil_full_w=0.8))
     full = (0.06 * 30.0) ** 1.5  # 30 min on task
     for w, share in ((0.4, 0.5), (0.8, 1.0), (1.1, 1.0)):
         op.W = w
         op._urgencies(sm, trk, rm, cm, 1800.0, -1)
         assert op.vigil == pytest.approx(1.0 / (1.0 + share * full))
-    monkeypatch.setattr(Operator, "VIGIL_FULL_W", 0.0)  # off: the decrement of time on task alone
+    op.params = replace(op.params, vigil_full_w=0.0)  # off: the decrement of time on task alone
     op.W = 0.4
     op._urgencies(sm, trk, rm, cm, 1800.0, -1)
     assert op.vigil == pytest.approx(1.0 / (1.0 + full))
 
 
-def _glances(monkeypatch, shed, w, n=400):
+def _glances(shed, w, n=400):
     """Seconds out of n in which an operator focused on tracking notices tanks A and B far out of range."""
-    from rlformulate.envs.matb.operator import Operator
-
-    monkeypatch.setattr(Operator, "RESMAN_SHED", shed)
-    monkeypatch.setattr(Operator, "RESMAN_SHED_W0", 0.8)
-    monkeypatch.setattr(Operator, "RESMAN_SHED_W1", 1.2)
-    op, sm, trk, rm, cm = _operator_and_tasks()
+    op, sm, trk, rm, cm = _operator_and_tasks(
+        params=replace(CALIBRATED, resman_shed=shed, resman_shed_w0=0.8, resman_shed_w1=1.2))
     rm.level[0] = rm.level[1] = 1200.0
     seen = 0
     for t in range(n):
@@ -197,67 +189,54 @@ def _glances(monkeypatch, shed, w, n=400):
     return seen
 
 
-def test_resource_management_is_shed_in_overload(monkeypatch):
-    """Operator.RESMAN_SHED: glances at the tanks fall as W passes RESMAN_SHED_W0, and stop at RESMAN_SHED_W1 when 1."""
-    base = _glances(monkeypatch, 0.0, 1.2)
+def test_resource_management_is_shed_in_overload():
+    """OperatorParams.resman_shed: glances at the tanks fall as W passes resman_shed_w0, and stop at resman_shed_w1 when 1."""
+    base = _glances(0.0, 1.2)
     assert base > 20
-    assert _glances(monkeypatch, 1.0, 1.2) == 0
-    assert 0.3 * base < _glances(monkeypatch, 1.0, 1.0) < 0.8 * base  # halfway from 0.8 to 1.2: about half
-    assert _glances(monkeypatch, 1.0, 0.7) == _glances(monkeypatch, 0.0, 0.7)  # below W0 nothing is shed
+    assert _glances(1.0, 1.2) == 0
+    assert 0.3 * base < _glances(1.0, 1.0) < 0.8 * base  # halfway from 0.8 to 1.2: about half
+    assert _glances(1.0, 0.7) == _glances(0.0, 0.7)  # below W0 nothing is shed
 
 
-def test_the_operator_answers_once_the_prompts_frequency_is_heard(monkeypatch):
-    """Operator.COMM_HEARD_S: an own prompt can be answered this long after its onset."""
-    from rlformulate.envs.matb.operator import Operator
-
-    monkeypatch.setattr(Operator, "HEAR", 1.0)
-    monkeypatch.setattr(Operator, "COMM_READY_S", 0.0)
-    monkeypatch.setattr(Operator, "COMM_HEARD_S", 6.0)
-    op, sm, trk, rm, cm = _operator_and_tasks()
+def test_the_operator_answers_once_the_prompts_frequency_is_heard():
+    """OperatorParams.comm_heard_s: an own prompt can be answered this long after its onset."""
+    op, sm, trk, rm, cm = _operator_and_tasks(params=replace(CALIBRATED, hear=1.0, comm_ready_s=0.0, comm_heard_s=6.0))
     cm.start_prompt(100.0, own=True, radio=1, offset_tenths=55)
     op._hear(cm, 100.0, 0.5)
     assert op._responding and op._ready_at == pytest.approx(106.0)
 
 
-def test_tracking_turns_urgent_well_inside_a_wide_target_circle(monkeypatch):
-    """Operator.TRACK_URGENT_MAX_PX: the error that makes tracking urgent is scaled by the target
+def test_tracking_turns_urgent_well_inside_a_wide_target_circle():
+    """OperatorParams.track_urgent_max_px: the error that makes tracking urgent is scaled by the target
     radius only up to this size, so a 75 px circle (UL) is not left to drift to its edge."""
-    from rlformulate.envs.matb.operator import Operator
-
-    monkeypatch.setattr(Operator, "TRACK_URGENT", 0.4)
-    monkeypatch.setattr(Operator, "TRACK_URGENT_PX", 10.0)
-    op, sm, trk, rm, cm = _operator_and_tasks()
+    op, sm, trk, rm, cm = _operator_and_tasks(params=replace(CALIBRATED, track_urgent=0.4, track_urgent_px=10.0))
     trk.target_proportion, trk.x, trk.y = 0.75, 48.0, 0.0  # radius 75 px, error 48 px
 
     def urgency(cap):
-        monkeypatch.setattr(Operator, "TRACK_URGENT_MAX_PX", cap)
+        op.params = replace(op.params, track_urgent_max_px=cap)
         return op._urgencies(sm, trk, rm, cm, 10.0, -1)[1]
 
     assert urgency(float("inf")) == pytest.approx(48.0 / 75.0 - 0.4)  # the circle's own size
     assert urgency(40.0) == pytest.approx(48.0 / 40.0 - 0.4)  # capped: 0.8, urgent (> 0.3)
-    trk.target_proportion, trk.x = 0.05, 6.0  # radius 5 px: the lower bound TRACK_URGENT_PX still holds
+    trk.target_proportion, trk.x = 0.05, 6.0  # radius 5 px: the lower bound track_urgent_px still holds
     assert urgency(40.0) == pytest.approx(6.0 / 10.0 - 0.4)
 
 
-def test_the_tank_drift_the_operator_lets_pass_is_smallest_at_moderate_workload(monkeypatch):
-    """Operator.RESMAN_DEV(_LOAD, _W0, _UNDER, _WU): a glance at tanks 400 units from 2500 makes
-    resman urgent at moderate W, not when the operator is busy (W above _W0) or bored (below _WU)."""
-    from rlformulate.envs.matb.operator import Operator
-
-    for name, value in {"RESMAN_DEV": 300.0, "RESMAN_DEV_LOAD": 1000.0, "RESMAN_DEV_W0": 0.8,
-                        "RESMAN_DEV_UNDER": 400.0, "RESMAN_DEV_WU": 0.5}.items():
-        monkeypatch.setattr(Operator, name, value)
-    op, sm, trk, rm, cm = _operator_and_tasks()
+def test_the_tank_drift_the_operator_lets_pass_is_smallest_at_moderate_workload():
+    """OperatorParams.resman_dev(_load, _w0, _under, _wu): a glance at tanks 400 units from 2500 makes
+    resman urgent at moderate W, not when the operator is busy (W above _w0) or bored (below _wu)."""
+    op, sm, trk, rm, cm = _operator_and_tasks(params=replace(
+        CALIBRATED, resman_dev=300.0, resman_dev_load=1000.0, resman_dev_w0=0.8, resman_dev_under=400.0,
+        resman_dev_wu=0.5))
     rm.level[0], rm.level[1] = 2100.0, 2500.0  # tank A 400 units low, no pump failed
 
     def urgency(w):
         op.focus, op.W, op._resman_seen = 2, w, 0.0  # in focus: every second is a look at the tanks
         return op._urgencies(sm, trk, rm, cm, 10.0, -1)[2]
 
-    assert urgency(0.6) == pytest.approx((400.0 - 300.0) / 300.0)  # between the bends: RESMAN_DEV alone
+    assert urgency(0.6) == pytest.approx((400.0 - 300.0) / 300.0)  # between the bends: resman_dev alone
     assert urgency(0.9) == pytest.approx((400.0 - 400.0) / 300.0)  # 0.1 above W0 tolerates 100 more
     assert urgency(1.0) == 0.0
     assert urgency(0.3) == pytest.approx((400.0 - 380.0) / 300.0)  # 0.2 below WU tolerates 80 more
-    monkeypatch.setattr(Operator, "RESMAN_DEV_UNDER", 0.0)
-    monkeypatch.setattr(Operator, "RESMAN_DEV_LOAD", 0.0)
+    op.params = replace(op.params, resman_dev_under=0.0, resman_dev_load=0.0)
     assert urgency(0.3) == urgency(1.0) == urgency(0.6)  # both off: one criterion at every W

@@ -1,11 +1,13 @@
 """MATB-II with a simulated operator, as the gymnasium env ``rlformulate/MATB-v0``.
 
 Modules: ``tasks`` (the four MATB-II tasks), ``schedule`` (conditions, difficulty mapping,
-session plan), ``operator`` (traits, attention, latent workload, performance), ``physiology``
+session plan), ``operator`` (traits, attention, latent workload, performance),
+``operator_params`` (the operator's constants, ``OperatorParams``), ``physiology``
 (1 Hz signals, 30 s windows, workload estimate), ``rewards`` (the paper's r1/r2 terms),
 ``env`` (``MATBEnv``), ``rule_based`` (the paper's rule-based agent), ``metrics`` (the
 paper's per-session task metrics, ``SessionMetrics``) and ``calibration`` (the simulator
-against the paper's RB row; the operator's constants are fitted to it, see ``operator``).
+against the paper's RB row; the operator's constants are fitted to it, see
+docs/matb-calibration.md).
 
 Importing this package registers ``rlformulate/MATB-v0`` (once; importing again is harmless);
 ``gymnasium.make("rlformulate.envs.matb:rlformulate/MATB-v0")`` imports it on the way.
@@ -37,6 +39,7 @@ from rlformulate.envs.matb.env import (
     MATBEnv,
 )
 from rlformulate.envs.matb.metrics import METRICS, SessionMetrics
+from rlformulate.envs.matb.operator_params import OperatorParams
 from rlformulate.envs.matb.rewards import (
     R1_WEIGHTS,
     R2_WEIGHTS,
@@ -64,6 +67,7 @@ __all__ = [
     "REWARD_COMPONENTS",
     "TASK_FEATURES",
     "MATBEnv",
+    "OperatorParams",
     "SessionMetrics",
     "make_env",
     "r3_weights",

@@ -9,7 +9,8 @@ error against the +-25 % tolerance, and, because both sides are means of few par
 difference in units of its standard error (the simulated mean's and the paper's, ``PAPER_N`` = 19).
 ``bench/matb_calibration.py`` prints both.
 
-The simulated operator's constants (``operator.Operator``) are fitted to ``PAPER_RB``; their five
+The simulated operator's constants (an ``operator_params.OperatorParams`` record; ``run_session``
+takes one as ``operator_params``, default ``CALIBRATED``) are fitted to ``PAPER_RB``; their five
 calibrations, and each changed constant's values and why, are in docs/matb-calibration.md.
 """
 
@@ -20,6 +21,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+
+from rlformulate.envs.matb.operator_params import CALIBRATED, OperatorParams
 
 __all__ = ["AGENTS", "PAPER_N", "PAPER_RB", "SessionResult", "calibration_table", "run_session", "session_seeds"]
 
@@ -58,14 +61,16 @@ def session_seeds(n: int, seed: int = 0, first_participant: int = 100) -> list[t
 
 
 def run_session(participant: int, session_seed: int, agent: str, gamma: float = 0.99,
-                block_s: float | None = None) -> SessionResult:
+                block_s: float | None = None, operator_params: OperatorParams = CALIBRATED) -> SessionResult:
     """One default session of ``participant`` with ``agent`` (``AGENTS``); the same
-    ``session_seed`` gives every agent the same events (common random numbers)."""
+    ``session_seed`` gives every agent the same events (common random numbers). ``operator_params``
+    are the simulated operator's constants (default: the calibrated record)."""
     from rlformulate.envs.matb import MATBEnv, SessionMetrics, rule_based_action
 
     if agent not in AGENTS:
         raise ValueError(f"agent {agent!r}: use one of {', '.join(AGENTS)}")
-    env = MATBEnv(participant=participant, **({} if block_s is None else {"block_s": block_s}))
+    env = MATBEnv(participant=participant, operator_params=operator_params,
+                  **({} if block_s is None else {"block_s": block_s}))
     obs, _ = env.reset(seed=session_seed)
     pick = np.random.default_rng([session_seed, 0xAC7])
     metrics, ret, disc, k, trunc = SessionMetrics(), 0.0, 0.0, 0, False

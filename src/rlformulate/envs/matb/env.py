@@ -33,6 +33,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rlformulate.envs.matb.operator import TASKS, Operator, Participant, task_demand
+from rlformulate.envs.matb.operator_params import CALIBRATED, OperatorParams
 from rlformulate.envs.matb.physiology import (
     PHYSIO_FEATURES,
     SENSOR_RANGES,
@@ -135,6 +136,9 @@ class MATBEnv(gymnasium.Env):
         reward_pq: ``(p, q)`` of the env reward ``r3 = p * r1 + q * r2``.
         tracking_half_size_px: Reticle half-size; 100 px puts the simulated operator's tracking
             RMSE in the study's 18-32 px.
+        operator_params: The simulated operator's constants (``OperatorParams``); default the
+            calibrated record ``operator_params.CALIBRATED``. Variants are values:
+            ``dataclasses.replace(CALIBRATED, vigil_per_min=0.0)``.
 
     ``reset(options=...)`` accepts ``participant``, ``schedule`` and ``block_s`` for one episode.
     """
@@ -148,7 +152,11 @@ class MATBEnv(gymnasium.Env):
         participant: int | None = None,
         reward_pq: tuple[float, float] = R3_PQ,
         tracking_half_size_px: float = 100.0,
+        operator_params: OperatorParams = CALIBRATED,
     ):
+        if not isinstance(operator_params, OperatorParams):
+            raise TypeError(f"operator_params: an OperatorParams record, not {type(operator_params).__name__}")
+        self.operator_params = operator_params
         self.schedule, self.block_s, self.participant = schedule, float(block_s), participant
         parse_schedule(schedule, self.block_s)  # fail early on a bad schedule
         self.reward_pq = (float(reward_pq[0]), float(reward_pq[1]))
@@ -180,7 +188,7 @@ class MATBEnv(gymnasium.Env):
         self.trk = Tracking(self.tracking_half_size_px, first.target_proportion)
         self.rm = ResourceManagement(first.leak_per_min)
         self.cm = Communications(self.rs)
-        self.op = Operator(self.person, self.rs)
+        self.op = Operator(self.person, self.rs, params=self.operator_params)
         self.physio = PhysiologySimulator(self.person, rng)
         self.physio.prime(self.op.W)
         self.estimator = WorkloadEstimator(self.rs)

@@ -4,25 +4,26 @@ Each simulated second the operator
 
 1. perceives the tasks (failures are noticed with a probability that is high for the task in
    focus and lower, and falling with workload, for the others; an own-callsign prompt is heard
-   with probability ``HEAR``);
+   with probability ``hear``);
 2. keeps or moves its single focus among the four tasks by urgency, or, when nothing is urgent,
-   looks over the gauges (``SCAN_SYSMON``), rests (``focus = -1``) or tracks; a switch costs
-   ``SWITCH_S``;
+   looks over the gauges (``scan_sysmon``), rests (``focus = -1``) or tracks; a switch costs
+   ``switch_s``;
 3. acts on the focused task: system-monitoring key presses after a log-normal response time,
    pump toggles (two per second at most), the radio/frequency/confirm sequence of a prompt,
    and joystick control of tracking (full gain in focus, a peripheral gain otherwise);
-4. updates its latent workload ``W`` (first order, time constant ``TAU_S``) toward
-   ``0.05 + sensitivity * sum_k m_k * demand_k``, with ``m_k = AUTOMATED_RESIDUAL`` for the
+4. updates its latent workload ``W`` (first order, time constant ``tau_s``) toward
+   ``0.05 + sensitivity * sum_k m_k * demand_k``, with ``m_k = automated_residual`` for the
    automated task and 1 otherwise.
 
-Performance degrades with ``W``: response times stretch by ``1 + RT_LOAD * max(W - 0.3, 0)``,
+Performance degrades with ``W``: response times stretch by ``1 + rt_load * max(W - 0.3, 0)``,
 peripheral noticing drops, control gain falls and motor noise grows, and slips (false alarms,
 wrong frequencies, answering another callsign) become likelier. A second with no key press,
 toggle, radio action or joystick deflection is *idle*.
 
-The constants are class attributes, fitted in five calibrations against the paper's RB row
-(issue 19); the docstring of ``rlformulate.envs.matb.calibration`` gives each changed constant's
-values and why.
+The constants named here are the fields of an ``OperatorParams`` record (``operator_params``),
+passed in as ``Operator(..., params=...)``; its defaults, ``CALIBRATED``, were fitted in five
+calibrations against the paper's RB row (issue 19); docs/matb-calibration.md gives each changed
+constant's values and why.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rlformulate.envs.matb.operator_params import CALIBRATED, OperatorParams
 from rlformulate.envs.matb.randomness import RandomStream
 from rlformulate.envs.matb.tasks import (
     Communications,
@@ -116,62 +118,15 @@ def task_demand(
 
 
 class Operator:
-    """The simulated operator; the env calls ``begin_second``, ``joystick`` and ``end_second``."""
+    """The simulated operator; the env calls ``begin_second``, ``joystick`` and ``end_second``.
 
-    TAU_S = 15.0
-    AUTOMATED_RESIDUAL = 0.2  # share of an automated task's demand left (monitoring it)
-    SWITCH_S = 0.4
-    TUNE_TENTHS_PER_S = 20  # held arrow key: 2 MHz/s
-    DEADBAND_PX = 5.0
-    RT_LOAD = 2.25  # response times stretch by 1 + RT_LOAD * max(W - 0.3, 0) (and divide by skill)
-    # perception (per simulated second)
-    NOTICE_FOCUS = 0.803  # a failure on the panel in focus
-    NOTICE_LIGHT = 0.65  # x peripheral: a light failure outside the focus
-    NOTICE_SCALE = 0.16  # x peripheral: a scale failure outside the focus
-    PERIPH_LOAD = 0.21  # peripheral glances (resman) fall by this share per unit of W
-    SYSMON_LOAD = 0.8  # peripheral noticing of sysmon failures falls by this share per unit of W
-    RESMAN_GLANCE = 0.35  # x peripheral: a glance at the tanks outside the focus
-    RESMAN_DEV = 310.0  # tank deviation from 2500 (units) at which resman becomes urgent, at moderate W ...
-    RESMAN_DEV_LOAD = 1000.0  # ... plus this per unit of W above RESMAN_DEV_W0 (busy: larger drifts pass)
-    RESMAN_DEV_W0 = 0.8
-    RESMAN_DEV_UNDER = 400.0  # ... plus this per unit of W below RESMAN_DEV_WU (underload: a bored operator)
-    RESMAN_DEV_WU = 0.55
-    RESMAN_AWAKE_W = 0.32  # below this W glances at the tanks thin out in proportion (0: never)
-    RESMAN_BAND = 235.0  # the operator's pump hysteresis around 2500 (units), before skill and load
-    HEAR = 0.94  # an own prompt is heard with HEAR - HEAR_LOAD * W
-    HEAR_LOAD = 0.0
-    COMM_URGENCY = 3.5  # urgency of a heard prompt once it can be answered (COMM_HEARD_S)
-    COMM_HEARD_S = 6.0  # the prompt's frequency has been heard this long after its onset (the audio lasts 8 s)
-    COMM_READY_S = 0.0  # reaction time after that before answering (x response-time scale)
-    SLIP = 0.04  # chance to aim at a wrong frequency: SLIP + SLIP_LOAD * max(W - 0.5, 0)
-    SLIP_LOAD = 0.45
-    TUNE_LOAD = 1.1  # tuning speed divides by 1 + TUNE_LOAD * max(W - 0.5, 0)
-    # tracking control
-    TRACK_GAIN = 0.05  # joystick deflection per px of error, in focus
-    TRACK_GAIN_LOAD = 1.25  # the gain divides by 1 + TRACK_GAIN_LOAD * max(W - TRACK_W0, 0)
-    TRACK_W0 = 0.4
-    TRACK_PERIPH = 0.35  # gain share while another task is in focus
-    TRACK_NOISE = 0.045  # motor noise sd (deflection) at W = 0 ...
-    TRACK_NOISE_LOAD = 0.32  # ... plus this per unit of W
-    TRACK_URGENT = 0.38  # tracking urgency = error / (target radius within the two bounds below) - TRACK_URGENT
-    TRACK_URGENT_PX = 12.0
-    TRACK_URGENT_MAX_PX = 40.0  # a wide target circle is not left to drift to its edge
-    SYSMON_RT_S = 1.381  # median time from noticing a failure to the key press (x response-time scale)
-    SYSMON_RT_SIGMA = 0.35  # its log-normal spread
-    SCAN_SYSMON = 0.832  # chance per second with nothing urgent to look over the gauges (focus sysmon)
-    OUT_OF_LOOP_S = 0.0  # after automation hands a task back, the operator ignores it this long
-    RESMAN_OUT_OF_LOOP_S = 24.265  # the same for resource management alone (the larger of the two applies)
-    SYSMON_RT_LOAD = 0.494  # sysmon presses stretch by 1 + this * max(W - 0.3, 0)
-    VIGIL_PER_MIN = 0.065  # vigilance decrement: sysmon noticing divides by 1 + (this * minutes on task) ** VIGIL_POWER
-    VIGIL_RT_PER_MIN = 0.045  # ... and sysmon presses stretch by 1 + this * minutes on task
-    VIGIL_POWER = 1.5
-    VIGIL_FULL_W = 0.858  # the decrement's term scales by min(W / this, 1): smaller in underload (0: off)
-    RESMAN_SHED = 0.7  # overload: glances at the tanks fall by up to this share as W goes from ...
-    RESMAN_SHED_W0 = 0.75  # ... this to RESMAN_SHED_W1 (task shedding)
-    RESMAN_SHED_W1 = 1.0
+    ``params`` holds the calibration constants (``OperatorParams``; default ``CALIBRATED``).
+    """
 
-    def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1):
+    def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1, *,
+                 params: OperatorParams = CALIBRATED):
         self.p = person
+        self.params = params  # the calibration constants (``operator_params``)
         self.rng = rng
         self.W = w0
         self.focus = -1
@@ -189,46 +144,47 @@ class Operator:
         self.moved = False
         self._auto_prev = -1
         self._handback = [-math.inf] * 4  # when automation last returned each task to the operator
-        self._loop_s = [self.OUT_OF_LOOP_S] * 4  # how long the operator stays out of each returned task
-        self._loop_s[TASKS.index("resman")] = max(self.OUT_OF_LOOP_S, self.RESMAN_OUT_OF_LOOP_S)
-        self.vigil = 1.0  # the vigilance factor of the last second (VIGIL_PER_MIN)
+        self._loop_s = [params.out_of_loop_s] * 4  # how long the operator stays out of each returned task
+        self._loop_s[TASKS.index("resman")] = max(params.out_of_loop_s, params.resman_out_of_loop_s)
+        self.vigil = 1.0  # the vigilance factor of the last second (vigil_per_min)
 
     # ------------------------------------------------------------------ perception & focus
     def _rt_scale(self) -> float:
-        return (1.0 + self.RT_LOAD * max(self.W - 0.3, 0.0)) / self.p.skill
+        return (1.0 + self.params.rt_load * max(self.W - 0.3, 0.0)) / self.p.skill
 
     def _urgencies(self, sm, trk, rm, cm, t, auto) -> list[float]:
+        c = self.params
         u = self.rng.uniform
         load = min(self.W, 1.2)
-        periph = self.p.peripheral * (1.0 - self.PERIPH_LOAD * load)
-        seen = self.p.peripheral * max(1.0 - self.SYSMON_LOAD * load, 0.0)
-        decrement = (self.VIGIL_PER_MIN * t / 60.0) ** self.VIGIL_POWER
-        if self.VIGIL_FULL_W > 0:
-            decrement *= min(self.W / self.VIGIL_FULL_W, 1.0)
+        periph = self.p.peripheral * (1.0 - c.periph_load * load)
+        seen = self.p.peripheral * max(1.0 - c.sysmon_load * load, 0.0)
+        decrement = (c.vigil_per_min * t / 60.0) ** c.vigil_power
+        if c.vigil_full_w > 0:
+            decrement *= min(self.W / c.vigil_full_w, 1.0)
         self.vigil = 1.0 / (1.0 + decrement)
         seen *= self.vigil
         for g in sm.failing:
             if g not in self.noticed:
-                p = (self.NOTICE_FOCUS * self.vigil if self.focus == 0
-                     else seen * (self.NOTICE_LIGHT if g >= 4 else self.NOTICE_SCALE))
+                p = (c.notice_focus * self.vigil if self.focus == 0
+                     else seen * (c.notice_light if g >= 4 else c.notice_scale))
                 if u() < p:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
-        awake = min(self.W / self.RESMAN_AWAKE_W, 1.0) if self.RESMAN_AWAKE_W > 0 else 1.0  # underload: drowsy
-        shed = 1.0 - self.RESMAN_SHED * min(max((load - self.RESMAN_SHED_W0) / (self.RESMAN_SHED_W1 - self.RESMAN_SHED_W0), 0.0), 1.0)
-        if self.focus == 2 or u() < self.RESMAN_GLANCE * periph * awake * shed:  # a glance at the tanks
+        awake = min(self.W / c.resman_awake_w, 1.0) if c.resman_awake_w > 0 else 1.0  # underload: drowsy
+        shed = 1.0 - c.resman_shed * min(max((load - c.resman_shed_w0) / (c.resman_shed_w1 - c.resman_shed_w0), 0.0), 1.0)
+        if self.focus == 2 or u() < c.resman_glance * periph * awake * shed:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
             self._resman_seen = max((dev - self._tank_tolerance(load)) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
             1.0 * len(self.noticed),
-            max(trk.error_px / self._track_scale(trk) - self.TRACK_URGENT, 0.0),
+            max(trk.error_px / self._track_scale(trk) - c.track_urgent, 0.0),
             self._resman_seen,
             0.0,
         ]
         if cm.prompt is not None or cm.audio_playing(t):
             self._hear(cm, t, load)
         if self._responding and t >= self._ready_at:
-            urg[3] = self.COMM_URGENCY
+            urg[3] = c.comm_urgency
         if auto >= 0:
             urg[auto] = 0.0
         for k, since in enumerate(self._handback):  # out of the loop: not yet back on a returned task
@@ -238,16 +194,18 @@ class Operator:
 
     def _tank_tolerance(self, load: float) -> float:
         """The tank deviation (units from 2500) the operator lets pass unattended at workload ``load``."""
-        over = self.RESMAN_DEV_LOAD * max(load - self.RESMAN_DEV_W0, 0.0)
-        under = self.RESMAN_DEV_UNDER * max(self.RESMAN_DEV_WU - load, 0.0)
-        return self.RESMAN_DEV + over + under
+        c = self.params
+        over = c.resman_dev_load * max(load - c.resman_dev_w0, 0.0)
+        under = c.resman_dev_under * max(c.resman_dev_wu - load, 0.0)
+        return c.resman_dev + over + under
 
     def _track_scale(self, trk: Tracking) -> float:
         """The error (px) against which tracking's urgency is judged: the target radius, bounded."""
-        return min(max(trk.target_radius_px, self.TRACK_URGENT_PX), self.TRACK_URGENT_MAX_PX)
+        return min(max(trk.target_radius_px, self.params.track_urgent_px), self.params.track_urgent_max_px)
 
     def _hear(self, cm: Communications, t: float, load: float) -> None:
         """Judges each prompt once, at its onset: heard as own, missed, or mistaken as own."""
+        c = self.params
         onset = cm.audio_until - cm.AUDIO_S
         if self._prompt_seen == onset:
             return
@@ -255,11 +213,11 @@ class Operator:
         own = cm.prompt is not None and cm.prompt[0] == onset
         u = self.rng.uniform
         if own:
-            if u() >= self.HEAR - self.HEAR_LOAD * load:  # not heard
+            if u() >= c.hear - c.hear_load * load:  # not heard
                 self._responding = False
                 return
             radio, target = cm.prompt[1], cm.prompt[2]
-            if u() < self.SLIP + self.SLIP_LOAD * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
+            if u() < c.slip + c.slip_load * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
                 target += (self.rng.integer(5) + 1) * (1 if u() < 0.5 else -1)
         elif u() < 0.02 + 0.06 * load:  # answers another callsign
             radio = self.rng.integer(4)
@@ -269,7 +227,7 @@ class Operator:
         self._responding, self._own = True, own
         self._answer = (radio, min(max(target, cm.F_MIN), cm.F_MAX))
         self._select_left = 0.6 * self._rt_scale()
-        self._ready_at = onset + self.COMM_HEARD_S + self.COMM_READY_S * self._rt_scale()  # the instruction heard
+        self._ready_at = onset + c.comm_heard_s + c.comm_ready_s * self._rt_scale()  # the instruction heard
 
     def _choose_focus(self, urg: list[float], tracking_automated: bool) -> int:
         if self.press_at is not None and self.focus == 0:
@@ -288,7 +246,7 @@ class Operator:
                 if pick < acc:
                     return k
             return max(range(4), key=lambda k: weights[k])
-        if u() < self.SCAN_SYSMON * self.vigil:  # nothing urgent: a look over the gauges
+        if u() < self.params.scan_sysmon * self.vigil:  # nothing urgent: a look over the gauges
             return 0
         if u() < self.p.rest_tendency or tracking_automated:
             return -1
@@ -307,7 +265,7 @@ class Operator:
         self._auto_prev = auto
         urg = self._urgencies(sm, trk, rm, cm, t, auto)
         focus = self._choose_focus(urg, auto == 1)
-        start = t if focus == self.focus else t + self.SWITCH_S
+        start = t if focus == self.focus else t + self.params.switch_s
         self.dwell = self.dwell + 1 if focus == self.focus else 0
         self.focus = focus
         if focus == 0:
@@ -318,13 +276,14 @@ class Operator:
             self._act_comm(t, start, cm)
 
     def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:
+        c = self.params
         if self.press_at is not None:
             return
         if self.noticed:
             g = min(self.noticed, key=lambda k: sm.onset[k])
-            load = 1.0 + self.SYSMON_RT_LOAD * max(self.W - 0.3, 0.0)
-            scale = load * (1.0 + self.VIGIL_RT_PER_MIN * t / 60.0) / self.p.skill
-            rt = self.rng.lognormal(self.SYSMON_RT_S * scale, self.SYSMON_RT_SIGMA)
+            load = 1.0 + c.sysmon_rt_load * max(self.W - 0.3, 0.0)
+            scale = load * (1.0 + c.vigil_rt_per_min * t / 60.0) / self.p.skill
+            rt = self.rng.lognormal(c.sysmon_rt_s * scale, c.sysmon_rt_sigma)
             self.press_at = (start + rt, g)
             self.noticed.discard(g)
         elif self.rng.uniform() < 0.01 + 0.05 * max(self.W - 0.5, 0.0):  # false alarm
@@ -340,7 +299,7 @@ class Operator:
         return None
 
     def _act_resman(self, rm: ResourceManagement) -> None:
-        band = self.RESMAN_BAND + 150.0 * (1.0 - self.p.skill) + 100.0 * max(self.W - 0.5, 0.0)
+        band = self.params.resman_band + 150.0 * (1.0 - self.p.skill) + 100.0 * max(self.W - 0.5, 0.0)
         toggles = 0
         for p, s in rm.desired_pumps(band).items():
             if toggles < 2 and rm.pump[p] >= 0 and rm.pump[p] != s:
@@ -349,6 +308,7 @@ class Operator:
         self.acted |= toggles > 0
 
     def _act_comm(self, t: float, start: float, cm: Communications) -> None:
+        c = self.params
         if not self._responding or self._answer is None or t < self._ready_at:
             return
         if self._own and cm.prompt is None:  # timed out: give up
@@ -366,7 +326,7 @@ class Operator:
         if budget <= 0 or self._select_left > 0:
             return
         gap = target - cm.freq[radio]
-        step = int(self.TUNE_TENTHS_PER_S * budget * self.p.skill / (1.0 + self.TUNE_LOAD * max(self.W - 0.5, 0.0)))
+        step = int(c.tune_tenths_per_s * budget * self.p.skill / (1.0 + c.tune_load * max(self.W - 0.5, 0.0)))
         if gap != 0:
             cm.tune(max(-step, min(step, gap)))
             self.acted = True
@@ -380,13 +340,14 @@ class Operator:
         """Joystick deflection for the next 200 ms, from the cursor seen now."""
         if tracking_automated or self.focus == -1:
             return 0.0, 0.0
-        gain = self.TRACK_GAIN * self.p.skill / (1.0 + self.TRACK_GAIN_LOAD * max(self.W - self.TRACK_W0, 0.0))
+        c = self.params
+        gain = c.track_gain * self.p.skill / (1.0 + c.track_gain_load * max(self.W - c.track_w0, 0.0))
         if self.focus != 1:
-            gain *= self.TRACK_PERIPH
+            gain *= c.track_periph
         x, y = trk.x, trk.y
-        if x * x + y * y < self.DEADBAND_PX ** 2:
+        if x * x + y * y < c.deadband_px ** 2:
             return 0.0, 0.0
-        noise = self.TRACK_NOISE + self.TRACK_NOISE_LOAD * min(self.W, 1.2)
+        noise = c.track_noise + c.track_noise_load * min(self.W, 1.2)
         jx = min(max(-gain * x + self.rng.normal(0.0, noise), -1.0), 1.0)
         jy = min(max(-gain * y + self.rng.normal(0.0, noise), -1.0), 1.0)
         self.moved = True
@@ -394,7 +355,7 @@ class Operator:
 
     def end_second(self, demand: tuple[float, float, float, float], auto: int) -> bool:
         """Latent-workload update over the second; returns whether the second was idle."""
-        total = sum(d * (self.AUTOMATED_RESIDUAL if k == auto else 1.0) for k, d in enumerate(demand))
+        total = sum(d * (self.params.automated_residual if k == auto else 1.0) for k, d in enumerate(demand))
         target = 0.05 + 0.8 * self.p.wl_sensitivity * total
-        self.W += (target - self.W) / self.TAU_S
+        self.W += (target - self.W) / self.params.tau_s
         return not (self.acted or self.moved)
