@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 from prefect import task
@@ -17,7 +16,7 @@ from rlformulate.studies.online_eval.plan import (
     resolve_rl_agent,
 )
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.training.epochs import quiet_d3rlpy_logs
+from rlformulate.tasks.worker import setup_worker
 
 
 @task(name="resolve-rl-agent", cache_policy=NO_CACHE)
@@ -44,11 +43,7 @@ def _session_cache_key(context, parameters) -> str:
 @task(name="run-session", task_run_name="session-{name}", cache_key_fn=_session_cache_key, persist_result=True)
 def run_session(name: str, key: str, participant_session: dict, config: OnlineEvalConfig, dataset_path: str,
                 session_info: dict, policy: dict, work_dir: str) -> dict:
-    import torch
-
-    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
-    logging.getLogger("rlformulate").setLevel(logging.INFO)
-    quiet_d3rlpy_logs()
+    setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
     if policy.get("path"):  # a worker without the flow's disk fetches the RL policy by content
         policy = {**policy, "path": worker_file(policy["path"], session_info.get("files", {}).get(policy["path"]))}

@@ -14,7 +14,7 @@ from rlformulate.studies import ope_quality
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.plan import open_quality_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.training.epochs import quiet_d3rlpy_logs
+from rlformulate.tasks.worker import setup_worker
 
 
 @task(name="prepare-behavior", cache_policy=NO_CACHE)
@@ -42,11 +42,7 @@ def _policy_cache_key(context, parameters) -> str:
 @task(name="evaluate-policy", task_run_name="evaluate-{name}", cache_key_fn=_policy_cache_key, persist_result=True)
 def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_path: str, session_info: dict,
                     behavior: dict, study_dir: str) -> dict:
-    import torch
-
-    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
-    logging.getLogger("rlformulate").setLevel(logging.INFO)
-    quiet_d3rlpy_logs()
+    setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
     if behavior.get("path"):  # a worker without the flow's disk fetches it by content
         published = session_info.get("files", {}).get(behavior["path"])

@@ -14,6 +14,7 @@ from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
 from rlformulate.studies.reward.plan import open_reward_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
+from rlformulate.tasks.worker import setup_worker
 from rlformulate.training.epochs import quiet_d3rlpy_logs
 
 
@@ -43,11 +44,7 @@ def _reward_cache_key(context, parameters) -> str:
 @task(name="evaluate-reward", task_run_name="evaluate-{name}", cache_key_fn=_reward_cache_key, persist_result=True)
 def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path: str, session_info: dict,
                     policies: dict, work_dir: str) -> dict:
-    import torch
-
-    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
-    logging.getLogger("rlformulate").setLevel(logging.INFO)
-    quiet_d3rlpy_logs()
+    setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
     files = session_info.get("files", {})
     policies = {role: {**p, "handle": {**p["handle"], "path": p["handle"]["path"] and worker_file(

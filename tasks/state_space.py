@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 
 from prefect import task
@@ -18,7 +17,7 @@ from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.training.epochs import quiet_d3rlpy_logs
+from rlformulate.tasks.worker import setup_worker
 
 
 @task(name="open-study", cache_policy=NO_CACHE)
@@ -40,19 +39,11 @@ def _candidate_cache_key(context, parameters) -> str:
     return f"candidate-{parameters['name']}-{parameters['key']}"
 
 
-def _worker_setup(config: StudyConfig) -> None:
-    import torch
-
-    torch.set_num_threads(config.runtime.torch_threads)  # per worker process
-    logging.getLogger("rlformulate").setLevel(logging.INFO)  # epoch lines reach Prefect's handlers
-    quiet_d3rlpy_logs()
-
-
 @task(name="train-candidate", task_run_name="train-{name}", cache_key_fn=_train_cache_key, persist_result=True)
 def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session_info: dict,
                     work_dir: str) -> dict:
     """CQL on the candidate's space, in its MLflow child run; returns where the policy is."""
-    _worker_setup(config)
+    setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
     return state_space.train_in_child_run(config, name, dataset, tracking_handle(session_info), worker_dir(work_dir),
                                           key)
@@ -63,7 +54,7 @@ def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str,
 def assess_candidate(name: str, key: str, trained: dict, config: StudyConfig, dataset_path: str, session_info: dict,
                      work_dir: str) -> dict:
     """FQE on the union space and the ground truth of the trained policy; returns the candidate's entry."""
-    _worker_setup(config)
+    setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
     if not state_space.is_baseline(config, name):  # a worker that does not see the training's disk fetches it
         trained = localize_policy({**trained, "status": "finished"}, worker_dir(work_dir), session_info["tracking_uri"])
