@@ -51,7 +51,7 @@ def online_eval_study(config: OnlineEvalConfig, output_dir: str, tracking_uri: s
         retry_condition_fn=retry_unless_diverged,
     )
     futures = run.map(
-        names, [session["keys"][n] for n in names], [s.to_dict() for s in sessions], unmapped(config),
+        names, [session.keys[n] for n in names], [s.to_dict() for s in sessions], unmapped(config),
         unmapped(dataset_path), unmapped(session), unmapped(policy), unmapped(str(study_dir)),
     )
     wait(futures)

@@ -53,16 +53,16 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
         retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
-        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        names, [session.keys[n] for n in names], unmapped(config), unmapped(dataset_path),
         unmapped(session), unmapped(behavior), unmapped(str(study_dir)),
     )
     wait(futures)
 
     entries = gather(names, futures, session, config, "policy")
 
-    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     space = plan_quality_study(config, dataset).space
-    result = build_quality_result(config, entries, dataset, info, session["prefect"], space.columns, behavior)
+    result = build_quality_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                                  space.columns, behavior)
     return record_quality(result, str(study_dir))
 
 

@@ -54,7 +54,7 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
         retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
-        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        names, [session.keys[n] for n in names], unmapped(config), unmapped(dataset_path),
         unmapped(session), unmapped(policies), unmapped(str(study_dir)),
     )
     wait(futures)
@@ -62,8 +62,8 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     plan = plan_reward_study(config, dataset)
     entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 
-    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = build_reward_result(config, entries, dataset, info, session["prefect"], plan.space.columns, policies)
+    result = build_reward_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                                 plan.space.columns, policies)
     return record_reward_selection(result, str(study_dir))
 
 

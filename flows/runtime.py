@@ -9,6 +9,7 @@ import signal
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 from prefect.exceptions import ExternalSignal, UnfinishedRun
@@ -18,7 +19,7 @@ from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
 from rlformulate.runs.child_runs import CandidateFailed, failed_entry
-from rlformulate.runs.execution import attach_reused, end_stale_children
+from rlformulate.runs.execution import StudySession, attach_reused, end_stale_children
 from rlformulate.runs.remote_workers import (
     localize_policy,
     publish_dataset,
@@ -128,17 +129,17 @@ def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, arti
     )
 
 
-def for_workers(config, dataset, session: dict, artifact_root: str | None, files=()) -> dict:
+def for_workers(config, dataset, session: StudySession, artifact_root: str | None, files=()) -> StudySession:
     """The session the candidate tasks get. On Dask it also names the dataset, and the other ``files`` the flow
     prepared for every task, published by content (``rlformulate.runs.remote_workers``): workers that do not see
     the flow's paths fetch them from MLflow."""
     if config.runtime.task_runner != "dask":
         return session
-    return {**session, "dataset": publish_dataset(dataset, session["tracking_uri"], artifact_root),
-            "files": publish_files([f for f in files if f], session["tracking_uri"], artifact_root)}
+    return replace(session, dataset=publish_dataset(dataset, session.tracking_uri, artifact_root),
+                   files=publish_files([f for f in files if f], session.tracking_uri, artifact_root))
 
 
-def gather(names: list[str], futures, session: dict, config, what: str,
+def gather(names: list[str], futures, session: StudySession, config, what: str,
            space_of: Callable[[str], object] = lambda name: None, study_dir: str | None = None) -> list[dict]:
     """Fan in, in the order of ``names``: each finished task's entry, and a failed entry for each failure.
 
@@ -152,7 +153,7 @@ def gather(names: list[str], futures, session: dict, config, what: str,
         if state.is_completed():
             entry = future.result()
             if study_dir:
-                entry = localize_policy(entry, Path(study_dir), session["tracking_uri"])
+                entry = localize_policy(entry, Path(study_dir), session.tracking_uri)
             entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
             continue
         try:

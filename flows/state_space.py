@@ -42,7 +42,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
     names = [c.name for c in config.candidates]
-    keys = [session["keys"][n] for n in names]
+    keys = [session.keys[n] for n in names]
     options = dict(retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
                    retry_condition_fn=retry_unless_diverged)
     args = (unmapped(config), unmapped(dataset_path), unmapped(session), unmapped(str(study_dir)))
@@ -62,8 +62,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     entries = gather(names, [futures[n] for n in names], session, config, "candidate",
                      space_of=lambda name: plan.spaces[name], study_dir=str(study_dir))
 
-    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = build_result(config, entries, dataset, info, session["prefect"], plan.union.columns)
+    result = build_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(), plan.union.columns)
     return record_selection(result, str(study_dir))
 
 

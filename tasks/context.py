@@ -8,7 +8,7 @@ import socket
 from prefect.runtime import deployment, flow_run
 
 from rlformulate.runs.child_runs import TrackingHandle
-from rlformulate.runs.execution import FlowRun
+from rlformulate.runs.execution import FlowRun, StudySession
 
 
 def current_flow_run() -> FlowRun:
@@ -30,7 +30,7 @@ def current_worker() -> str:
         return f"{socket.gethostname()}:{os.getpid()}"
 
 
-def tracking_handle(session_info: dict) -> TrackingHandle:
+def tracking_handle(session: StudySession) -> TrackingHandle:
     """The candidate's MLflow handle; its child run is tagged ``rlformulate.worker`` with :func:`current_worker`."""
-    return TrackingHandle(session_info["tracking_uri"], session_info["experiment_id"], session_info["parent_run_id"],
+    return TrackingHandle(session.tracking_uri, session.experiment_id, session.parent_run_id,
                           tags=(("rlformulate.worker", current_worker()),))

@@ -8,6 +8,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate.data import sources
+from rlformulate.runs.execution import StudySession
 from rlformulate.runs.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import online_eval
 from rlformulate.studies.online_eval import OnlineEvalConfig, ParticipantSession
@@ -28,7 +29,7 @@ def resolve_agent(config: OnlineEvalConfig, dataset_path: str, study_dir: str, t
 
 @task(name="open-online-study", cache_policy=NO_CACHE)
 def open_online_study(config: OnlineEvalConfig, dataset_path: str, policy: dict, tracking_uri: str,
-                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> StudySession:
     """Start (or resume) the MLflow parent run."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_online_eval_session(config, dataset, policy, tracking_uri, artifact_root, Path(study_dir),
@@ -42,22 +43,21 @@ def _session_cache_key(context, parameters) -> str:
 
 @task(name="run-session", task_run_name="session-{name}", cache_key_fn=_session_cache_key, persist_result=True)
 def run_session(name: str, key: str, participant_session: dict, config: OnlineEvalConfig, dataset_path: str,
-                session_info: dict, policy: dict, work_dir: str) -> dict:
+                session: StudySession, policy: dict, work_dir: str) -> dict:
     setup_worker(config)
-    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
     if policy.get("path"):  # a worker without the flow's disk fetches the RL policy by content
-        policy = {**policy, "path": worker_file(policy["path"], session_info.get("files", {}).get(policy["path"]))}
+        policy = {**policy, "path": worker_file(policy["path"], session.files.get(policy["path"]))}
     s = ParticipantSession(**participant_session)
-    return online_eval.evaluate_session(config, s, dataset, policy, tracking_handle(session_info),
+    return online_eval.evaluate_session(config, s, dataset, policy, tracking_handle(session),
                                         worker_dir(work_dir), key)
 
 
 @task(name="record-online-study", cache_policy=NO_CACHE)
-def record_online_study(config: OnlineEvalConfig, entries: list[dict], dataset_path: str, session_info: dict,
+def record_online_study(config: OnlineEvalConfig, entries: list[dict], dataset_path: str, session: StudySession,
                         policy: dict, study_dir: str) -> dict:
     """The long-format table and its analysis, recorded on the parent run; ``result.json``."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    info = {k: session_info[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = online_eval.build_online_result(config, entries, dataset, info, session_info["prefect"], policy,
-                                             Path(study_dir))
+    result = online_eval.build_online_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                                             policy, Path(study_dir))
     return online_eval.record_online_result(result, Path(study_dir))

@@ -9,6 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate.data import sources
+from rlformulate.runs.execution import StudySession
 from rlformulate.runs.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import ope_quality
 from rlformulate.studies.ope_quality import OPEQualityStudyConfig
@@ -27,7 +28,8 @@ def prepare_behavior(config: OPEQualityStudyConfig, dataset_path: str, study_dir
 
 @task(name="open-ope-quality-study", cache_policy=NO_CACHE)
 def open_quality_study(config: OPEQualityStudyConfig, dataset_path: str, behavior: dict, tracking_uri: str,
-                       artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+                       artifact_root: str | None, study_dir: str,
+                       parent_run_id: str | None = None) -> StudySession:
     """Start (or resume) the MLflow parent run."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_quality_session(config, dataset, behavior, tracking_uri, artifact_root, Path(study_dir),
@@ -40,14 +42,14 @@ def _policy_cache_key(context, parameters) -> str:
 
 
 @task(name="evaluate-policy", task_run_name="evaluate-{name}", cache_key_fn=_policy_cache_key, persist_result=True)
-def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_path: str, session_info: dict,
+def evaluate_policy(name: str, key: str, config: OPEQualityStudyConfig, dataset_path: str, session: StudySession,
                     behavior: dict, study_dir: str) -> dict:
     setup_worker(config)
-    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
     if behavior.get("path"):  # a worker without the flow's disk fetches it by content
-        published = session_info.get("files", {}).get(behavior["path"])
+        published = session.files.get(behavior["path"])
         behavior = {**behavior, "path": worker_file(behavior["path"], published)}
-    handle = tracking_handle(session_info)
+    handle = tracking_handle(session)
     return ope_quality.evaluate_policy(config, name, dataset, behavior, handle, worker_dir(study_dir), key)
 
 

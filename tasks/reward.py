@@ -9,6 +9,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate.data import sources
+from rlformulate.runs.execution import StudySession
 from rlformulate.runs.remote_workers import open_worker_dataset, worker_dir, worker_file
 from rlformulate.studies import reward
 from rlformulate.studies.reward import RewardStudyConfig
@@ -29,7 +30,7 @@ def prepare_policies(config: RewardStudyConfig, dataset_path: str, study_dir: st
 
 @task(name="open-reward-study", cache_policy=NO_CACHE)
 def open_reward_study(config: RewardStudyConfig, dataset_path: str, policies: dict, tracking_uri: str,
-                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> dict:
+                      artifact_root: str | None, study_dir: str, parent_run_id: str | None = None) -> StudySession:
     """Start (or resume) the MLflow parent run."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_reward_session(config, dataset, policies, tracking_uri, artifact_root, Path(study_dir),
@@ -42,14 +43,14 @@ def _reward_cache_key(context, parameters) -> str:
 
 
 @task(name="evaluate-reward", task_run_name="evaluate-{name}", cache_key_fn=_reward_cache_key, persist_result=True)
-def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path: str, session_info: dict,
+def evaluate_reward(name: str, key: str, config: RewardStudyConfig, dataset_path: str, session: StudySession,
                     policies: dict, work_dir: str) -> dict:
     setup_worker(config)
-    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
-    files = session_info.get("files", {})
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
+    files = session.files
     policies = {role: {**p, "handle": {**p["handle"], "path": p["handle"]["path"] and worker_file(
         p["handle"]["path"], files.get(p["handle"]["path"]))}} for role, p in policies.items()}
-    handle = tracking_handle(session_info)
+    handle = tracking_handle(session)
     return reward.evaluate_reward(config, name, dataset, policies, handle, worker_dir(work_dir), key)
 
 

@@ -8,6 +8,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 
 from rlformulate.data import sources
+from rlformulate.runs.execution import StudySession
 from rlformulate.runs.remote_workers import (
     localize_policy,
     open_worker_dataset,
@@ -22,7 +23,7 @@ from rlformulate.tasks.worker import setup_worker
 
 @task(name="open-study", cache_policy=NO_CACHE)
 def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifact_root: str | None,
-               study_dir: str, parent_run_id: str | None = None) -> dict:
+               study_dir: str, parent_run_id: str | None = None) -> StudySession:
     """Check the plan against the dataset, then start (or resume) the MLflow parent run."""
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     return open_state_space_session(config, dataset, tracking_uri, artifact_root, Path(study_dir),
@@ -40,25 +41,25 @@ def _candidate_cache_key(context, parameters) -> str:
 
 
 @task(name="train-candidate", task_run_name="train-{name}", cache_key_fn=_train_cache_key, persist_result=True)
-def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session_info: dict,
+def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session: StudySession,
                     work_dir: str) -> dict:
     """CQL on the candidate's space, in its MLflow child run; returns where the policy is."""
     setup_worker(config)
-    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
-    return state_space.train_in_child_run(config, name, dataset, tracking_handle(session_info), worker_dir(work_dir),
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
+    return state_space.train_in_child_run(config, name, dataset, tracking_handle(session), worker_dir(work_dir),
                                           key)
 
 
 @task(name="assess-candidate", task_run_name="assess-{name}", cache_key_fn=_candidate_cache_key,
       persist_result=True)
-def assess_candidate(name: str, key: str, trained: dict, config: StudyConfig, dataset_path: str, session_info: dict,
+def assess_candidate(name: str, key: str, trained: dict, config: StudyConfig, dataset_path: str, session: StudySession,
                      work_dir: str) -> dict:
     """FQE on the union space and the ground truth of the trained policy; returns the candidate's entry."""
     setup_worker(config)
-    dataset = open_worker_dataset(config.dataset, dataset_path, session_info.get("dataset"))
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
     if not state_space.is_baseline(config, name):  # a worker that does not see the training's disk fetches it
-        trained = localize_policy({**trained, "status": "finished"}, worker_dir(work_dir), session_info["tracking_uri"])
-    return state_space.assess_in_child_run(config, name, dataset, tracking_handle(session_info), trained, key)
+        trained = localize_policy({**trained, "status": "finished"}, worker_dir(work_dir), session.tracking_uri)
+    return state_space.assess_in_child_run(config, name, dataset, tracking_handle(session), trained, key)
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import socket
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -34,6 +35,35 @@ class FlowRun(NamedTuple):
     def to_dict(self) -> dict:
         """``result.json``'s ``prefect`` section."""
         return {"flow_run_id": self.id or None, "flow_run_name": self.name or None, "deployment": self.deployment}
+
+
+@dataclass(frozen=True)
+class StudySession:
+    """One execution's MLflow parent run and what its candidate tasks need: plain fields, safe to pickle.
+
+    ``open_session`` makes it; the flow hands it to every candidate task (worker processes and
+    Dask workers get a pickled copy). On Dask the flow also publishes what its workers may not see
+    on their own disk (``rlformulate.runs.remote_workers``) and hands on a copy with ``dataset`` and
+    ``files`` set (``dataclasses.replace``).
+    """
+
+    tracking_uri: str
+    experiment_id: str
+    parent_run_id: str
+    keys: dict[str, str]  # candidate name -> the key its result is persisted and reused by
+    resumed: bool = False  # the parent run is an earlier execution's that did not complete, reopened
+    flow_run: FlowRun = FlowRun()
+    dataset: dict | None = None  # the logged table published by content (``publish_dataset``), or None
+    files: dict[str, dict] = field(default_factory=dict)  # flow path -> the file published by content
+
+    def mlflow_info(self) -> dict:
+        """``result.json``'s ``mlflow`` section."""
+        return {"tracking_uri": self.tracking_uri, "experiment_id": self.experiment_id,
+                "parent_run_id": self.parent_run_id}
+
+    def prefect_info(self) -> dict:
+        """``result.json``'s ``prefect`` section."""
+        return self.flow_run.to_dict()
 
 
 def resumable_parent(study_dir: Path, tracking_uri: str) -> str | None:
@@ -72,7 +102,7 @@ def open_session(
     parent_run_id: str | None = None,
     *,
     describe: Describe,
-) -> dict:
+) -> StudySession:
     """Start (or resume) the parent run; returns the handles the candidate tasks need.
 
     ``describe`` is the study kind's: it gives each candidate's key and the parent run's params.
@@ -101,8 +131,7 @@ def open_session(
     update_record(study_dir, study=cfg.name, status="running", parent_run_id=parent, experiment_id=exp,
                   tracking_uri=tracking_uri, config=cfg.model_dump(mode="json", by_alias=True),
                   pid=os.getpid(), host=socket.gethostname())
-    return {"tracking_uri": tracking_uri, "experiment_id": exp, "parent_run_id": parent, "keys": keys,
-            "resumed": resumed, "prefect": flow_run.to_dict()}
+    return StudySession(tracking_uri, exp, parent, keys, resumed, flow_run)
 
 
 def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> None:
@@ -117,29 +146,29 @@ def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> N
             tracking.end_run(uri, run["run_id"], "KILLED")
 
 
-def attach_reused(entry: dict, session: dict, cfg: StudyBase) -> dict:
+def attach_reused(entry: dict, session: StudySession, cfg: StudyBase) -> dict:
     """A reused result must have its FINISHED child under *this* parent run: copy it if needed."""
     entry = {**entry, "reused": True}
     source = entry.get("mlflow_run_id")
     if not source:
         return entry
-    info = tracking.get_run_info(session["tracking_uri"], source)
-    if info["tags"].get("mlflow.parentRunId") == session["parent_run_id"] and info["status"] == "FINISHED":
+    info = tracking.get_run_info(session.tracking_uri, source)
+    if info["tags"].get("mlflow.parentRunId") == session.parent_run_id and info["status"] == "FINISHED":
         return entry
     entry["mlflow_run_id"] = tracking.copy_run(
-        session["tracking_uri"], source, session["experiment_id"], session["parent_run_id"],
+        session.tracking_uri, source, session.experiment_id, session.parent_run_id,
         run_name=f"{cfg.name}/{entry['name']}/{cfg.seed}", tags={"rlformulate.reused_from": source},
     )
-    tracking.log_dict(session["tracking_uri"], entry["mlflow_run_id"], cfg.model_dump(mode="json", by_alias=True),
+    tracking.log_dict(session.tracking_uri, entry["mlflow_run_id"], cfg.model_dump(mode="json", by_alias=True),
                       "config.json")  # a copy has no artifacts of its source: the config it now belongs to
     return entry
 
 
-def end_stale_children(session: dict) -> dict[str, str]:
+def end_stale_children(session: StudySession) -> dict[str, str]:
     """At fan-in, when no task runs any more: children still RUNNING lost their worker (a killed Dask worker
     or process). They end KILLED, with the error; returns ``{candidate: run_id}`` of those runs."""
-    uri, out = session["tracking_uri"], {}
-    for run in tracking.child_runs(uri, session["experiment_id"], session["parent_run_id"], status="RUNNING"):
+    uri, out = session.tracking_uri, {}
+    for run in tracking.child_runs(uri, session.experiment_id, session.parent_run_id, status="RUNNING"):
         worker = run["tags"].get("rlformulate.worker", "its worker")
         tracking.set_tags(uri, run["run_id"], {"rlformulate.error": f"interrupted: {worker} stopped during the run"})
         tracking.end_run(uri, run["run_id"], "KILLED")

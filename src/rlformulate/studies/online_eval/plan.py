@@ -15,7 +15,7 @@ from rlformulate.data.table import LoggedDataset
 from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import build_reward
 from rlformulate.policies.references import PolicyHandle, resolve_reference
-from rlformulate.runs.execution import FlowRun, open_session
+from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.online_eval.config import OnlineEvalConfig
 from rlformulate.studies.online_eval.sessions import (
     ParticipantSession,
@@ -104,10 +104,10 @@ def describe_online_eval(cfg: OnlineEvalConfig, dataset: LoggedDataset, tracking
 
 def open_online_eval_session(cfg: OnlineEvalConfig, dataset: LoggedDataset, policy: dict, tracking_uri: str,
                              artifact_root: str | None, study_dir: Path, flow_run: FlowRun = FlowRun(),
-                             parent_run_id: str | None = None) -> dict:
+                             parent_run_id: str | None = None) -> StudySession:
     """``session.open_session`` for an online study: the parent run of the study, its sessions as candidates."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
                         describe=partial(describe_online_eval, policy=policy))
-    tracking.log_dict(tracking_uri, info["parent_run_id"], {"rl": policy, "sessions": [
+    tracking.log_dict(tracking_uri, info.parent_run_id, {"rl": policy, "sessions": [
         s.to_dict() for s in plan_sessions(cfg)]}, "sessions.json")
     return info

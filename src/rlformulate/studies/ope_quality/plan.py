@@ -21,7 +21,7 @@ from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, study_space
 from rlformulate.policies.references import check_reference
-from rlformulate.runs.execution import FlowRun, open_session
+from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
 from rlformulate.studies.ope_quality.truth import read_given_truth
 
@@ -94,10 +94,10 @@ def describe_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, t
 
 def open_quality_session(cfg: OPEQualityStudyConfig, dataset: LoggedDataset, behavior: dict, tracking_uri: str,
                          artifact_root: str | None, study_dir: Path, flow_run: FlowRun = FlowRun(),
-                         parent_run_id: str | None = None) -> dict:
+                         parent_run_id: str | None = None) -> StudySession:
     """``session.open_session`` for an OPE-quality study; the behaviour model's log-loss goes to the parent."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
                         describe=partial(describe_quality_study, behavior=behavior))
     metrics = {f"behavior.{k}": behavior[k] for k in ("log_loss", "calibration_ece", "mean_neg_log_prob") if behavior.get(k) is not None}
-    tracking.log_metrics(tracking_uri, info["parent_run_id"], metrics)
+    tracking.log_metrics(tracking_uri, info.parent_run_id, metrics)
     return info

@@ -20,7 +20,7 @@ from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, study_space
 from rlformulate.policies.references import check_reference
-from rlformulate.runs.execution import FlowRun, open_session
+from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.reward.config import RewardStudyConfig
 
 ROLES = ("good", "bad")
@@ -84,9 +84,9 @@ def describe_reward_study(cfg: RewardStudyConfig, dataset: LoggedDataset, tracki
 
 def open_reward_session(cfg: RewardStudyConfig, dataset: LoggedDataset, policies: dict, tracking_uri: str,
                         artifact_root: str | None, study_dir: Path, flow_run: FlowRun = FlowRun(),
-                        parent_run_id: str | None = None) -> dict:
+                        parent_run_id: str | None = None) -> StudySession:
     """``session.open_session`` for a reward study; the parent run also gets ``policies.json``."""
     info = open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
                         describe=partial(describe_reward_study, policies=policies))
-    tracking.log_dict(tracking_uri, info["parent_run_id"], policies, "policies.json")
+    tracking.log_dict(tracking_uri, info.parent_run_id, policies, "policies.json")
     return info

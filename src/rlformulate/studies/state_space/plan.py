@@ -16,7 +16,7 @@ from rlformulate.data.table import LoggedDataset
 from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, build_space, union_space
-from rlformulate.runs.execution import FlowRun, open_session
+from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.state_space.config import StudyConfig
 
 
@@ -72,7 +72,7 @@ def describe_state_space(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri:
 
 def open_state_space_session(cfg: StudyConfig, dataset: LoggedDataset, tracking_uri: str, artifact_root: str | None,
                              study_dir: Path, flow_run: FlowRun = FlowRun(),
-                             parent_run_id: str | None = None) -> dict:
+                             parent_run_id: str | None = None) -> StudySession:
     """``session.open_session`` for a state-space study."""
     return open_session(cfg, dataset, tracking_uri, artifact_root, Path(study_dir), flow_run, parent_run_id,
                         describe=describe_state_space)
