@@ -37,12 +37,12 @@ def online_eval_study(config: OnlineEvalConfig, output_dir: str, tracking_uri: s
                       parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     policy = resolve_agent(config, dataset_path, str(study_dir), tracking_uri)
     session = open_online_study(config, dataset_path, policy, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root, [policy["path"]])  # on Dask: both by content
+    session = for_workers(config, dataset, session, artifact_root, [policy.path])  # on Dask: both by content
 
     sessions = plan_sessions(config)
     names = [s.name for s in sessions]
@@ -51,13 +51,13 @@ def online_eval_study(config: OnlineEvalConfig, output_dir: str, tracking_uri: s
         retry_condition_fn=retry_unless_diverged,
     )
     futures = run.map(
-        names, [session.keys[n] for n in names], [s.to_dict() for s in sessions], unmapped(config),
+        names, [session.keys[n] for n in names], sessions, unmapped(config),
         unmapped(dataset_path), unmapped(session), unmapped(policy), unmapped(str(study_dir)),
     )
     wait(futures)
 
     entries = gather(names, futures, session, config, "session")
-    return record_online_study(config, entries, dataset_path, session, policy, str(study_dir))
+    return record_online_study(config, entries, dataset_path, session, policy, str(study_dir)).result
 
 
 def run_online_eval_study(config: OnlineEvalConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,

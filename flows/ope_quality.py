@@ -40,12 +40,12 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
                       artifact_root: str | None = None, parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     behavior = prepare_behavior(config, dataset_path, str(study_dir))
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
                                  parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root, [behavior.get("path")])  # on Dask: both by content
+    session = for_workers(config, dataset, session, artifact_root, [behavior.path])  # on Dask: both by content
 
     names = [p.name for p in config.policies]
     evaluate = evaluate_policy.with_options(
@@ -62,8 +62,8 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
 
     space = plan_quality_study(config, dataset).space
     result = build_quality_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
-                                  space.columns, behavior)
-    return record_quality(result, str(study_dir))
+                                  space.columns, behavior.info)
+    return record_quality(result, str(study_dir)).result
 
 
 def run_ope_quality_study(config: OPEQualityStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,

@@ -40,13 +40,13 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
                  parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     # on Dask: the dataset, pi+ and pi- by content
-    session = for_workers(config, dataset, session, artifact_root, [p["handle"]["path"] for p in policies.values()])
+    session = for_workers(config, dataset, session, artifact_root, policies.paths())
 
     names = [r.name for r in config.rewards]
     evaluate = evaluate_reward.with_options(
@@ -63,8 +63,8 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 
     result = build_reward_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
-                                 plan.space.columns, policies)
-    return record_reward_selection(result, str(study_dir))
+                                 plan.space.columns, policies.to_dict())
+    return record_reward_selection(result, str(study_dir)).result
 
 
 def run_reward_study(config: RewardStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,

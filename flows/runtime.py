@@ -146,12 +146,13 @@ def gather(names: list[str], futures, session: StudySession, config, what: str,
     An entry reused from an earlier execution (a ``Cached`` state) is attached to this one. A
     failure never raises here: its error, and the MLflow run it left behind, go into its entry.
     A policy saved on a worker that shares no disk with the flow is downloaded into ``study_dir``.
+    Each finished task returned a :class:`~rlformulate.tasks.results.CandidateEntry`.
     """
     entries, stale = [], end_stale_children(session)
     for name, future in zip(names, futures):
         state = future.state
         if state.is_completed():
-            entry = future.result()
+            entry = future.result().entry
             if study_dir:
                 entry = localize_policy(entry, Path(study_dir), session.tracking_uri)
             entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)

@@ -36,7 +36,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
                       parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     session = open_study(config, dataset_path, tracking_uri, artifact_root, str(study_dir), parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
@@ -63,7 +63,7 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
                      space_of=lambda name: plan.spaces[name], study_dir=str(study_dir))
 
     result = build_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(), plan.union.columns)
-    return record_selection(result, str(study_dir))
+    return record_selection(result, str(study_dir)).result
 
 
 def run_state_space_study(config: StudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,

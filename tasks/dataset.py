@@ -10,6 +10,7 @@ from prefect import task
 
 from rlformulate.config.sections import DatasetConfig
 from rlformulate.data import sources
+from rlformulate.tasks.results import DatasetFile
 
 
 def _collect_cache_key(context, parameters) -> str | None:
@@ -20,10 +21,11 @@ def _collect_cache_key(context, parameters) -> str | None:
         return None
     # a key is a file name in Prefect's result storage: a user's table is named by a digest of its path
     name = sources.collect_key(cfg) if cfg.source not in ("file", "minari") else f"file-{hashlib.sha256(str(path).encode()).hexdigest()[:16]}"
-    return f"{name}-{path.stat().st_mtime_ns}"
+    # "-file": results persisted before this task returned a DatasetFile are bare paths, never read back as one
+    return f"{name}-{path.stat().st_mtime_ns}-file"
 
 
 @task(name="collect-dataset", cache_key_fn=_collect_cache_key, persist_result=True)
-def collect_dataset(dataset: DatasetConfig, cache_root: str, show_progress: bool = True) -> str:
+def collect_dataset(dataset: DatasetConfig, cache_root: str, show_progress: bool = True) -> DatasetFile:
     logging.getLogger("rlformulate").setLevel(logging.INFO)
-    return str(sources.ensure_dataset(dataset, Path(cache_root), show_progress))
+    return DatasetFile(str(sources.ensure_dataset(dataset, Path(cache_root), show_progress)))

@@ -18,6 +18,7 @@ from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
+from rlformulate.tasks.results import CandidateEntry, RecordedResult, TrainedCandidate
 from rlformulate.tasks.worker import setup_worker
 
 
@@ -42,26 +43,28 @@ def _candidate_cache_key(context, parameters) -> str:
 
 @task(name="train-candidate", task_run_name="train-{name}", cache_key_fn=_train_cache_key, persist_result=True)
 def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session: StudySession,
-                    work_dir: str) -> dict:
+                    work_dir: str) -> TrainedCandidate:
     """CQL on the candidate's space, in its MLflow child run; returns where the policy is."""
     setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
-    return state_space.train_in_child_run(config, name, dataset, tracking_handle(session), worker_dir(work_dir),
-                                          key)
+    return TrainedCandidate(**state_space.train_in_child_run(config, name, dataset, tracking_handle(session),
+                                                             worker_dir(work_dir), key))
 
 
 @task(name="assess-candidate", task_run_name="assess-{name}", cache_key_fn=_candidate_cache_key,
       persist_result=True)
-def assess_candidate(name: str, key: str, trained: dict, config: StudyConfig, dataset_path: str, session: StudySession,
-                     work_dir: str) -> dict:
+def assess_candidate(name: str, key: str, trained: TrainedCandidate, config: StudyConfig, dataset_path: str,
+                     session: StudySession, work_dir: str) -> CandidateEntry:
     """FQE on the union space and the ground truth of the trained policy; returns the candidate's entry."""
     setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
+    policy = trained.to_dict()
     if not state_space.is_baseline(config, name):  # a worker that does not see the training's disk fetches it
-        trained = localize_policy({**trained, "status": "finished"}, worker_dir(work_dir), session.tracking_uri)
-    return state_space.assess_in_child_run(config, name, dataset, tracking_handle(session), trained, key)
+        policy = localize_policy({**policy, "status": "finished"}, worker_dir(work_dir), session.tracking_uri)
+    return CandidateEntry(state_space.assess_in_child_run(config, name, dataset, tracking_handle(session), policy,
+                                                          key))
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)
-def record_selection(result: dict, study_dir: str) -> dict:
-    return state_space.record_selection(result, Path(study_dir))
+def record_selection(result: dict, study_dir: str) -> RecordedResult:
+    return RecordedResult(state_space.record_selection(result, Path(study_dir)), study_dir)
