@@ -40,12 +40,12 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
                       artifact_root: str | None = None, parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     behavior = prepare_behavior(config, dataset_path, str(study_dir))
     session = open_quality_study(config, dataset_path, behavior, tracking_uri, artifact_root, str(study_dir),
                                  parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
-    session = for_workers(config, dataset, session, artifact_root, [behavior.get("path")])  # on Dask: both by content
+    session = for_workers(config, dataset, session, artifact_root, [behavior.path])  # on Dask: both by content
 
     names = [p.name for p in config.policies]
     evaluate = evaluate_policy.with_options(
@@ -53,17 +53,17 @@ def ope_quality_study(config: OPEQualityStudyConfig, output_dir: str, tracking_u
         retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
-        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        names, [session.keys[n] for n in names], unmapped(config), unmapped(dataset_path),
         unmapped(session), unmapped(behavior), unmapped(str(study_dir)),
     )
     wait(futures)
 
     entries = gather(names, futures, session, config, "policy")
 
-    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
     space = plan_quality_study(config, dataset).space
-    result = build_quality_result(config, entries, dataset, info, session["prefect"], space.columns, behavior)
-    return record_quality(result, str(study_dir))
+    result = build_quality_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                                  space.columns, behavior.info)
+    return record_quality(result, str(study_dir)).result
 
 
 def run_ope_quality_study(config: OPEQualityStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,
