@@ -1,7 +1,9 @@
-"""Ranking and selection among finished candidates, and a verdict against the ground truth that knows about ties."""
+"""Ranking and selection among finished candidates, the probability that each is best (P(best)), and a verdict
+against the ground truth that knows about ties."""
 
 from __future__ import annotations
 
+import numpy as np
 from scipy.stats import norm
 
 RULES = ("argmax", "lower_bound")
@@ -85,8 +87,44 @@ def verdict(entries: list[dict], selected: str | None, confidence: float = 0.95,
             "regret": {"value": regret, "ci_low": regret - half, "ci_high": regret + half},
             "ground_truth_ties": ties}
 
+
+def p_best(
+    replicates,  # (C, B): replicate b of candidate c, paired across candidates (rlformulate.ope.replicates)
+) -> np.ndarray:  # (C,)
+    """The probability that each of C candidates is best: the share of the B paired replicates in which it is highest.
+
+    A replicate in which m candidates tie for the highest value gives each of them 1/m, so the
+    probabilities sum to 1. The replicates must be paired: column b holds every candidate's value
+    under the same resample (``rlformulate.ope.replicates.paired_replicates``).
+    """
+    r = np.asarray(replicates, dtype=np.float64)
+    if r.ndim != 2 or r.shape[0] == 0 or r.shape[1] == 0:
+        raise ValueError(f"p_best needs a (C, B) replicate matrix with C, B >= 1; got shape {r.shape}")
+    if not np.isfinite(r).all():
+        raise ValueError("p_best: the replicates hold a NaN or an infinity")
+    top = r == r.max(axis=0, keepdims=True)  # (C, B): the candidates highest in replicate b
+    return (top / top.sum(axis=0, keepdims=True)).mean(axis=1)
+
+
+def p_best_text(result: dict) -> str:
+    """``"S_orig is best with probability 0.83"`` for the selected candidate, or "" when it has no P(best)."""
+    est = result.get("selection_rule", "argmax:fqe").split(":", 1)[-1]
+    by = {e["name"]: e for e in result.get("candidates", [])}
+    p = ((by.get(result.get("selected")) or {}).get("ope") or {}).get(est, {}).get("p_best")
+    return "" if p is None else f"{result['selected']} is best with probability {p:.2f}"
+
+
 def verdict_text(result: dict) -> str:
-    """The OPE pick against the ground-truth best, with the regret and its interval when they differ."""
+    """The OPE pick against the ground-truth best, with the regret and its interval when they differ.
+
+    With P(best) in the result (state-space studies), it ends with e.g. "; S_orig is best with probability 0.83".
+    """
+    said = _verdict_words(result)
+    chance = p_best_text(result)
+    return f"{said}; {chance}" if chance else said
+
+
+def _verdict_words(result: dict) -> str:
     v = result.get("verdict")
     if not v:  # a result.json from before the tie-aware verdict
         return "the OPE pick " + ("matches" if result.get("selection_matches_ground_truth") else "does NOT match") + " it"
@@ -97,4 +135,3 @@ def verdict_text(result: dict) -> str:
     if v["verdict"] == "within noise of the best":
         return f"the OPE pick {result['selected']} is within noise of the best ({regret})"
     return f"the OPE pick does NOT match it ({regret})"
-
