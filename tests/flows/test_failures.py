@@ -48,6 +48,9 @@ def test_diverging_candidate_fails_alone_and_a_fixed_rerun_retrains_only_it(stor
     assert by["S_more"]["status"] == "failed" and "diverged" in by["S_more"]["error"]
     assert by["S_orig"]["status"] == by["S_less"]["status"] == "finished"
     assert result["selected"] in ("S_orig", "S_less") and "S_more" not in result["ranking"]
+    assert "p_best" not in by["S_more"]["ope"].get("fqe", {})  # P(best) among the finished candidates only
+    assert by["S_orig"]["ope"]["fqe"]["p_best"] + by["S_less"]["ope"]["fqe"]["p_best"] == pytest.approx(1.0)
+    assert "ope.p_best" not in MlflowClient(uri).get_run(by["S_more"]["mlflow_run_id"]).data.metrics
     assert json.loads((out / "div/result.json").read_text())["candidates"][1]["error"] == by["S_more"]["error"]
     failed_run = MlflowClient(uri).get_run(by["S_more"]["mlflow_run_id"])
     assert failed_run.info.status == "FAILED" and "diverged" in failed_run.data.tags["rlformulate.error"]
@@ -60,7 +63,13 @@ def test_diverging_candidate_fails_alone_and_a_fixed_rerun_retrains_only_it(stor
     assert fixed["mlflow"]["parent_run_id"] == result["mlflow"]["parent_run_id"]
     assert [again[n]["reused"] for n in ("S_orig", "S_more", "S_less")] == [True, False, True]
     assert again["S_orig"]["mlflow_run_id"] == by["S_orig"]["mlflow_run_id"]
-    assert again["S_orig"]["ope"] == by["S_orig"]["ope"]
+    without_p_best = lambda c: {k: v for k, v in c["ope"]["fqe"].items() if k != "p_best"}  # noqa: E731
+    assert without_p_best(again["S_orig"]) == without_p_best(by["S_orig"])  # reused as it was
+    # P(best) is recomputed at the fan-in among the three finished now, from the reused candidates' replicates too
+    assert sum(again[n]["ope"]["fqe"]["p_best"] for n in again) == pytest.approx(1.0)
+    assert again["S_orig"]["ope"]["fqe"]["p_best"] <= by["S_orig"]["ope"]["fqe"]["p_best"]
+    assert MlflowClient(uri).get_run(again["S_orig"]["mlflow_run_id"]).data.metrics["ope.p_best"] == pytest.approx(
+        again["S_orig"]["ope"]["fqe"]["p_best"])
     assert all(c["status"] == "finished" for c in fixed["candidates"])
     assert finished_per_candidate(uri, fixed) == {"S_orig": 1, "S_more": 1, "S_less": 1}
     assert MlflowClient(uri).get_run(fixed["mlflow"]["parent_run_id"]).info.status == "FINISHED"
@@ -73,6 +82,11 @@ def test_diverging_candidate_fails_alone_and_a_fixed_rerun_retrains_only_it(stor
     for _, _, run in children(uri, third):
         assert run.data.tags["rlformulate.reused_from"] in {c["mlflow_run_id"] for c in fixed["candidates"]}
         assert "ope.fqe.value" in run.data.metrics
+        name = run.data.tags["rlformulate.candidate"]
+        assert run.data.metrics["ope.p_best"] == pytest.approx(
+            next(c for c in third["candidates"] if c["name"] == name)["ope"]["fqe"]["p_best"])
+    assert [c["ope"]["fqe"]["p_best"] for c in third["candidates"]] == [c["ope"]["fqe"]["p_best"]
+                                                                        for c in fixed["candidates"]]
 
 
 def test_retries_leave_one_finished_child_run(store, monkeypatch):

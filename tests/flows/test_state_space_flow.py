@@ -47,6 +47,11 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
         assert fqe["ci_low"] <= fqe["value"] <= fqe["ci_high"]
         assert c["ground_truth"]["episodes"] == 3
     assert result["selection_matches_ground_truth"] == (result["selected"] == result["ground_truth_selected"])
+    # P(best) from paired replicates, for every candidate; result.json keeps the probabilities, not the replicates
+    p_best = {n: by_name[n]["ope"]["fqe"]["p_best"] for n in by_name}
+    assert sum(p_best.values()) == pytest.approx(1.0) and all(0 <= p <= 1 for p in p_best.values())
+    assert result["p_best_replicates"] == cfg.ope.bootstrap.p_best_replicates == 1000
+    assert not any("fqe_replicates" in c for c in result["candidates"])
 
     client = MlflowClient(uri)
     exp = client.get_experiment_by_name(cfg.name)
@@ -61,6 +66,7 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     for r in children:
         name = r.data.tags["rlformulate.candidate"]
         assert r.data.metrics["ope.fqe.value"] == pytest.approx(by_name[name]["ope"]["fqe"]["value"])
+        assert r.data.metrics["ope.p_best"] == pytest.approx(p_best[name])  # logged at the fan-in
         assert r.data.metrics["gt.discounted_mean"] == pytest.approx(by_name[name]["ground_truth"]["discounted_mean"])
         assert [m.step for m in client.get_metric_history(r.info.run_id, "cql.loss")] == [1, 2]
         assert len(client.get_metric_history(r.info.run_id, "fqe.initial_value")) == 2

@@ -265,6 +265,9 @@ class FQEConfig(_FitSettings):
 class BootstrapConfig(StrictModel):
     n_resamples: int = Field(2_000, ge=100, description="Bootstrap resamples of the initial states.")
     confidence: float = Field(0.95, gt=0, lt=1, description="Two-sided confidence level.")
+    p_best_replicates: int = Field(
+        1_000, ge=100, description="Paired bootstrap replicates of each candidate's FQE value behind P(best), the "
+        "probability that it is best (state-space studies; its standard error is at most 0.5/sqrt(this)).")
 
 
 class OPEConfig(StrictModel):

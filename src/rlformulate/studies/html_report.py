@@ -34,6 +34,14 @@ def _figure(png: Path, root: Path) -> str:
     return f'<figure><img alt="{label}" src="data:image/png;base64,{data}"><figcaption>{label}</figcaption></figure>'
 
 
+def p_best_of(result: dict) -> dict[str, float]:
+    """``{candidate: P(best)}`` in the ranking's order, for the candidates whose selection estimate has one."""
+    est = result.get("selection_rule", "argmax:fqe").split(":", 1)[-1]
+    by = {e["name"]: ((e.get("ope") or {}).get(est) or {}).get("p_best") for e in result["candidates"]}
+    order = list(result.get("ranking") or []) + [n for n in by if n not in (result.get("ranking") or [])]
+    return {n: by[n] for n in order if by.get(n) is not None}
+
+
 def html_report(result: dict, plots_dir: Path) -> str:
     """The report of ``result``, with every PNG under ``plots_dir`` (the study directory) embedded."""
     mlflow = result.get("mlflow") or {}
@@ -46,6 +54,11 @@ def html_report(result: dict, plots_dir: Path) -> str:
                   f"{mlflow.get('parent_run_id')})",
         "Prefect": ", ".join(f"{k} {v}" for k, v in (result.get("prefect") or {}).items() if v),
     }
+    chances = p_best_of(result)
+    if chances:
+        replicates = result.get("p_best_replicates")
+        facts["P(best)"] = ", ".join(f"{n} {p:.2f}" for n, p in chances.items()) + (
+            f" ({replicates} paired bootstrap replicates)" if replicates else "")
     pngs = sorted(p for p in plots_dir.rglob("*.png") if "policies" not in p.relative_to(plots_dir).parts)
     body = [f"<h1>{html.escape(result['study'])}</h1>",
             "<dl>" + "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in facts.items()) + "</dl>",

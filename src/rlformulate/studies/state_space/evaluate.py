@@ -26,6 +26,7 @@ from rlformulate.formulation.spaces import (
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.ope.replicates import paired_replicates
 from rlformulate.plotting import plot_utilization
 from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy, save_policy
 from rlformulate.runs.child_runs import TrackingHandle, in_child_run, run_info_or_none
@@ -96,7 +97,9 @@ def assess_candidate(
 ) -> dict:
     """The second half: the policy ``train_candidate`` saved, scored with FQE on the union space and rolled out.
 
-    Returns the candidate's ``result.json`` entry (without MLflow ids). Pure library work.
+    Returns the candidate's ``result.json`` entry (without MLflow ids), with ``fqe_replicates``: B
+    paired bootstrap replicates of its FQE value (``rlformulate.ope.replicates``), from which the
+    fan-in computes P(best) and which it leaves out of ``result.json``. Pure library work.
     """
     rec = recorder or NullRecorder()
     plan = plan_study(cfg, dataset)
@@ -127,6 +130,8 @@ def assess_candidate(
         "name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
         "features": space.columns, "ope": {"fqe": est.to_dict()}, "ground_truth": None, "error": None,
         "fqe_convergence": convergence,
+        # paired with every other candidate's (the study seed's indices): P(best) at fan-in, not kept in result.json
+        "fqe_replicates": paired_replicates(fits, boot.p_best_replicates, cfg.seed).to_dict(),
     }
     if cfg.ground_truth.enabled:
         g = cfg.ground_truth

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rich.console import Console
 from rich.table import Table
 
-from rlformulate.evaluation.selection import verdict_text
+from rlformulate.evaluation.selection import p_best_text, verdict_text
 from rlformulate.plotting import confidence_label
 
 
@@ -22,6 +22,9 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     table.add_column("candidate")
     table.add_column("status")
     table.add_column(f"OPE {est} [{confidence_label(result)}]", justify="right")
+    with_p_best = any("p_best" in (e.get("ope") or {}).get(est, {}) for e in result["candidates"])
+    if with_p_best:  # absent from a result.json written before P(best)
+        table.add_column("P(best)", justify="right")
     table.add_column("GT discounted (se)", justify="right")
     table.add_column("GT return mean (sd)", justify="right")
     table.add_column("ties with the top", justify="left")
@@ -32,11 +35,13 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     for e in rows:
         ope = e.get("ope", {}).get(est)
         gt = e.get("ground_truth")
+        p_best = [_fmt((ope or {}).get("p_best"), 2)] if with_p_best else []
         table.add_row(
             str(order.get(e["name"], "-")),
             e["name"] + (" *" if e["name"] == result["selected"] else ""),
             e["status"] + (" (reused)" if e.get("reused") else ""),
             f"{ope['value']:.2f} [{ope['ci_low']:.2f}, {ope['ci_high']:.2f}]" if ope else "-",
+            *p_best,
             (_fmt(gt["discounted_mean"], 2) + (f" ({gt['discounted_se']:.2f})" if "discounted_se" in gt else ""))
             if gt else "-",
             f"{gt['return_mean']:.1f} ({gt['return_std']:.1f})" if gt else "-",
@@ -58,14 +63,18 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
     for e in rows:
         if e["status"] == "failed":
             console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
-    console.print(f"selected: [bold]{result['selected']}[/bold]")
+    gt_pick = result.get("ground_truth_selected")
+    chance = p_best_text(result) if gt_pick is None else ""  # with a ground truth, the verdict line says it
+    console.print(f"selected: [bold]{result['selected']}[/bold]" + (f"; {chance}" if chance else ""))
+    if with_p_best and result.get("p_best_replicates"):
+        console.print(f"P(best): share of {result['p_best_replicates']} paired bootstrap replicates of {est} "
+                      "(same resample for every candidate) in which the candidate is highest")
     best = result.get("best_trained")
     if best and result.get("champion"):
         console.print(f"registered: models:/{best['model']}@champion (also @best-trained), version {best['version']}")
     elif best:
         console.print(f"registered: models:/{best['model']}@best-trained = {best['candidate']}, version "
                       f"{best['version']} (no @champion: {result['selected']} has no policy)")
-    gt_pick = result.get("ground_truth_selected")
     if gt_pick is not None:
         console.print(f"ground-truth best (discounted return): {gt_pick}; {verdict_text(result)}")
 
