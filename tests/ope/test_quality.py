@@ -54,3 +54,42 @@ def test_undefined_correlations_are_none():
     with pytest.raises(ValueError, match="same positive length"):
         estimator_quality([1.0], [1.0, 2.0])
     assert not math.isnan(estimator_quality([1.0, 2.0], [2.0, 1.0]).spearman)
+
+
+def test_normalized_regret_at_k_on_hand_made_numbers():
+    from rlformulate.ope.quality import normalized_regret_at_k
+
+    # truths 10, 40, 20, 0: best 40, worst 0; the estimates rank c > a > b > d
+    est, gt = [5.0, 1.0, 9.0, -3.0], [10.0, 40.0, 20.0, 0.0]
+    assert normalized_regret_at_k(est, gt, 1) == pytest.approx((40 - 20) / 40)  # picks c
+    assert normalized_regret_at_k(est, gt, 2) == pytest.approx((40 - 20) / 40)  # c, a: the best of them is 20
+    assert normalized_regret_at_k(est, gt, 3) == 0.0  # c, a, b holds the best
+    assert normalized_regret_at_k(est, gt, 10) == 0.0  # k beyond n: every policy
+    assert normalized_regret_at_k([0.0, 1.0], [3.0, -1.0], 1) == 1.0  # the worst picked
+    assert normalized_regret_at_k([7.0, 7.0, 7.0], [1.0, 2.0, 3.0], 1) == pytest.approx(1.0)  # ties: the first listed
+    assert normalized_regret_at_k([1.0, 2.0], [5.0, 5.0], 1) == 0.0  # equal truths: any pick is best
+    with pytest.raises(ValueError, match="at least 1"):
+        normalized_regret_at_k([1.0], [1.0], 0)
+
+
+def test_interval_coverage_counts_the_intervals_holding_the_truth():
+    from rlformulate.ope.quality import interval_coverage
+
+    low, high = [0.0, 5.0, -1.0, 2.0], [1.0, 6.0, 1.0, 3.0]
+    assert interval_coverage(low, high, [0.5, 7.0, 1.0, 2.5]) == (0.75, 3)  # an end counts as inside
+    assert interval_coverage(low, high, [9.0] * 4) == (0.0, 0)
+    with pytest.raises(ValueError, match="same positive length"):
+        interval_coverage([0.0], [1.0, 2.0], [0.5])
+
+
+def test_estimator_quality_carries_dopes_metrics_beside_the_old_ones():
+    q = estimator_quality([-150.0, 200.0, 100.0, -200.0], TRUTH, NAMES, ci_low=[-160.0, 150.0, 90.0, -250.0],
+                          ci_high=[-140.0, 250.0, 150.0, -210.0])
+    # picks avg (-100); best 140, worst -200: (140 + 100) / 340; its top 5 holds every policy
+    assert q.normalized_regret_at_1 == pytest.approx(240 / 340) and q.normalized_regret_at_5 == 0.0
+    assert (q.coverage, q.n_covered) == (0.5, 2)  # random's [-160, -140] and best's [90, 150]
+    d = q.to_dict()
+    assert {"spearman", "kendall", "regret_at_1", "mean_abs_error", "mean_rel_error"} <= set(d)
+    assert d["regret_at_1"] == pytest.approx(240.0) and d["coverage"] == 0.5
+    no_ci = estimator_quality([1.0, 2.0], [2.0, 1.0])
+    assert no_ci.coverage is None and no_ci.n_covered is None and no_ci.normalized_regret_at_1 == 1.0
