@@ -82,6 +82,10 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
         assert q["n_policies"] == 4 and q["top_pick"] == pick
         assert q["regret_at_1"] == pytest.approx(max(truth.values()) - truth[pick])
         assert q["mean_abs_error"] == pytest.approx(sum(abs(values[n] - truth[n]) for n in FINISHED) / 4)
+        span = max(truth.values()) - min(truth.values())
+        assert q["normalized_regret_at_1"] == pytest.approx((max(truth.values()) - truth[pick]) / span)
+        held = sum(by[n]["ope"][est]["ci_low"] <= truth[n] <= by[n]["ope"][est]["ci_high"] for n in FINISHED)
+        assert q["n_covered"] == held and q["coverage"] == pytest.approx(held / 4)
     assert result["ranking"] == sorted(FINISHED, key=lambda n: -by[n]["ope"]["dm"]["value"])
     assert result["selected"] == result["ranking"][0]
 
@@ -91,6 +95,9 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
     assert parent.data.tags["rlformulate.kind"] == "ope_quality"
     assert parent.data.tags["rlformulate.failed_candidates"] == "broken"
     assert parent.data.metrics["quality.dm.mean_abs_error"] == pytest.approx(result["quality"]["dm"]["mean_abs_error"])
+    assert parent.data.metrics["quality.dm.coverage"] == pytest.approx(result["quality"]["dm"]["coverage"])
+    assert parent.data.metrics["quality.dm.normalized_regret_at_1"] == pytest.approx(
+        result["quality"]["dm"]["normalized_regret_at_1"])
     assert {"quality.json", "ope_table.csv", "ope_quality.txt", "result.json", "estimates_vs_truth.png",
             "training_curves.png"} <= {a.path for a in client.list_artifacts(parent.info.run_id)}
     assert "ope_quality" in parent.data.tags["mlflow.note.content"]  # the tables, as the run's description
@@ -112,7 +119,7 @@ def test_ope_quality_flow_scores_every_estimator_against_ground_truth(study):
     render(result, console)
     text = console.export_text()
     for row in ("GT discounted", "GT undiscounted (sd)", "dm (FQE)", "wdr", "ESS, IS family",
-                "Spearman", "regret@1", "selected: "):
+                "Spearman", "regret@1", "norm. regret@1", "CI coverage", "selected: "):
         assert row in text
 
     # the same config again resumes the incomplete execution: finished policies are reused under the same

@@ -3,7 +3,8 @@
 The first table is the paper's "Off-Policy Evaluation performance on Lunar Lander": one column
 per policy; rows are the ground truth ("GT discounted", which is what the estimators estimate,
 and "GT undiscounted", the paper's row) and each estimator's value with its bootstrap interval. The
-second gives each estimator's quality over the policies (``rlformulate.ope.quality``).
+second gives each estimator's quality over the policies (``rlformulate.ope.quality``), with DOPE's
+normalized regret@1 and the coverage of its intervals.
 """
 
 from __future__ import annotations
@@ -61,12 +62,15 @@ def render_ope_quality(result: dict, console: Console | None = None) -> None:
 
     against = "the given truth" if given else "the discounted ground truth"
     q = Table(title=f"estimator quality against {against} ({len(entries)} policies)")
-    for col in ("estimator", "Spearman", "Kendall", "regret@1", "MAE", "MRE", "top pick", "n"):
+    for col in ("estimator", "Spearman", "Kendall", "regret@1", "norm. regret@1", "MAE", "MRE", "CI coverage",
+                "top pick", "n"):
         q.add_column(col, justify="left" if col in ("estimator", "top pick") else "right")
     for est, m in result["quality"].items():
+        covered = "-" if m.get("coverage") is None else f"{m['n_covered']}/{m['n_policies']}"
         q.add_row("dm (FQE)" if est == "dm" else est, _num(m["spearman"]), _num(m["kendall"]),
-                  _num(m["regret_at_1"], "{:.2f}"), _num(m["mean_abs_error"], "{:.2f}"),
-                  _num(m["mean_rel_error"], "{:.1%}"), m["top_pick"], str(m["n_policies"]))
+                  _num(m["regret_at_1"], "{:.2f}"), _num(m.get("normalized_regret_at_1")),
+                  _num(m["mean_abs_error"], "{:.2f}"), _num(m["mean_rel_error"], "{:.1%}"), covered,
+                  m["top_pick"], str(m["n_policies"]))
     console.print(q)
 
     b = result.get("behavior") or {}

@@ -19,7 +19,7 @@ from rlformulate.evaluation.selection import (
 )
 from rlformulate.files import write_atomic
 from rlformulate.ope.estimators import get_estimator
-from rlformulate.ope.quality import METRICS, estimator_quality
+from rlformulate.ope.quality import DOPE_METRICS, METRICS, estimator_quality
 from rlformulate.plotting import plot_estimates_vs_truth
 from rlformulate.runs.fan_in import (
     close_record,
@@ -40,7 +40,7 @@ def quality_summary(entries: list[dict], estimators: list[str], relative_error_f
     Each estimator is graded against the truth of the policy it estimates: ``dm`` against the
     greedy policy's rollouts (``ground_truth``), the importance-weighted ones against the
     epsilon-soft policy's (``ground_truth_soft``) where they were rolled out. Besides the five
-    metrics: ``n_policies``, ``top_pick``, ``true_best``, ``against`` (which truth), and the regret
+    metrics and DOPE's (normalized regret@1 and @5, interval coverage, ``rlformulate.ope.quality``): ``n_policies``, ``top_pick``, ``true_best``, ``against`` (which truth), and the regret
     of the lower-bound rule (``regret_at_1_lower_bound``: the pick by ``ci_low`` instead of the value).
     """
     out = {}
@@ -52,7 +52,10 @@ def quality_summary(entries: list[dict], estimators: list[str], relative_error_f
             continue
         names = [e["name"] for e in done]
         truth = [e[key][TRUTH] for e in done]
-        q = estimator_quality([e["ope"][est]["value"] for e in done], truth, names, relative_error_floor).to_dict()
+        ends = [[e["ope"][est].get(k) for e in done] for k in ("ci_low", "ci_high")]
+        ends = ends if all(x is not None for x in ends[0] + ends[1]) else [None, None]  # coverage needs every interval
+        q = estimator_quality([e["ope"][est]["value"] for e in done], truth, names, relative_error_floor,
+                              *ends).to_dict()
         lower = estimator_quality([e["ope"][est]["ci_low"] for e in done], truth, names, relative_error_floor)
         out[est] = {**q, "regret_at_1_lower_bound": lower.regret_at_1, "top_pick_lower_bound": lower.top_pick,
                     "against": f"{key}.{TRUTH}"}
@@ -112,7 +115,7 @@ def record_quality(result: dict, out_dir: Path) -> dict:
     rule, _, est = result["selection_rule"].partition(":")
     uri, parent, failed = open_record(result, estimate_columns(result["estimators"]), selection_metric(est, rule))
     metrics = {f"quality.{est}.{m}": q[m] for est, q in result["quality"].items()
-               for m in (*METRICS, "regret_at_1_lower_bound") if q.get(m) is not None}
+               for m in (*METRICS, *DOPE_METRICS, "regret_at_1_lower_bound") if q.get(m) is not None}
     if result["selection_matches_ground_truth"] is not None:
         metrics["selection_matches_ground_truth"] = float(result["selection_matches_ground_truth"])
     tracking.log_metrics(uri, parent, metrics)
