@@ -78,6 +78,13 @@ def test_sweep_nests_seed_runs_and_reruns_only_the_failed_seed(tmp_path, monkeyp
     assert client.get_run(sweep["sweep_run_id"]).info.status == "FINISHED"
     s = again["summary"]
     assert s["finished"] == 2 and sum(s["picked"].values()) == 2 and s["judged"] == 2
+    for e in again["entries"]:  # DOPE's metrics per seed, over its three candidates
+        assert e["graded"] == 3 and 0 <= e["covered"] <= 3 and e["coverage"] == pytest.approx(e["covered"] / 3)
+        assert 0.0 <= e["normalized_regret_at_1"] <= 1.0
+        assert (e["normalized_regret_at_1"] == 0.0) == (e["verdict"] == "matches")
+    assert s["coverage"] == {"covered": sum(e["covered"] for e in again["entries"]), "cases": 6,
+                             "share": pytest.approx(sum(e["covered"] for e in again["entries"]) / 6)}
+    assert s["normalized_regret_at_1"]["max"] == max(e["normalized_regret_at_1"] for e in again["entries"])
     seeds = client.search_runs([sweep["experiment_id"]], f"tags.`mlflow.parentRunId` = '{sweep['sweep_run_id']}'")
     assert sorted(r.data.tags["rlformulate.sweep.seed"] for r in seeds) == ["0", "1"]
     logged = client.download_artifacts(sweep["sweep_run_id"], "sweep.json", str(tmp_path))
