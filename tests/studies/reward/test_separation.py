@@ -194,3 +194,92 @@ def test_separation_is_told_whether_samples_are_paired_not_guessing_from_sizes()
     with pytest.raises(ValueError, match="paired samples need equal sizes"):
         bootstrap_mean_difference(values, values[:30], paired=True)
     assert bootstrap_mean_difference(values, values[:30], paired=False, n_resamples=50).ci_low < 0
+
+
+# The numbers of the hand-written KL, JS, Gaussian KDE and bootstrap, computed on the code before issue 31's
+# item 5 moved them to scipy (entropy, jensenshannon, gaussian_kde) and to rlformulate.ope.bootstrap: the
+# library has to give the same numbers (to 1e-12 relative; the resampling exactly).
+
+
+def _pin_samples():
+    rng = np.random.default_rng(42)
+    return rng.normal(2.0, 1.0, 40), rng.normal(0.0, 1.5, 25)
+
+
+def test_kl_and_js_pinned_to_the_hand_written_ones():
+    p, q = np.array([0.05, 0.3, 0.15, 0.4, 0.1]), np.array([0.2, 0.2, 0.2, 0.1, 0.3])
+    assert kl_divergence(p, q) == pytest.approx(0.45382901908983286, rel=1e-12)
+    assert kl_divergence(q, p) == pytest.approx(0.44465651558114516, rel=1e-12)
+    assert js_divergence(p, q) == pytest.approx(0.1052674077344665, rel=1e-12)
+    counts_p, counts_q = [3, 0, 7, 1, 9, 0, 2], [1, 4, 2, 2, 0.5, 6, 3]  # unnormalized, with empty bins
+    assert kl_divergence(counts_p, counts_q) == pytest.approx(1.4892031000787411, rel=1e-12)
+    assert js_divergence(counts_p, counts_q) == pytest.approx(0.33572140979144194, rel=1e-12)
+
+
+def test_kde_distributions_pinned_to_the_hand_written_kde():
+    from rlformulate.studies.reward.separation import kde_distributions
+
+    zg, zb, _, _ = pooled_standardize(*_pin_samples())
+    p, q, grid = kde_distributions(zg, zb, 16)
+    np.testing.assert_allclose(grid, np.linspace(-4.2218351127303, 3.487161402428975, 16), rtol=1e-12)
+    np.testing.assert_allclose(p, [
+        9.999999999970055e-13, 9.999999999970055e-13, 9.999999999970055e-13, 6.236309332483e-10,
+        3.4715488523016487e-06, 0.000979228626413281, 0.015495355568145412, 0.06010255869926228,
+        0.20633054416773083, 0.26485746215530226, 0.2739828323664071, 0.1408356706150863,
+        0.027193406818630056, 0.009871617292681665, 0.00034722891692276134, 6.225979347189634e-07], rtol=1e-12)
+    np.testing.assert_allclose(q, [
+        0.00023468303543824204, 0.004266869348297016, 0.022935572302569825, 0.04446202938419595,
+        0.07130002143590576, 0.13228684162571705, 0.18960820802628103, 0.22895373605362335,
+        0.18727078902386077, 0.0858630505458265, 0.02684274203412138, 0.005542918077446165,
+        0.00042324364601120825, 9.2405661539741e-06, 5.4807035916315905e-08, 8.751591399970287e-11], rtol=1e-12)
+    p, q, _ = kde_distributions(zg, zb)  # the default 512 grid points
+    np.testing.assert_allclose(p[::64], [
+        9.999999999097486e-13, 9.999999999097486e-13, 1.6543648701579824e-08, 0.00022632843861483383,
+        0.003877000645714038, 0.008056106159739215, 0.00274170007043933, 0.00021114798286672121], rtol=1e-12)
+    np.testing.assert_allclose(q[::64], [
+        6.889306838795979e-06, 0.0005839870385198765, 0.0018010058840205619, 0.00498339033215999,
+        0.006475033024296576, 0.0016367965704456456, 9.078325055925767e-05, 1.3621542746111464e-07], rtol=1e-12)
+
+
+def test_kde_of_degenerate_samples_pinned():
+    """A constant sample and a one-value sample (no spread: the 1e-3 bandwidth floor), and a tiny spread (floored too)."""
+    from rlformulate.studies.reward.separation import kde_distributions
+
+    p, q, grid = kde_distributions([0.5, 0.5, 0.5], [1.0], 12)
+    np.testing.assert_allclose(grid, np.linspace(0.497, 1.003, 12), rtol=1e-12)
+    floor = np.full(11, 9.999999999889996e-13)
+    np.testing.assert_allclose(p, [0.9999999999889997, *floor], rtol=1e-12)
+    np.testing.assert_allclose(q, [*floor, 0.9999999999889999], rtol=1e-12)
+    p, q, _ = kde_distributions([0.0, 1e-4, 2e-4], [0.001, 0.0012, 0.003, 0.002], 12)
+    np.testing.assert_allclose(p, [
+        0.0027502920450828993, 0.0245051720162444, 0.11227817442330583, 0.26455762824473855, 0.32058931285612624,
+        0.1997953211916428, 0.06403537875706823, 0.01055434639271961, 0.0008945110818977852, 3.897969302784447e-05,
+        8.732424538670551e-07, 1.0055691860492412e-08], rtol=1e-12)
+    np.testing.assert_allclose(q, [
+        3.97386022823757e-05, 0.0007980353425745094, 0.008338446740164646, 0.04586069977465459, 0.1360726687818427,
+        0.22956849497343543, 0.2437295893325645, 0.18505262087154634, 0.10345971801664698, 0.038034170700949055,
+        0.008110758227072657, 0.0009350586362663968], rtol=1e-12)
+
+
+def test_bootstrap_mean_difference_pinned_to_its_resampling():
+    from rlformulate.ope.bootstrap import Estimate
+
+    g, b = _pin_samples()
+    assert bootstrap_mean_difference(g, b, paired=False, n_resamples=500, confidence=0.9, seed=7) == Estimate(
+        1.4521167000788429, 1.2936079503673306, 1.6169083483662008)
+    assert bootstrap_mean_difference(g[:25], b, paired=True, n_resamples=500, confidence=0.9, seed=7) == Estimate(
+        1.3793788916906298, 1.1644614033595175, 1.559315112038525)
+    assert bootstrap_mean_difference([1.0], [2.0, 3.0, 5.0], paired=False, n_resamples=300, seed=1) == Estimate(
+        -1.5776212754932308, -2.3094010767585034, -1.3333333333333333)
+    assert bootstrap_mean_difference([1.0], [2.0], paired=True, n_resamples=300, seed=1) == Estimate(-2.0, -2.0, -2.0)
+
+
+@pytest.mark.parametrize("estimator, js, kl", [("histogram", 0.23227190528417438, 1.0685870504887365),
+                                               ("kde", 0.2966831886043047, 1.4708272258579158)])
+def test_separation_pinned(estimator, js, kl):
+    sep = separation(*_pin_samples(), paired=False, estimator=estimator, n_resamples=500, seed=7)
+    assert sep.js == pytest.approx(js, rel=1e-12) and sep.kl == pytest.approx(kl, rel=1e-12)
+    assert (sep.mean_good, sep.mean_bad, sep.mean_difference) == (0.5585064231072472, -0.8936102769715957,
+                                                                   1.4521167000788429)
+    assert (sep.mean_difference_ci_low, sep.mean_difference_ci_high) == (1.255965666583686, 1.6446374652084619)
+    assert (sep.cohens_d, sep.pooled_mean, sep.pooled_sd) == (2.01991920989165, 1.2965240395981845, 1.3280795570450319)
