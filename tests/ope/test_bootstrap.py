@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rlformulate.ope.bootstrap import bootstrap_mean
+from rlformulate.ope.bootstrap import Estimate, bootstrap_mean
 
 
 def test_interval_brackets_the_mean_and_is_reproducible():
@@ -52,3 +52,21 @@ def test_ensemble_interval_of_identical_fits_is_the_units_t_interval():
     est = bootstrap_ensemble_mean(np.stack([x, x, x]), confidence=0.9)
     half = 1.677 * x.std(ddof=1) / np.sqrt(50)  # no spread between fits: t with n - 1 = 49 degrees of freedom
     assert (est.ci_high - est.value) == pytest.approx(half, rel=1e-3) and est.value == pytest.approx(x.mean())
+
+
+# The numbers of the bootstrap routines before issue 31's item 5 gathered them here (bootstrap_episode_rows
+# lived in rlformulate.ope.fqe.fit): moving them must not change one resample.
+def test_bootstrap_mean_pinned_to_its_resampling():
+    x = np.random.default_rng(11).normal(3.0, 2.0, 33)
+    assert bootstrap_mean(x, 700, 0.9, seed=4) == Estimate(2.7186819667033264, 2.2391359455841395, 3.236639627834769)
+    assert bootstrap_mean(x[:2], 100, 0.95, seed=9) == Estimate(4.393940307563145, 3.068385534506368, 5.719495080619923)
+    assert bootstrap_mean([2.5], 100, 0.95, seed=0) == Estimate(2.5, 2.5, 2.5)
+
+
+def test_bootstrap_episode_rows_pinned():
+    from rlformulate.ope.fqe.fit import bootstrap_episode_rows
+
+    episodes = np.array([7, 7, 7, 2, 2, 9, 7, 4, 4, 4, 4, 9])  # episode 7's rows are 0, 1, 2 and 6
+    assert bootstrap_episode_rows(episodes, np.random.default_rng([0, 3])).tolist() == [0, 1, 2, 6, 5, 11, 5, 11, 5, 11]
+    assert bootstrap_episode_rows(episodes, np.random.default_rng([1, 3])).tolist() == [7, 8, 9, 10, 3, 4, 5, 11, 3, 4]
+    assert bootstrap_episode_rows(np.array([5, 5, 5]), np.random.default_rng(0)).tolist() == [0, 1, 2]
