@@ -256,3 +256,46 @@ def test_checkpoints_are_hashed_when_saved_and_a_changed_one_is_not_unpickled(co
     with pytest.raises(ValueError, match="was recorded when it was saved"):
         load_policy(changed, saved["ddqn_best"]["sha256"])
     assert load_policy(out / "policies/ddqn_best.d3", saved["ddqn_best"]["sha256"]) is not None
+
+
+# The episodes of the lockstep loop before issue 31's item 5 moved it (per episode: length, return, sum of
+# actions, of behaviour probabilities, of reward components and of observations, terminated, truncated; and
+# the lengths in the order the episodes ended): the same seeds must give the same data, whatever loop plays them.
+RUN_EPISODES_PINS = [
+    ("heuristic", 0.3, 2, 300, [
+        (96, -39.65404458461798, 128, 57.6, -39.65404458461797, 53.88725932710804, True, False),
+        (77, 27.5716373834058, 116, 51.275, 27.571637383405793, -21.24990445812, True, False),
+        (87, -33.52107627279379, 118, 52.02499999999999, -33.52107627279379, -42.20875383145176, True, False),
+        (300, 217.72680774448108, 292, 184.89999999999998, 217.7268077444811, 216.8614805961327, False, True),
+        (300, 154.53028309226727, 300, 186.29999999999998, 154.5302830922673, 352.5735743034704, False, True),
+    ], [77, 96, 87, 300, 300]),
+    ("heuristic", 0.05, 3, 1000, [
+        (206, 245.2812516283427, 199, 190.67500000000007, 245.28125162834266, 120.78006235696846, True, False),
+        (199, 277.8812705215497, 192, 186.78750000000008, 277.8812705215497, 114.31068632253404, True, False),
+        (920, 179.63227937544565, 799, 846.5500000000002, 179.63227937544565, 818.3810039315248, True, False),
+        (310, 256.0859690817996, 259, 284.1250000000001, 256.0859690817996, 296.0136486025557, True, False),
+        (283, 284.61004953199506, 190, 264.7875, 284.61004953199506, 300.50420551489276, True, False),
+    ], [199, 206, 283, 310, 920]),
+    ("random", 1.0, 4, 120, [
+        (99, -207.42854649358856, 147, 24.75, -207.42854649358856, 123.90026748165837, True, False),
+        (65, -68.18780074252813, 93, 16.25, -68.18780074252813, -28.418842829370988, True, False),
+        (88, -41.79932169772441, 128, 22.0, -41.79932169772442, -12.670210059266537, True, False),
+        (100, -223.94634903522376, 161, 25.0, -223.9463490352238, 28.23493664781563, True, False),
+        (61, -55.61230545792913, 86, 15.25, -55.61230545792913, -1.8654208885272965, True, False),
+    ], [65, 88, 99, 100, 61]),
+]
+
+
+@pytest.mark.parametrize("policy, epsilon, n_envs, max_steps, episodes, ended", RUN_EPISODES_PINS,
+                         ids=[f"{p[0]}-{p[1]}" for p in RUN_EPISODES_PINS])
+def test_run_episodes_pinned(policy, epsilon, n_envs, max_steps, episodes, ended):
+    from rlformulate.collect.rollout import HeuristicPolicy, UniformPolicy, run_episodes
+
+    seen = []
+    logs = run_episodes({"heuristic": HeuristicPolicy, "random": UniformPolicy}[policy](), epsilon,
+                        episode_seeds(3, 9, n=5), max_episode_steps=max_steps, n_envs=n_envs,
+                        on_episode_end=lambda log: seen.append(log.length))
+    assert [(log.length, log.episode_return, int(log.actions.sum()), float(log.probs.sum()),
+             float(log.components.sum()), float(log.observations.astype(np.float64).sum()), log.terminated,
+             log.truncated) for log in logs] == episodes
+    assert seen == ended
