@@ -82,3 +82,29 @@ def test_a_saved_config_parses_again(path):
     cfg = load_config(path)
     saved = json.loads(json.dumps(cfg.model_dump(mode="json", by_alias=True)))
     assert parse_config(saved, f"saved {path.name}") == cfg
+
+
+@pytest.mark.parametrize("model", ["CQLConfig", "FQEConfig"])
+def test_cql_and_fqe_settings_pinned(model):
+    """Every field's default, description and validation, as before the two models shared a base (issue 31)."""
+    import json
+    import math
+
+    from pydantic import ValidationError
+
+    from rlformulate.config import sections
+
+    cls = getattr(sections, model)
+    pinned = json.loads((ROOT / "tests/fixtures/fit_settings.schema.json").read_text())[model]
+    assert cls.model_json_schema() == pinned  # defaults, descriptions, bounds, types, no extra keys
+    assert cls().model_dump() == {k: v["default"] for k, v in pinned["properties"].items()}
+    for bad in ({"n_steps": 0}, {"n_steps_per_epoch": 0}, {"learning_rate": 0.0}, {"learning_rate": math.nan},
+                {"batch_size": 0}, {"target_update_interval": 0}, {"hidden_units": []}, {"hidden_units": [0]},
+                {"trainer": "stock"}, {"compile": "sometimes"}, {"extra_key": 1},
+                {"n_steps": 100, "n_steps_per_epoch": 101}, {"compile": True, "trainer": "d3rlpy"}):
+        with pytest.raises(ValidationError):
+            cls(**bad)
+    assert cls(n_steps=1, n_steps_per_epoch=1, learning_rate=1e-9, batch_size=1, target_update_interval=1,
+               hidden_units=[1], trainer="d3rlpy", compile=False).n_steps_per_epoch == 1
+    assert cls(n_steps=30_000).compiled and not cls(n_steps=29_999).compiled and not cls(trainer="d3rlpy").compiled
+    assert cls(n_steps=2_000, compile=True).compiled
