@@ -54,3 +54,17 @@ def test_undefined_correlations_are_none():
     with pytest.raises(ValueError, match="same positive length"):
         estimator_quality([1.0], [1.0, 2.0])
     assert not math.isnan(estimator_quality([1.0, 2.0], [2.0, 1.0]).spearman)
+
+
+# The correlations before issue 31's item 5 gave the guard one home (shared with the sweep's Spearman).
+@pytest.mark.parametrize("estimates, truths, rho, tau", [
+    ([3.0, 1.0, 2.0, 5.0, 4.0], [2.5, 0.5, 3.0, 9.0, 1.0], 0.6, 0.39999999999999997),
+    ([1.0, 2.0, 2.0, 3.0], [4.0, 4.0, 1.0, 0.0], -0.8333333333333335, -0.7999999999999999),  # ties
+    ([math.inf, 1.0, 2.0], [1.0, 2.0, 3.0], -0.5, -0.33333333333333337),
+    ([1.0, 2.0], [3.0, 3.0], None, None),  # constant truth
+    ([1.0, 1.0, 1.0], [1.0, 2.0, 3.0], None, None),
+    ([1.0, math.nan, 3.0], [1.0, 2.0, 3.0], None, None),  # a NaN estimate: undefined, not NaN
+])
+def test_correlations_pinned(estimates, truths, rho, tau):
+    q = estimator_quality(estimates, truths)
+    assert (q.spearman, q.kendall) == (rho, tau)
