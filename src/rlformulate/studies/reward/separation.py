@@ -7,12 +7,13 @@ paper's Lunar Lander table (means of about 1e-16) shows. On the standardized val
 
 - ``mean_good``, ``mean_bad`` and ``mean_difference = mean_good - mean_bad`` (the paper's
   Delta V_OPE), with a percentile-bootstrap interval over initial states;
-- ``kl`` = KL(good || bad) and ``js`` = Jensen-Shannon divergence (natural log, so
-  0 <= JS <= log 2), both of the two distributions discretized on a shared support:
+- ``kl`` = KL(good || bad) (``scipy.stats.entropy``) and ``js`` = Jensen-Shannon divergence
+  (natural log, so 0 <= JS <= log 2; the square of ``scipy.spatial.distance.jensenshannon``), both
+  of the two distributions discretized on a shared support:
   ``histogram``: shared bins over the pooled range, each bin's count plus ``smoothing``
   (additive smoothing, so no bin is empty and KL stays finite); or ``kde``: Gaussian kernel
-  densities (Scott's bandwidth per distribution) on a shared grid over the pooled range
-  +- 3 bandwidths, floored at 1e-12 per grid point and renormalized;
+  densities (``scipy.stats.gaussian_kde``, Scott's bandwidth per distribution) on a shared grid over
+  the pooled range +- 3 bandwidths, floored at 1e-12 per grid point and renormalized;
 - ``cohens_d``: difference of the raw means over the pooled sd (ddof 1); unchanged by the
   standardization. None (``null`` in ``result.json``) where it is undefined: fewer than 3
   values in all, or a pooled sd of 0.
@@ -29,6 +30,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy import stats
+from scipy.spatial.distance import jensenshannon
 
 from rlformulate.ope.bootstrap import Estimate
 
@@ -56,24 +59,21 @@ def pooled_standardize(good, bad) -> tuple[np.ndarray, np.ndarray, float, float]
 
 
 def kl_divergence(p, q) -> float:
-    """KL(p || q) = sum_i p_i log(p_i / q_i) of two discrete distributions (natural log).
+    """KL(p || q) = sum_i p_i log(p_i / q_i) of two discrete distributions (natural log; ``scipy.stats.entropy``).
 
     ``p`` and ``q`` (k,) are normalized here. Terms with p_i = 0 contribute 0; a q_i = 0 where
     p_i > 0 gives inf.
     """
-    p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
-    p, q = p / p.sum(), q / q.sum()
-    m = p > 0
-    with np.errstate(divide="ignore"):
-        return float(np.sum(p[m] * (np.log(p[m]) - np.log(q[m]))))
+    return float(stats.entropy(p, q))
 
 
 def js_divergence(p, q) -> float:
-    """JS(p, q) = KL(p || m) / 2 + KL(q || m) / 2 with m = (p + q) / 2; symmetric, in [0, log 2]."""
-    p, q = np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
-    p, q = p / p.sum(), q / q.sum()
-    m = (p + q) / 2
-    return 0.5 * kl_divergence(p, m) + 0.5 * kl_divergence(q, m)
+    """JS(p, q) = KL(p || m) / 2 + KL(q || m) / 2 with m = (p + q) / 2; symmetric, in [0, log 2].
+
+    ``scipy.spatial.distance.jensenshannon`` gives the Jensen-Shannon *distance*, the square root of
+    this divergence, in the natural log by default (``base=None``).
+    """
+    return float(jensenshannon(p, q) ** 2)
 
 
 def gaussian_kl(m1: float, s1: float, m2: float, s2: float) -> float:
@@ -119,8 +119,11 @@ def _scott_bandwidth(x: np.ndarray) -> float:
 
 
 def kde_distributions(zg, zb, grid_points: int = 512):
-    """Gaussian KDEs of both samples on one shared grid, as probability masses.
+    """Gaussian KDEs of both samples on one shared grid, as probability masses (``scipy.stats.gaussian_kde``).
 
+    Each sample's bandwidth is Scott's, sd (ddof 1) * n^(-1/5), floored at 1e-3 (``bw_method`` is that
+    bandwidth over the sample's sd, gaussian_kde's factor). A sample without spread (one value, or all
+    equal), which gaussian_kde refuses, is one kernel of the floor's width at its value.
     Returns (p (grid_points,), q (grid_points,), grid (grid_points,)); p and q sum to 1.
     """
     zg, zb = _as_1d(zg), _as_1d(zb)
@@ -129,7 +132,8 @@ def kde_distributions(zg, zb, grid_points: int = 512):
     grid = np.linspace(min(zg.min(), zb.min()) - pad, max(zg.max(), zb.max()) + pad, grid_points)
 
     def masses(x: np.ndarray, h: float) -> np.ndarray:
-        dens = np.exp(-0.5 * ((grid[:, None] - x[None, :]) / h) ** 2).sum(axis=1)
+        sd = float(x.std(ddof=1)) if x.size > 1 else 0.0
+        dens = stats.gaussian_kde(x, bw_method=h / sd)(grid) if sd > 0 else stats.norm.pdf(grid, x[0], h)
         dens = dens / dens.sum()
         dens = np.maximum(dens, _KDE_FLOOR)
         return dens / dens.sum()
