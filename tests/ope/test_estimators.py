@@ -215,3 +215,17 @@ def test_bootstrap_interval_covers_truth_near_nominal_rate(name, coverage_datase
     ]
     se = np.sqrt(NOMINAL * (1 - NOMINAL) / COVERAGE_DATASETS)
     assert NOMINAL - 3 * se <= np.mean(covered) <= NOMINAL + 3 * se, (np.mean(covered), se)
+
+
+# The episode bootstrap's numbers before issue 31's item 5 gave the resampling one home (rlformulate.ope.bootstrap).
+@pytest.mark.parametrize("name, expected", [
+    ("is", (4.282898018411111, 1.4700482078922215, 9.560236312260555)),
+    ("wis", (4.062459915696707, 2.394333632172856, 5.303620617720174)),
+    ("dr", (3.5254529240471024, 3.2014107007166475, 3.8504965733695027)),
+])
+def test_bootstrap_estimator_pinned(name, expected):
+    batch = MDP.sample(MU, 30, np.random.default_rng(8))
+    got = bootstrap_estimator(get_estimator(name), batch, MDP.policy(PI), MDP.gamma, NOISY_Q, n_resamples=40,
+                              confidence=0.9, seed=3)
+    assert (got.value, got.ci_low, got.ci_high) == expected
+    assert resample_counts(4, 3, 2).tolist() == [[1.0, 2.0, 0.0, 1.0], [1.0, 2.0, 0.0, 1.0], [0.0, 1.0, 2.0, 1.0]]
