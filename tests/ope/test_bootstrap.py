@@ -64,9 +64,33 @@ def test_bootstrap_mean_pinned_to_its_resampling():
 
 
 def test_bootstrap_episode_rows_pinned():
-    from rlformulate.ope.fqe.fit import bootstrap_episode_rows
+    from rlformulate.ope.bootstrap import bootstrap_episode_rows
 
     episodes = np.array([7, 7, 7, 2, 2, 9, 7, 4, 4, 4, 4, 9])  # episode 7's rows are 0, 1, 2 and 6
     assert bootstrap_episode_rows(episodes, np.random.default_rng([0, 3])).tolist() == [0, 1, 2, 6, 5, 11, 5, 11, 5, 11]
     assert bootstrap_episode_rows(episodes, np.random.default_rng([1, 3])).tolist() == [7, 8, 9, 10, 3, 4, 5, 11, 3, 4]
     assert bootstrap_episode_rows(np.array([5, 5, 5]), np.random.default_rng(0)).tolist() == [0, 1, 2]
+
+
+@pytest.mark.parametrize("paired", [False, True])
+def test_resamples_are_scipys_and_the_interval_agrees_to_the_last_bits(paired):
+    """scipy.stats.bootstrap (percentile) draws the same resamples from the same generator; its interval ends
+    (scipy.stats.quantile) differ from np.quantile's by at most a few ulps, and it refuses one-value samples."""
+    from scipy import stats
+
+    from rlformulate.ope.bootstrap import percentile_bootstrap, percentile_interval
+
+    rng = np.random.default_rng(4)
+    g, b = rng.normal(1.0, 2.0, 30), rng.normal(0.0, 1.0, 30 if paired else 17)
+
+    def diff(x, y, axis=-1):
+        return x.mean(axis=axis) - y.mean(axis=axis)
+
+    ours = percentile_bootstrap((g, b), diff, paired=paired, n_resamples=500, confidence=0.9, seed=6)
+    theirs = stats.bootstrap((g, b), diff, paired=paired, n_resamples=500, confidence_level=0.9, method="percentile",
+                             rng=np.random.default_rng(6), vectorized=True)
+    assert ours == pytest.approx(tuple(theirs.confidence_interval), rel=1e-14)
+    assert percentile_interval(theirs.bootstrap_distribution, 0.9) == ours  # the same replicates, to the bit
+    with pytest.raises(ValueError, match="two or more observations"):
+        stats.bootstrap((g[:1],), np.mean, method="percentile")
+    assert bootstrap_mean(g[:1]) == Estimate(g[0], g[0], g[0])  # ours: every resample of one value is that value

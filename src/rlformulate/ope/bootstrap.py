@@ -1,7 +1,21 @@
-"""Confidence intervals as a shared service: percentile bootstrap of a mean, and of an ensemble of fits."""
+"""Confidence intervals as a shared service: the one home of our bootstrap resampling.
+
+- ``resample_indices`` and ``percentile_interval``: the draw (units with replacement, one
+  ``rng.integers`` call of shape (R, n)) and the two-sided percentile interval every bootstrap here uses;
+- ``percentile_bootstrap``: the interval of any statistic of one or more samples, paired or not;
+- ``bootstrap_mean``: the mean of per-unit values (initial states, episodes, ...) with its interval;
+- ``bootstrap_episode_rows``: the rows of a resample of whole episodes (the FQE ensemble's fits);
+- ``bootstrap_ensemble_mean``: a mean over K fits whose interval holds the fits' spread.
+
+``scipy.stats.bootstrap(..., method="percentile")`` draws the very same resamples from the same
+generator, but it is not used: it refuses a sample of one value (a one-episode dataset has one
+initial state), and its interval ends (``scipy.stats.quantile``) differ from ``np.quantile``'s in the
+last bit in about 40% of cases, which would change recorded intervals.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -18,6 +32,46 @@ class Estimate:
         return asdict(self)
 
 
+def resample_indices(rng: np.random.Generator, n: int, n_resamples: int) -> np.ndarray:  # (R, n)
+    """Indices of ``n_resamples`` bootstrap resamples of ``n`` units, each drawn with replacement."""
+    return rng.integers(0, n, size=(n_resamples, n))
+
+
+def percentile_interval(replicates: np.ndarray, confidence: float) -> tuple[float, float]:
+    """The two-sided percentile interval of bootstrap replicates (R,) (Efron & Tibshirani 1993)."""
+    alpha = (1.0 - confidence) / 2.0
+    low, high = np.quantile(replicates, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
+def percentile_bootstrap(
+    samples: Sequence[np.ndarray],  # k samples, (n_1,), ..., (n_k,)
+    statistic: Callable[..., np.ndarray],  # k resampled samples (R, n_i) -> (R,) replicates
+    *,
+    paired: bool,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile-bootstrap interval of ``statistic`` of ``samples`` (scipy.stats.bootstrap's interface).
+
+    ``paired``: the samples' i-th values belong to one unit, so one set of indices resamples them all
+    (their sizes must agree); otherwise each sample is resampled on its own, in order.
+    """
+    xs = [np.asarray(x, dtype=np.float64).reshape(-1) for x in samples]
+    if not xs or any(x.size == 0 for x in xs):
+        raise ValueError("a bootstrap needs at least one sample of at least one value")
+    if paired and len({x.size for x in xs}) > 1:
+        raise ValueError(f"paired samples need equal sizes; got sizes {[x.size for x in xs]}")
+    rng = np.random.default_rng(seed)
+    if paired:
+        idx = resample_indices(rng, xs[0].size, n_resamples)
+        resampled = [x[idx] for x in xs]
+    else:
+        resampled = [x[resample_indices(rng, x.size, n_resamples)] for x in xs]
+    return percentile_interval(statistic(*resampled), confidence)
+
+
 def bootstrap_mean(
     samples: np.ndarray,  # (n,) per-unit values (initial states, episodes, ...)
     n_resamples: int = 2000,
@@ -28,12 +82,21 @@ def bootstrap_mean(
     x = np.asarray(samples, dtype=np.float64).reshape(-1)
     if x.size == 0:
         raise ValueError("bootstrap_mean needs at least one sample")
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, x.size, size=(n_resamples, x.size))
-    means = x[idx].mean(axis=1)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [alpha, 1.0 - alpha])
-    return Estimate(float(x.mean()), float(low), float(high))
+    low, high = percentile_bootstrap((x,), lambda r: r.mean(axis=1), paired=False, n_resamples=n_resamples,
+                                     confidence=confidence, seed=seed)
+    return Estimate(float(x.mean()), low, high)
+
+
+def bootstrap_episode_rows(episodes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Rows of a bootstrap resample of whole episodes (drawn with replacement), episode after episode, (N',).
+
+    ``episodes`` (N,) is each row's episode id; an episode's rows stay in their logged order.
+    """
+    ids, counts = np.unique(episodes, return_counts=True)
+    order = np.argsort(episodes, kind="stable")  # rows grouped by episode, in their logged order
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    chosen = rng.integers(0, len(ids), size=len(ids))
+    return np.concatenate([order[starts[i]:starts[i] + counts[i]] for i in chosen])
 
 
 def bootstrap_ensemble_mean(

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from rlformulate.ope.bootstrap import Estimate
+from rlformulate.ope.bootstrap import Estimate, percentile_interval, resample_indices
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import Estimator, QModel
 from rlformulate.ope.targets import TargetPolicy
@@ -21,11 +21,11 @@ from rlformulate.ope.targets import TargetPolicy
 def resample_counts(n_episodes: int, n_resamples: int, seed: int = 0) -> np.ndarray:  # (B, E)
     """How many times each episode is drawn in each of ``n_resamples`` bootstrap resamples.
 
-    Draws with the same generator calls as :func:`rlformulate.ope.bootstrap.bootstrap_mean`, so
-    for a mean estimator both give the same resamples.
+    The resamples of :func:`rlformulate.ope.bootstrap.resample_indices`, as
+    :func:`rlformulate.ope.bootstrap.bootstrap_mean` draws them, so for a mean estimator both give the
+    same resamples.
     """
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, n_episodes, size=(n_resamples, n_episodes))
+    idx = resample_indices(np.random.default_rng(seed), n_episodes, n_resamples)
     flat = (idx + n_episodes * np.arange(n_resamples)[:, None]).ravel()
     return np.bincount(flat, minlength=n_resamples * n_episodes).reshape(n_resamples, n_episodes).astype(np.float64)
 
@@ -54,6 +54,4 @@ def bootstrap_estimator(
     terms, _ = estimator.terms(batch, policy, gamma, q_model)
     value = float(terms.values(np.ones((1, batch.n_episodes)))[0])
     boot = terms.values(resample_counts(batch.n_episodes, n_resamples, seed))
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(boot, [alpha, 1.0 - alpha])
-    return Estimate(value, float(low), float(high))
+    return Estimate(value, *percentile_interval(boot, confidence))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from rlformulate.config.sections import FQEConfig
+from rlformulate.ope.bootstrap import bootstrap_episode_rows
 from rlformulate.training.epochs import (
     EpochLog,
     check_finite,
@@ -71,15 +72,6 @@ def fit_fqe(
         curve.append(float(initial_state_values(fqe, initial_observations, policy).mean()))
         log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
     return fqe, curve
-
-
-def bootstrap_episode_rows(episodes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Rows of a bootstrap resample of whole episodes (drawn with replacement), episode after episode, (N',)."""
-    ids, first, counts = np.unique(episodes, return_index=True, return_counts=True)
-    order = np.argsort(episodes, kind="stable")  # rows grouped by episode, in their logged order
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    chosen = rng.integers(0, len(ids), size=len(ids))
-    return np.concatenate([order[starts[i]:starts[i] + counts[i]] for i in chosen])
 
 
 def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,

@@ -33,7 +33,7 @@ import numpy as np
 from scipy import stats
 from scipy.spatial.distance import jensenshannon
 
-from rlformulate.ope.bootstrap import Estimate
+from rlformulate.ope.bootstrap import Estimate, percentile_bootstrap
 
 _KDE_FLOOR = 1e-12
 
@@ -144,7 +144,7 @@ def kde_distributions(zg, zb, grid_points: int = 512):
 def bootstrap_mean_difference(
     good, bad, *, paired: bool, n_resamples: int = 2000, confidence: float = 0.95, seed: int = 0
 ) -> Estimate:
-    """Pooled-standardized mean difference with a percentile-bootstrap interval.
+    """Pooled-standardized mean difference with a percentile-bootstrap interval (``rlformulate.ope.bootstrap``).
 
     Each resample draws initial states with replacement and standardizes again. ``paired``:
     ``good[i]`` and ``bad[i]`` belong to the same initial state (both policies valued there), so
@@ -155,17 +155,15 @@ def bootstrap_mean_difference(
     if paired and g.size != b.size:
         raise ValueError(f"paired samples need equal sizes; got {g.size} good and {b.size} bad values")
     zg, zb, _, _ = pooled_standardize(g, b)
-    value = float(zg.mean() - zb.mean())
-    rng = np.random.default_rng(seed)
-    ig = rng.integers(0, g.size, size=(n_resamples, g.size))
-    ib = ig if paired else rng.integers(0, b.size, size=(n_resamples, b.size))
-    rg, rb = g[ig], b[ib]  # (R, n_g), (R, n_b)
-    pooled = np.concatenate([rg, rb], axis=1)
-    sd = pooled.std(axis=1)
-    diffs = (rg.mean(axis=1) - rb.mean(axis=1)) / np.where(sd > 0, sd, 1.0)
-    alpha = (1.0 - confidence) / 2.0
-    low, high = np.quantile(diffs, [alpha, 1.0 - alpha])
-    return Estimate(value, float(low), float(high))
+    low, high = percentile_bootstrap((g, b), _standardized_difference, paired=paired, n_resamples=n_resamples,
+                                     confidence=confidence, seed=seed)
+    return Estimate(float(zg.mean() - zb.mean()), low, high)
+
+
+def _standardized_difference(rg: np.ndarray, rb: np.ndarray) -> np.ndarray:
+    """(mean_g - mean_b) / pooled sd (ddof 0; 1 where it is 0) of each resample: (R, n_g), (R, n_b) -> (R,)."""
+    sd = np.concatenate([rg, rb], axis=1).std(axis=1)
+    return (rg.mean(axis=1) - rb.mean(axis=1)) / np.where(sd > 0, sd, 1.0)
 
 
 @dataclass(frozen=True)
