@@ -1,4 +1,4 @@
-"""Epsilon-greedy rollouts of Lunar Lander, several envs stepped in lockstep.
+"""Epsilon-greedy rollouts of Lunar Lander, several envs stepped in lockstep (``rlformulate.collect.lockstep``).
 
 One policy call per lockstep tick serves every running env (one ``algo.predict`` on the
 stacked observations), which is what makes logging 100k steps take seconds.
@@ -11,12 +11,14 @@ seeds, not on how many envs run side by side or in which order episodes finish.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from typing import Protocol
 
 import gymnasium
 import numpy as np
 
+from rlformulate.collect.lockstep import lockstep
 from rlformulate.envs.lunarlander import (
     ACTION_SIZE,
     FEATURES,
@@ -110,14 +112,12 @@ def env_reset_seed(seq: np.random.SeedSequence) -> int:
     return int(np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, 0)).generate_state(1)[0])
 
 
-class _Running:
-    """State of the episode an env is currently playing."""
+class _Episode:
+    """What is logged of one episode while it runs, and its generator of epsilon draws."""
 
-    def __init__(self, index: int, seq: np.random.SeedSequence, env: gymnasium.Env):
+    def __init__(self, seq: np.random.SeedSequence):
         act_seq = np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, 1))
-        self.index = index
         self.rng = np.random.default_rng(act_seq)
-        self.obs, _ = env.reset(seed=env_reset_seed(seq))
         self.observations: list[np.ndarray] = []
         self.actions: list[int] = []
         self.probs: list[float] = []
@@ -157,48 +157,37 @@ def run_episodes(
     """
     if not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must be in [0, 1]; got {epsilon}")
-    envs = [make_env(max_episode_steps=max_episode_steps) for _ in range(min(n_envs, len(seeds)))]
+    running: dict[int, _Episode] = {}  # by index in ``seeds``
     results: list[EpisodeLog | None] = [None] * len(seeds)
-    pending = iter(enumerate(seeds))
-    running: list[_Running | None] = []
-    for env in envs:
-        index, seq = next(pending)
-        running.append(_Running(index, seq, env))
-    try:
-        while True:
-            active = [i for i, run in enumerate(running) if run is not None]
-            if not active:
-                break
-            obs = np.stack([running[i].obs for i in active])  # type: ignore[union-attr]
-            if epsilon < 1.0:
-                greedy = policy.greedy_actions([envs[i] for i in active], obs)
-            else:
-                greedy = np.zeros(len(active), dtype=np.int64)
-            for k, i in enumerate(active):
-                run = running[i]
-                assert run is not None
-                # Always draw both numbers so the stream does not depend on epsilon.
-                explore = run.rng.random() < epsilon
-                random_action = int(run.rng.integers(ACTION_SIZE))
-                action = random_action if explore else int(greedy[k])
-                is_greedy = action == int(greedy[k])
-                next_obs, reward, terminated, truncated, info = envs[i].step(action)
-                comps = info["reward_components"]
-                run.observations.append(run.obs)
-                run.actions.append(action)
-                run.probs.append(float(epsilon_greedy_prob(epsilon, is_greedy)))
-                run.rewards.append(float(reward))
-                run.components.append(tuple(comps[name] for name in REWARD_COMPONENTS))
-                run.obs = next_obs
-                if terminated or truncated:
-                    log = run.finish(bool(terminated), bool(truncated and not terminated))
-                    results[run.index] = log
-                    if on_episode_end is not None:
-                        on_episode_end(log)
-                    nxt = next(pending, None)
-                    running[i] = None if nxt is None else _Running(nxt[0], nxt[1], envs[i])
-    finally:
-        for env in envs:
-            env.close()
+
+    def act(indices: list[int], envs: list[gymnasium.Env], obs: np.ndarray) -> np.ndarray:
+        greedy = policy.greedy_actions(envs, obs) if epsilon < 1.0 else np.zeros(len(indices), dtype=np.int64)
+        actions = np.empty(len(indices), dtype=np.int64)
+        for k, index in enumerate(indices):
+            if index not in running:
+                running[index] = _Episode(seeds[index])
+            run = running[index]
+            # Always draw both numbers so the stream does not depend on epsilon.
+            explore = run.rng.random() < epsilon
+            random_action = int(run.rng.integers(ACTION_SIZE))
+            actions[k] = random_action if explore else int(greedy[k])
+            run.probs.append(float(epsilon_greedy_prob(epsilon, actions[k] == int(greedy[k]))))
+        return actions
+
+    steps = lockstep(lambda: make_env(max_episode_steps=max_episode_steps),
+                     [env_reset_seed(seq) for seq in seeds], act, n_envs)
+    with closing(steps):
+        for step in steps:
+            run = running[step.episode]
+            comps = step.info["reward_components"]
+            run.observations.append(step.obs)
+            run.actions.append(step.action)
+            run.rewards.append(float(step.reward))
+            run.components.append(tuple(comps[name] for name in REWARD_COMPONENTS))
+            if step.terminated or step.truncated:
+                log = running.pop(step.episode).finish(step.terminated, step.truncated and not step.terminated)
+                results[step.episode] = log
+                if on_episode_end is not None:
+                    on_episode_end(log)
     assert all(r is not None for r in results)
     return results  # type: ignore[return-value]

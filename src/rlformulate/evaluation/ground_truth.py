@@ -1,15 +1,18 @@
 """Ground truth: greedy rollouts of a candidate's policy in the simulator.
 
 The candidate's transform is applied online (derived noise features get *fresh* noise). Several
-environments are stepped in lockstep so that one batched ``predict`` serves them all.
+environments are stepped in lockstep (``rlformulate.collect.lockstep``) so that one batched
+``predict`` serves them all; episode k is reset with seed ``seed + k``.
 """
 
 from __future__ import annotations
 
+from contextlib import closing
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from rlformulate.collect.lockstep import lockstep
 from rlformulate.formulation.spaces import StateSpace, observe
 
 
@@ -62,53 +65,33 @@ def rollout(
     progress=None,  # optional callable(n_finished_episodes)
 ) -> GroundTruth:
     make_env, features = env_factory(env_id)
-    n_envs = max(1, min(n_envs, episodes))
-    envs = [make_env(max_episode_steps=max_episode_steps) for _ in range(n_envs)]
     rng = np.random.default_rng([seed, 0x5EED])  # fresh online noise, not the dataset's
-    next_episode = 0
-    obs = [None] * n_envs
-    active = [False] * n_envs
-    ret = np.zeros(n_envs)
-    disc = np.zeros(n_envs)
-    length = np.zeros(n_envs, dtype=np.int64)
+    ret = np.zeros(episodes)
+    disc = np.zeros(episodes)
+    length = np.zeros(episodes, dtype=np.int64)
     returns, discounted, lengths = [], [], []
 
-    def start(i: int) -> None:
-        nonlocal next_episode
-        obs[i], _ = envs[i].reset(seed=seed + next_episode)
-        next_episode += 1
-        active[i] = True
-        ret[i] = disc[i] = 0.0
-        length[i] = 0
+    def act(_episodes, _envs, obs: np.ndarray) -> np.ndarray:
+        stacked = obs.astype(np.float32)
+        x = observe(space, {f: stacked[:, k] for k, f in enumerate(features)}, lambda d: rng)
+        return np.asarray(policy.predict(x)).reshape(-1)
 
-    for i in range(n_envs):
-        start(i)
-    try:
-        while any(active):
-            idx = [i for i in range(n_envs) if active[i]]
-            stacked = np.stack([obs[i] for i in idx]).astype(np.float32)
-            inputs = {f: stacked[:, k] for k, f in enumerate(features)}
-            x = observe(space, inputs, lambda d: rng)
-            actions = np.asarray(policy.predict(x)).reshape(-1)
-            for i, a in zip(idx, actions):
-                obs[i], r, terminated, truncated, info = envs[i].step(int(a))
-                if reward is not None:
-                    r = reward.of_components(info["reward_components"])
-                ret[i] += r
-                disc[i] += gamma ** length[i] * r
-                length[i] += 1
-                if terminated or truncated:
-                    returns.append(ret[i])
-                    discounted.append(disc[i])
-                    lengths.append(length[i])
-                    active[i] = False
-                    if progress:
-                        progress(len(returns))
-                    if next_episode < episodes:
-                        start(i)
-    finally:
-        for env in envs:
-            env.close()
+    steps = lockstep(lambda: make_env(max_episode_steps=max_episode_steps),
+                     [seed + k for k in range(episodes)], act, max(1, n_envs))
+    with closing(steps):
+        for step in steps:
+            k, r = step.episode, step.reward
+            if reward is not None:
+                r = reward.of_components(step.info["reward_components"])
+            ret[k] += r
+            disc[k] += gamma ** length[k] * r
+            length[k] += 1
+            if step.terminated or step.truncated:
+                returns.append(ret[k])
+                discounted.append(disc[k])
+                lengths.append(length[k])
+                if progress:
+                    progress(len(returns))
     return GroundTruth(
         return_mean=float(np.mean(returns)),
         return_std=float(np.std(returns)),
