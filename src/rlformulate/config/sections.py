@@ -201,8 +201,30 @@ CompileOption = Annotated[bool | Literal["auto"], Field(
 )]
 
 
+# The fields of the fit settings whose default or description is each model's own: type, bounds and
+# meaning here, the rest where CQLConfig and FQEConfig declare them again (in the base's place).
+StepsPerEpoch = Annotated[int, Field(ge=1)]
+LearningRate = Annotated[float, Field(gt=0, description="Adam learning rate.")]
+TargetUpdateInterval = Annotated[int, Field(ge=1, description="Hard target-network update period, in steps.")]
+
+
 class _FitSettings(StrictModel):
-    """Checks shared by the CQL and FQE settings."""
+    """The settings a d3rlpy fit of CQL and of FQE share, and their checks.
+
+    ``n_steps_per_epoch`` (its description), ``learning_rate`` and ``target_update_interval`` (their
+    defaults) are each model's own.
+    """
+
+    n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
+    n_steps_per_epoch: StepsPerEpoch
+    learning_rate: LearningRate
+    batch_size: int = Field(128, ge=1, description="Mini-batch size.")
+    target_update_interval: TargetUpdateInterval
+    hidden_units: list[PositiveInt] = Field([256, 256], min_length=1, description="MLP hidden layer sizes (ReLU).")
+    trainer: Literal["fast", "d3rlpy"] = Field(
+        "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
+    )
+    compile: CompileOption = "auto"
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -223,32 +245,18 @@ class _FitSettings(StrictModel):
 class CQLConfig(_FitSettings):
     """d3rlpy DiscreteCQL settings for the per-candidate offline agent."""
 
-    n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
-    n_steps_per_epoch: int = Field(2_000, ge=1, description="Steps per epoch (one metrics point each).")
-    learning_rate: float = Field(5e-5, gt=0, description="Adam learning rate.")
-    batch_size: int = Field(128, ge=1, description="Mini-batch size.")
+    n_steps_per_epoch: StepsPerEpoch = Field(2_000, description="Steps per epoch (one metrics point each).")
+    learning_rate: LearningRate = 5e-5
+    target_update_interval: TargetUpdateInterval = 2_000
     alpha: float = Field(1.0, ge=0, description="Weight of the conservative (logsumexp) term.")
-    target_update_interval: int = Field(2_000, ge=1, description="Hard target-network update period, in steps.")
-    hidden_units: list[PositiveInt] = Field([256, 256], min_length=1, description="MLP hidden layer sizes (ReLU).")
-    trainer: Literal["fast", "d3rlpy"] = Field(
-        "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
-    )
-    compile: CompileOption = "auto"
 
 
 class FQEConfig(_FitSettings):
     """d3rlpy DiscreteFQE settings, fitted on the union state space over the full dataset."""
 
-    n_steps: int = Field(20_000, ge=1, description="Gradient steps.")
-    n_steps_per_epoch: int = Field(2_000, ge=1, description="Steps per epoch; the initial-state value is logged each epoch.")
-    learning_rate: float = Field(1e-4, gt=0, description="Adam learning rate.")
-    batch_size: int = Field(128, ge=1, description="Mini-batch size.")
-    target_update_interval: int = Field(100, ge=1, description="Hard target-network update period, in steps.")
-    hidden_units: list[PositiveInt] = Field([256, 256], min_length=1, description="MLP hidden layer sizes (ReLU).")
-    trainer: Literal["fast", "d3rlpy"] = Field(
-        "fast", description="'fast': d3rlpy's updates with tensor-backed batch sampling (docs/performance.md); 'd3rlpy': stock fit."
-    )
-    compile: CompileOption = "auto"
+    n_steps_per_epoch: StepsPerEpoch = Field(2_000, description="Steps per epoch; the initial-state value is logged each epoch.")
+    learning_rate: LearningRate = 1e-4
+    target_update_interval: TargetUpdateInterval = 100
     ensemble: int = Field(
         1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
         "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."
