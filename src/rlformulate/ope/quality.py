@@ -5,7 +5,8 @@ the estimators here, the *discounted* return of the greedy policy measured by ro
 
 - ``spearman``: Spearman's rank correlation of v_hat and v (``scipy.stats.spearmanr``);
 - ``kendall``: Kendall's tau-b (``scipy.stats.kendalltau``, ties handled);
-  both are None for fewer than two policies or constant inputs;
+  both are None for fewer than two policies, constant inputs or a NaN (``spearman``, ``kendall``:
+  the one guard, which the seed sweep's Spearman uses too);
 - ``regret_at_1``: v[best by truth] - v[argmax v_hat], 0 when the estimator's top pick is a
   truly best policy (Paine et al. 2020, "Hyperparameter Selection for Offline RL"; Fu et al.
   2021, "Benchmarks for Deep Off-Policy Evaluation", ICLR);
@@ -39,11 +40,31 @@ class EstimatorQuality:
         return asdict(self)
 
 
-def _correlation(fn, x: np.ndarray, y: np.ndarray) -> float | None:
+def _correlation(fn, x, y) -> float | None:
+    """``fn(x, y)``'s statistic, or None where a rank correlation is undefined (the guard of both below)."""
+    x, y = np.asarray(x, dtype=np.float64).reshape(-1), np.asarray(y, dtype=np.float64).reshape(-1)
     if len(x) < 2 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return None
     value = float(fn(x, y)[0])
     return value if math.isfinite(value) else None
+
+
+def spearman(x, y) -> float | None:
+    """Spearman's rank correlation of x and y (n,) (``scipy.stats.spearmanr``), ties averaged.
+
+    None where it is undefined: fewer than 2 values, no variance on either side (every value equal),
+    or a non-finite result (a NaN among the values).
+    """
+    from scipy import stats
+
+    return _correlation(stats.spearmanr, x, y)
+
+
+def kendall(x, y) -> float | None:
+    """Kendall's tau-b of x and y (n,) (``scipy.stats.kendalltau``); None where ``spearman`` is."""
+    from scipy import stats
+
+    return _correlation(stats.kendalltau, x, y)
 
 
 def estimator_quality(
@@ -53,8 +74,6 @@ def estimator_quality(
     relative_error_floor: float = 1.0,
 ) -> EstimatorQuality:
     """The metrics of one estimator over n >= 1 policies (see the module docstring)."""
-    from scipy import stats
-
     est = np.asarray(estimates, dtype=np.float64).reshape(-1)
     gt = np.asarray(truths, dtype=np.float64).reshape(-1)
     if len(est) != len(gt) or len(est) == 0:
@@ -65,8 +84,8 @@ def estimator_quality(
     pick, best = int(np.argmax(est)), int(np.argmax(gt))
     err = np.abs(est - gt)
     return EstimatorQuality(
-        spearman=_correlation(stats.spearmanr, est, gt),
-        kendall=_correlation(stats.kendalltau, est, gt),
+        spearman=spearman(est, gt),
+        kendall=kendall(est, gt),
         regret_at_1=float(gt[best] - gt[pick]),
         mean_abs_error=float(err.mean()),
         mean_rel_error=float(np.mean(err / np.maximum(np.abs(gt), relative_error_floor))),

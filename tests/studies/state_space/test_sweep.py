@@ -34,3 +34,9 @@ def test_spearman_counts_finished_candidates_with_the_rule_estimator_only():
                      statuses={3: "failed"})
     assert spearman(result) == pytest.approx(0.2, rel=1e-12)  # c3 left out: ranks (3,1,2,4) vs (3,1,4,2)
     assert spearman(_result([1.0, 2.0, 3.0], [1.0, 2.0, 3.0], rule="argmax:fqe") | {"selection_rule": "argmax:dm"}) is None
+
+
+def test_a_nan_estimate_gives_no_correlation_as_in_estimator_quality():
+    """The one guard (rlformulate.ope.quality.spearman): the sweep's own returned NaN here, which sweep.json
+    writes as null anyway but which made the summary's mean NaN."""
+    assert spearman(_result([1.0, math.nan, 3.0], [1.0, 2.0, 3.0])) is None

@@ -18,9 +18,9 @@ import re
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from scipy import stats
 
 from rlformulate.config.load import ConfigError
+from rlformulate.ope import quality
 
 _SEEDS = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+))?\s*$")
 
@@ -60,9 +60,7 @@ def spearman(result: dict) -> float | None:
     pairs = [(c["ope"][est]["value"], c["ground_truth"]["discounted_mean"]) for c in result["candidates"]
              if c["status"] == "finished" and c.get("ground_truth") and est in (c.get("ope") or {})]
     ope, truth = zip(*pairs) if pairs else ((), ())
-    if len(set(ope)) < 2 or len(set(truth)) < 2:  # undefined for fewer than 2 distinct values
-        return None
-    return float(stats.spearmanr(ope, truth).statistic)
+    return quality.spearman(ope, truth)  # None where undefined (fewer than 2 values, a constant side, a NaN)
 
 
 def seed_entry(seed: int, result: dict) -> dict:
