@@ -93,3 +93,17 @@ def test_estimator_quality_carries_dopes_metrics_beside_the_old_ones():
     assert d["regret_at_1"] == pytest.approx(240.0) and d["coverage"] == 0.5
     no_ci = estimator_quality([1.0, 2.0], [2.0, 1.0])
     assert no_ci.coverage is None and no_ci.n_covered is None and no_ci.normalized_regret_at_1 == 1.0
+
+
+# The correlations before issue 31's item 5 gave the guard one home (shared with the sweep's Spearman).
+@pytest.mark.parametrize("estimates, truths, rho, tau", [
+    ([3.0, 1.0, 2.0, 5.0, 4.0], [2.5, 0.5, 3.0, 9.0, 1.0], 0.6, 0.39999999999999997),
+    ([1.0, 2.0, 2.0, 3.0], [4.0, 4.0, 1.0, 0.0], -0.8333333333333335, -0.7999999999999999),  # ties
+    ([math.inf, 1.0, 2.0], [1.0, 2.0, 3.0], -0.5, -0.33333333333333337),
+    ([1.0, 2.0], [3.0, 3.0], None, None),  # constant truth
+    ([1.0, 1.0, 1.0], [1.0, 2.0, 3.0], None, None),
+    ([1.0, math.nan, 3.0], [1.0, 2.0, 3.0], None, None),  # a NaN estimate: undefined, not NaN
+])
+def test_correlations_pinned(estimates, truths, rho, tau):
+    q = estimator_quality(estimates, truths)
+    assert (q.spearman, q.kendall) == (rho, tau)

@@ -3,7 +3,12 @@
 import pytest
 from rich.console import Console
 
-from rlformulate.studies.state_space.sweep import dope_metrics, render_sweep, seed_entry, summarize
+from rlformulate.studies.state_space.sweep import (
+    dope_metrics,
+    render_sweep,
+    seed_entry,
+    summarize,
+)
 
 
 def _cand(name, value, low, high, truth, status="finished"):

@@ -22,11 +22,10 @@ import re
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from scipy import stats
 
 from rlformulate.config.load import ConfigError
 from rlformulate.evaluation.selection import score
-from rlformulate.ope.quality import interval_coverage, normalized_regret_at_k
+from rlformulate.ope import quality
 
 _SEEDS = re.compile(r"^\s*(\d+)\s*(?:-\s*(\d+))?\s*$")
 
@@ -66,9 +65,7 @@ def spearman(result: dict) -> float | None:
     pairs = [(c["ope"][est]["value"], c["ground_truth"]["discounted_mean"]) for c in result["candidates"]
              if c["status"] == "finished" and c.get("ground_truth") and est in (c.get("ope") or {})]
     ope, truth = zip(*pairs) if pairs else ((), ())
-    if len(set(ope)) < 2 or len(set(truth)) < 2:  # undefined for fewer than 2 distinct values
-        return None
-    return float(stats.spearmanr(ope, truth).statistic)
+    return quality.spearman(ope, truth)  # None where undefined (fewer than 2 values, a constant side, a NaN)
 
 
 def dope_metrics(result: dict) -> dict:
@@ -83,9 +80,9 @@ def dope_metrics(result: dict) -> dict:
     if not done:
         return {"normalized_regret_at_1": None, "mean_abs_error": None, "coverage": None, "covered": 0, "graded": 0}
     truth = [c["ground_truth"]["discounted_mean"] for c in done]
-    share, held = interval_coverage([c["ope"][est]["ci_low"] for c in done], [c["ope"][est]["ci_high"] for c in done],
+    share, held = quality.interval_coverage([c["ope"][est]["ci_low"] for c in done], [c["ope"][est]["ci_high"] for c in done],
                                     truth)
-    return {"normalized_regret_at_1": normalized_regret_at_k([score(c, est, rule) for c in done], truth, 1),
+    return {"normalized_regret_at_1": quality.normalized_regret_at_k([score(c, est, rule) for c in done], truth, 1),
             "mean_abs_error": float(np.mean([abs(c["ope"][est]["value"] - t) for c, t in zip(done, truth)])),
             "coverage": share, "covered": held, "graded": len(done)}
 
