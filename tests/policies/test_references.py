@@ -43,6 +43,7 @@ def sha(path):
     ("constant:0", "constant", "0", ""),
     ("constant:3", "constant", "3", ""),
     ("checkpoint:ddqn_best", "checkpoint", "ddqn_best", ""),
+    ("checkpoint:mine@sha256:" + "0a" * 32, "checkpoint", "mine", ""),
     ("train:worst", "train", "worst", ""),
     ("models:/lunarlander-state-space-policy@champion", "models", "models:/lunarlander-state-space-policy@champion", ""),
     ("models:/p/3", "models", "models:/p/3", ""),
@@ -61,6 +62,12 @@ def test_parse(text, kind, target, candidate):
     ("constant:none", "needs an action index"),
     ("constant:\u00b2", "needs an action index"),  # a digit to str.isdigit, not to int()
     ("checkpoint:", "needs a name"),
+    ("checkpoint:@sha256:" + "0" * 64, "needs a name"),
+    ("checkpoint:mine@", "64 lowercase hex digits"),
+    ("checkpoint:mine@" + "0" * 64, "64 lowercase hex digits"),  # no 'sha256:'
+    ("checkpoint:mine@sha256:" + "0" * 63, "64 lowercase hex digits"),
+    ("checkpoint:mine@sha256:" + "A" * 64, "64 lowercase hex digits"),
+    ("train:best@sha256:" + "0" * 64, "needs a name"),  # train: policies are trained here, never named by hash
     ("train:a b", "needs a name"),
     ("models:/p", "expected models:/<name>@<alias>"),
     ("models:p@champion", "expected models:/<name>@<alias>"),
@@ -99,10 +106,15 @@ def test_constant_takes_its_action_in_every_state_and_names_an_action_out_of_ran
         resolve_reference("constant:4", dataset)
 
 
+def test_parse_keeps_the_named_hash():
+    assert parse_reference("checkpoint:mine@sha256:" + "0a" * 32).sha256 == "sha256:" + "0a" * 32
+    assert parse_reference("checkpoint:mine").sha256 == ""
+
+
 def test_checkpoint_sees_the_dataset_features_and_projects(dataset):
     path = dataset.path.parent / "policies" / "ddqn_best.d3"
     algo = saved_algo(path)
-    handle = resolve_reference("checkpoint:ddqn_best", dataset)
+    handle = resolve_reference(f"checkpoint:ddqn_best@{sha(path)}", dataset)
     assert handle.features == ("a", "b", "c") and handle.path == str(path.resolve())
     assert handle.fingerprint == sha(path)
     assert PolicyHandle.from_dict(json.loads(json.dumps(handle.to_dict()))) == handle  # survives a task boundary
@@ -116,15 +128,17 @@ def test_checkpoint_sees_the_dataset_features_and_projects(dataset):
 
 
 def test_checkpoint_errors(dataset):
-    saved_algo(dataset.path.parent / "policies" / "ddqn_avg.d3")
+    avg = dataset.path.parent / "policies" / "ddqn_avg.d3"
+    saved_algo(avg)
     with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_best': no checkpoint .*ddqn_best.d3.*\['ddqn_avg'\]"):
         resolve_reference("checkpoint:ddqn_best", dataset)
-    saved_algo(dataset.path.parent / "policies" / "wide.d3", obs_dim=5)
-    with pytest.raises(ConfigError, match=r"'checkpoint:wide'.*shape \(5,\).*3 features"):
-        resolve_reference("checkpoint:wide", dataset)
-    handle = resolve_reference("checkpoint:ddqn_avg", dataset)
+    wide = dataset.path.parent / "policies" / "wide.d3"
+    saved_algo(wide, obs_dim=5)
+    with pytest.raises(ConfigError, match=r"'checkpoint:wide@sha256:[0-9a-f]{64}'.*shape \(5,\).*3 features"):
+        resolve_reference(f"checkpoint:wide@{sha(wide)}", dataset)
+    handle = resolve_reference(f"checkpoint:ddqn_avg@{sha(avg)}", dataset)
     small = build_space(CandidateConfig(name="S_less", features=["a", "b"]), GROUPS, 0)
-    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_avg': it sees features \['c'\].*'S_less'"):
+    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_avg@sha256:[0-9a-f]{64}': it sees features \['c'\].*'S_less'"):
         policy_index(handle, small)
     with pytest.raises(ValueError, match="resolved by the reward study"):
         resolve_reference("train:best", dataset)
@@ -192,3 +206,67 @@ def test_a_collected_checkpoint_is_checked_against_the_sha256_its_collector_reco
     record.write_text(json.dumps({"ddqn": {"checkpoints": {"ddqn_best": {"path": "policies/ddqn_best.d3"}}}}))
     with pytest.raises(ConfigError, match=r"records no sha256"):  # an older collector's record
         resolve_reference("checkpoint:ddqn_best", dataset)
+
+
+class _Planted:
+    """Unpickling this touches a file: what a planted pickle could do instead."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (type(self.marker).touch, (self.marker,))
+
+
+def test_a_checkpoint_no_collector_recorded_is_refused_unless_the_reference_names_its_sha256(dataset, tmp_path):
+    import pickle
+
+    path = dataset.path.parent / "policies" / "mine.d3"
+    marker = tmp_path / "unpickled"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(pickle.dumps(_Planted(marker)))  # placed by hand: no collect.json names it
+    with pytest.raises(ConfigError, match=r"'checkpoint:mine': no collector recorded the sha256 of .*mine.d3.*"
+                                          r"'checkpoint:mine@sha256:<hex>' \(`sha256sum .*mine.d3`\)"):
+        resolve_reference("checkpoint:mine", dataset)
+    record = dataset.path.parent / "collect.json"  # a collector record that names other checkpoints only
+    record.write_text(json.dumps({"ddqn": {"checkpoints": {"ddqn_best": {"path": "policies/ddqn_best.d3",
+                                                                          "sha256": "sha256:" + "0" * 64}}}}))
+    with pytest.raises(ConfigError, match="no collector recorded the sha256"):
+        resolve_reference("checkpoint:mine", dataset)
+    wrong = "sha256:" + "0" * 64
+    with pytest.raises(ConfigError, match=rf"has {sha(path)}, not the {wrong} the reference names"):
+        resolve_reference(f"checkpoint:mine@{wrong}", dataset)
+    assert not marker.exists()  # nothing was unpickled
+    saved_algo(path)  # a real policy, vouched for by its hash
+    assert resolve_reference(f"checkpoint:mine@{sha(path)}", dataset).fingerprint == sha(path)
+
+
+def test_a_named_hash_must_also_match_a_collected_checkpoint(dataset):
+    path = dataset.path.parent / "policies" / "ddqn_best.d3"
+    saved_algo(path)
+    (dataset.path.parent / "collect.json").write_text(json.dumps(
+        {"ddqn": {"checkpoints": {"ddqn_best": {"path": "policies/ddqn_best.d3", "sha256": sha(path)}}}}))
+    assert resolve_reference(f"checkpoint:ddqn_best@{sha(path)}", dataset).fingerprint == sha(path)
+    with pytest.raises(ConfigError, match="the reference names"):
+        resolve_reference("checkpoint:ddqn_best@sha256:" + "1" * 64, dataset)
+
+
+def test_a_run_naming_an_unrecorded_checkpoint_next_to_a_users_file_exits_2_and_writes_nothing(
+        tmp_path, monkeypatch, capsys):
+    import pickle
+
+    from tests.data.test_user_file_rejected import run_rejected
+    from tests.own_logs import sessions_frame, write_kind_config
+
+    marker = tmp_path / "unpickled"
+    policies = tmp_path / "policies"
+    policies.mkdir()
+    (policies / "mine.d3").write_bytes(pickle.dumps(_Planted(marker)))
+    config = write_kind_config(tmp_path, sessions_frame(), "ope_quality",
+                               policies=[{"name": "random", "reference": "random"},
+                                         {"name": "mine", "reference": "checkpoint:mine"}],
+                               truth={"values": {"random": 0.0, "mine": 1.0}})
+    err = run_rejected(tmp_path, monkeypatch, capsys, config)
+    assert "policies[1].reference: policy reference 'checkpoint:mine': no collector recorded the sha256" in err
+    assert "'checkpoint:mine@sha256:<hex>'" in err
+    assert not marker.exists()

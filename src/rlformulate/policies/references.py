@@ -5,6 +5,9 @@
   sees no features.
 - ``checkpoint:<name>``: a data-collection checkpoint ``<dataset dir>/policies/<name>.d3``; it sees
   the dataset's base features in table order (or those listed in ``<name>.json``, if present).
+  The file is loaded only when its sha256 is known from before: the collector records it in
+  ``<dataset dir>/collect.json`` when it saves the checkpoint; a checkpoint no collector recorded
+  (one placed by hand) must be named with its hash, ``checkpoint:<name>@sha256:<64 hex digits>``.
 - ``models:/<name>@<alias>`` or ``models:/<name>/<version>``: a policy registered in MLflow
   (``<study>-policy@champion``, or ``@best-trained``: the best trained candidate, also when a
   random baseline won); its ``policy.json`` names its features.
@@ -38,9 +41,10 @@ from rlformulate.config.sections import DatasetConfig, TableSchemaConfig
 from rlformulate.files import file_sha256
 
 Kind = Literal["random", "constant", "checkpoint", "models", "study", "train"]
-FORMS = ("'random', 'constant:<action>', 'checkpoint:<name>', 'models:/<name>@<alias>', "
+FORMS = ("'random', 'constant:<action>', 'checkpoint:<name>[@sha256:<hex>]', 'models:/<name>@<alias>', "
          "'study:<study-dir>/<candidate>' or 'train:<name>'")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+_SHA256 = re.compile(r"^sha256:[0-9a-f]{64}$")
 
 
 @dataclass(frozen=True)
@@ -49,6 +53,7 @@ class PolicyReference:
     kind: Kind
     target: str = ""  # checkpoint/train name, model URI, or study directory
     candidate: str = ""  # study: the candidate's name
+    sha256: str = ""  # checkpoint: the hash the reference names ("sha256:<hex>"), if it names one
 
 
 def parse_reference(text: str) -> PolicyReference:
@@ -64,9 +69,13 @@ def parse_reference(text: str) -> PolicyReference:
             raise ValueError(f"policy reference {text!r}: constant: needs an action index like constant:0")
         return PolicyReference(text, "constant", str(int(rest)))
     if scheme in ("checkpoint", "train"):
-        if not _NAME.match(rest):
+        name, at, digest = rest.partition("@") if scheme == "checkpoint" else (rest, "", "")
+        if not _NAME.match(name):
             raise ValueError(f"policy reference {text!r}: {scheme}: needs a name like {scheme}:best")
-        return PolicyReference(text, scheme, rest)
+        if at and not _SHA256.match(digest):
+            raise ValueError(f"policy reference {text!r}: the hash after '@' must be 'sha256:' and 64 lowercase hex "
+                             f"digits, as `sha256sum` prints them")
+        return PolicyReference(text, scheme, name, sha256=digest)
     if scheme == "models":
         model = rest.removeprefix("/")
         if not rest.startswith("/") or not re.match(r"^[^@/]+(@[^@/]+|/\d+)$", model):
@@ -175,6 +184,23 @@ def _collector_sha256(path: Path, name: str):
     return _UNRECORDED if saved is None else saved.get("sha256")
 
 
+def _checkpoint_sha256(ref: PolicyReference, path: Path) -> str:
+    """The checkpoint's sha256, known from before it is loaded: the collector's record and the hash the reference
+    names, each checked against the file. A checkpoint with neither is refused. Raises ConfigError."""
+    recorded = _collector_sha256(path, ref.target)
+    if recorded is _UNRECORDED and not ref.sha256:
+        raise ConfigError(
+            f"policy reference {ref.text!r}: no collector recorded the sha256 of {path} (no entry for "
+            f"{ref.target!r} in {path.parent.parent / 'collect.json'}), and {PICKLE_NOTE}; if you trust the file, "
+            f"name its hash in the reference: 'checkpoint:{ref.target}@sha256:<hex>' (`sha256sum {path}`)")
+    actual = (file_sha256(path) if recorded is _UNRECORDED
+              else _recorded_sha256(ref.text, path, recorded, path.parent.parent / "collect.json"))
+    if ref.sha256 and actual != ref.sha256:
+        raise ConfigError(f"policy reference {ref.text!r}: {path} has {actual}, not the {ref.sha256} the reference "
+                          f"names; {PICKLE_NOTE}")
+    return actual
+
+
 def study_candidate_dir(ref: PolicyReference) -> Path:
     """The candidate's ``policy_dir`` from ``<study-dir>/result.json``. Raises ConfigError."""
     result_path = Path(ref.target) / "result.json"
@@ -216,9 +242,7 @@ def resolve_reference(
                               f"{sorted(p.stem for p in path.parent.glob('*.d3'))}")
         sidecar = path.with_suffix(".json")
         features = json.loads(sidecar.read_text())["features"] if sidecar.is_file() else dataset.feature_names
-        recorded = _collector_sha256(path, ref.target)
-        fingerprint = (file_sha256(path) if recorded is _UNRECORDED
-                       else _recorded_sha256(text, path, recorded, path.parent.parent / "collect.json"))
+        fingerprint = _checkpoint_sha256(ref, path)
         return _checked(PolicyHandle(text, "checkpoint", str(path.resolve()), tuple(features), action_size,
                                      (), fingerprint, {"checkpoint": str(path)}))
     if ref.kind == "study":
@@ -277,7 +301,8 @@ def policy_index(handle: PolicyHandle, space) -> np.ndarray:
 def check_reference(field: str, text: str, dataset: DatasetConfig, schema: TableSchemaConfig, space) -> None:
     """Reject a policy reference that can already be seen to fail: raises ConfigError naming ``field``.
 
-    A collector checkpoint must be one the collector saves; a study candidate must exist and see
+    A collector checkpoint must be one the collector saves; a checkpoint next to a user's file must
+    have its sha256 named in the reference (and match it); a study candidate must exist and see
     only features of ``space``. Other references (``models:/``, ``random``, ``train:``) are
     resolved when the study runs.
     """
@@ -287,6 +312,13 @@ def check_reference(field: str, text: str, dataset: DatasetConfig, schema: Table
         if ref.target not in saved:
             raise ConfigError(f"{field}: policy reference {ref.text!r}: the collector saves checkpoints {saved}"
                               + ("" if saved else " (add a ddqn_* behaviour to dataset.collect.behavior)"))
+    elif ref.kind == "checkpoint" and dataset.source == "file" and dataset.path is not None:
+        path = checkpoint_path(ref, Path(dataset.path))  # next to the user's file, known before it is read
+        if path.is_file():
+            try:
+                _checkpoint_sha256(ref, path)
+            except ConfigError as exc:
+                raise ConfigError(f"{field}: {exc}") from None
     elif ref.kind == "study":
         try:
             policy_index(handle_from_policy_dir(ref.text, "study", study_candidate_dir(ref), schema.action_size), space)
