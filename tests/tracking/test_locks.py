@@ -17,19 +17,28 @@ from rlformulate.tracking.runs import is_locked
 
 
 def _hold_lock(path, seconds):
-    """An exclusive transaction on ``path`` for ``seconds``, in a thread; returns once it holds."""
+    """An exclusive transaction on ``path`` for ``seconds``, in a thread; returns once it holds (fails the test if
+    the lock was not taken within 5 s)."""
     held = threading.Event()
+    failed = []
 
     def hold():
-        con = sqlite3.connect(path, timeout=0, isolation_level=None)
-        con.execute("BEGIN EXCLUSIVE")
+        try:
+            con = sqlite3.connect(path, timeout=0, isolation_level=None)
+            con.execute("BEGIN EXCLUSIVE")
+            assert con.in_transaction
+        except Exception as exc:  # reported by the test thread below, not lost in this one
+            failed.append(exc)
+            held.set()
+            return
         held.set()
         time.sleep(seconds)
         con.execute("COMMIT")
         con.close()
     thread = threading.Thread(target=hold)
     thread.start()
-    held.wait(5)
+    assert held.wait(5), "the exclusive lock was not taken within 5 s"
+    assert not failed, f"the exclusive lock was not taken: {failed[0]!r}"
     return thread
 
 
@@ -73,14 +82,21 @@ def test_only_locked_errors_are_retried(tmp_path):
     assert calls == [1]
     path = tmp_path / "s.db"
     sqlite3.connect(path).execute("CREATE TABLE metrics (value REAL)").connection.close()
-    thread = _hold_lock(path, 0.3)
-    try:
-        _writer(path, [])()
-    except sqlite3.OperationalError as low:
-        wrapped = MlflowException("(sqlite3.OperationalError) see cause")  # as MLflow's SQL store wraps it
-        wrapped.__cause__ = low
-        assert is_locked(wrapped)
+    thread = _hold_lock(path, 0.5)
+    with pytest.raises(sqlite3.OperationalError, match="database is locked") as low:
+        _writer(path, [])()  # the lock is held: this write must fail
     thread.join()
+    wrapped = MlflowException("(sqlite3.OperationalError) see cause")  # as MLflow's SQL store wraps it
+    wrapped.__cause__ = low.value
+    assert is_locked(wrapped)
+    assert is_locked(low.value)
+    other = MlflowException("(sqlite3.OperationalError) see cause")
+    other.__cause__ = sqlite3.OperationalError("no such table: metrics")  # the same wrapping, not a lock
+    assert not is_locked(other)
+    assert not is_locked(MlflowException("RESOURCE_DOES_NOT_EXIST: Run with id=x not found"))
+    _writer(path, [])()  # released: the same write now succeeds
+    with sqlite3.connect(path) as con:
+        assert con.execute("SELECT COUNT(*) FROM metrics").fetchone() == (1,)
 
 
 def test_a_missing_parent_run_starts_afresh_but_a_broken_store_is_not_hidden(tmp_path):
