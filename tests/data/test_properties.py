@@ -138,6 +138,29 @@ def test_a_damaged_canonical_table_is_rejected_naming_column_or_row_or_is_truly_
     assert fingerprint_frame(frame, SCHEMA).startswith("sha256:")
 
 
+def _parquet_storable(frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """``frame`` as a Parquet file can hold it: a column of mixed types (pyarrow stores one type per column) is
+    written as text, as a spreadsheet or a script exporting it would; returns the frame and those columns."""
+    import pyarrow as pa
+
+    frame, as_text = frame.copy(), []
+    for col in frame.columns:
+        try:
+            pa.array(frame[col], from_pandas=True)
+        except (pa.ArrowInvalid, pa.ArrowTypeError, OverflowError):
+            frame[col] = frame[col].map(lambda v: None if v is None else str(v))  # None stays a null (NaN)
+            as_text.append(str(col))
+    return frame, as_text
+
+
+def test_a_mixed_type_column_is_stored_as_text_in_parquet():
+    frame = pd.DataFrame({"a": [1.0, "x", None], "b": [1, 2, 3]})
+    stored, as_text = _parquet_storable(frame)
+    assert as_text == ["a"] and stored["a"].tolist()[:2] == ["1.0", "x"] and pd.isna(stored["a"][2])
+    assert stored["b"].tolist() == [1, 2, 3]
+    stored.to_parquet(Path(tempfile.mkdtemp()) / "t.parquet")
+
+
 @FUZZ
 @given(st.data(), st.sampled_from([".csv", ".parquet"]))
 def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, suffix):
@@ -145,11 +168,12 @@ def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, s
     schema = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"log{suffix}"
-        try:
-            frame.to_csv(path, index=False) if suffix == ".csv" else frame.to_parquet(path, index=False)
-        except Exception:  # noqa: BLE001 - pyarrow cannot store mixed-type columns: no such file can exist
-            event("not writable")
-            return
+        if suffix == ".csv":
+            frame.to_csv(path, index=False)
+        else:
+            frame, stored_as_text = _parquet_storable(frame)
+            done += [f"stored as text:{c}" for c in stored_as_text]
+            frame.to_parquet(path, index=False)
         try:
             table = read_user_file(path, schema)
         except DatasetError as exc:
