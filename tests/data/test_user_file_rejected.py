@@ -46,9 +46,11 @@ CASES = {
     "duplicate steps": (lambda f: _set(f, "t", [10], 2), {},
                         "column 't': steps must be strictly increasing within an episode (rows unsorted, or a step "
                         "logged twice); 1 offending row(s), first at row 10 (CSV line 12): episode 's1' has 2 after 2"),
-    "episode of length 1": (lambda f: _set(f, "session_id", [47], "s9"), {},
-                            "1 episode(s) have a single step, e.g. episode 's9' at row 47 (CSV line 49); an episode "
-                            "needs at least two steps"),
+    "every episode one step, none terminal": (
+        lambda f: f.assign(session_id=[f"e{i}" for i in range(len(f))], done=False), {},
+        "every episode (48) is a single step that does not end in a terminal, so none has a transition (the next "
+        "observation of a timeout is unknown), e.g. episode 'e0' at rows 0, 1, 2, 3, 4 and 43 more (CSV lines 2, 3, "
+        "4, 5, 6)"),
     "single action": (lambda f: f.assign(automation="auto"), {},
                       "column 'automation': every row has the same action 'auto'; with a single action there is no "
                       "decision to learn"),

@@ -3,13 +3,15 @@
 Each Minari step becomes one row: ``episode`` (the episode id), ``step``, the observation as the
 feature group ``obs`` (columns ``obs_0 .. obs_{D-1}``), ``action``, the reward as the single component
 ``reward``, and the terminal and truncated flags. An episode that ends with neither is marked truncated
-(the log was cut), as for a user's file. Minari's final observation (one more than there are steps)
-has no row of its own. Only discrete action spaces and flat Box observations fit a discrete CQL
+(the log was cut), as for a user's file. An episode of one step that does not end in a terminal
+(or of no step) has no transition: it is dropped with a warning, as d3rlpy drops it. Minari's final
+observation (one more than there are steps) has no row of its own. Only discrete action spaces and flat Box observations fit a discrete CQL
 study; anything else is rejected naming the space.
 """
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,8 @@ from rlformulate.data.table import (
     fingerprint_frame,
     validate_frame,
 )
+
+log = logging.getLogger(__name__)
 
 
 def _open(ref: str | Path):
@@ -59,11 +63,12 @@ def read_minari(ref: str | Path) -> LoggedDataset:
     if not isinstance(obs, gym.spaces.Box) or len(obs.shape) != 1:
         raise DatasetError(f"dataset.path: {ref}: observation space {obs}; the studies need a flat Box (D,)")
     features = [f"obs_{i}" for i in range(obs.shape[0])]
-    parts = []
+    parts, lone = [], []
     for ep in dataset.iterate_episodes():
         n = len(ep.actions)
-        if n < 2:
-            raise DatasetError(f"dataset.path: {ref}: episode {ep.id} has {n} step(s); an episode needs at least two")
+        if n == 0 or (n == 1 and not bool(np.asarray(ep.terminations)[-1])):  # no transition (as d3rlpy drops it)
+            lone.append(int(ep.id))
+            continue
         part = pd.DataFrame(np.asarray(ep.observations, dtype=np.float64)[:n], columns=features)  # (n, D)
         terminal = np.asarray(ep.terminations, dtype=bool)
         truncated = np.asarray(ep.truncations, dtype=bool) & ~terminal
@@ -75,7 +80,11 @@ def read_minari(ref: str | Path) -> LoggedDataset:
         part["terminal"], part["truncated"] = terminal, truncated
         parts.append(part)
     if not parts:
-        raise DatasetError(f"dataset.path: {ref}: the Minari dataset has no episodes")
+        raise DatasetError(f"dataset.path: {ref}: the Minari dataset has no episodes" + (
+            f" with a transition ({len(lone)} of one step that ends in a timeout, or none)" if lone else ""))
+    if lone:
+        log.warning("%s: dropped %d episode(s) of one step that ends in a timeout, not a terminal, or of none (no "
+                    "transition; d3rlpy drops them too): ids %s", ref, len(lone), lone[:5])
     frame = pd.concat(parts, ignore_index=True)
     schema = TableSchemaConfig(features={"obs": features}, reward_components=["reward"], component_prefix="",
                                propensity=None, behavior_policy=None, action_size=int(act.n))

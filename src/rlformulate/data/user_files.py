@@ -25,6 +25,7 @@ from rlformulate.data.table import (
     fingerprint_frame,
     validate_frame,
 )
+from rlformulate.data.weak_spots import weak_spots
 
 log = logging.getLogger(__name__)
 
@@ -47,13 +48,10 @@ def read_user_file(path: str | Path, schema: TableSchemaConfig, *, on_invalid: s
     episode = frame[schema.episode].to_numpy()
     first = np.r_[True, episode[1:] != episode[:-1]]
     last = np.r_[first[1:], True]
-    single = first & last
-    if single.any():
-        raise DatasetError(f"{where}: {int(single.sum())} episode(s) have a single step, e.g. episode "
-                           f"{_plain(episode[single][0])!r} at {rows.name(frame.index[single])}; an episode needs at least "
-                           f"two steps. Remove them, or check schema.episode ({schema.episode!r}).")
     terminal = _flags(frame, roles.get("terminal"), where, rows)
     truncated = _flags(frame, roles.get("truncated"), where, rows)
+    frame, first, last, terminal, truncated = _without_lone_timeouts(frame, first, last, terminal, truncated, schema,
+                                                                     where, rows)
     for name, flag in (("terminal", terminal), ("truncated", truncated)):
         early = flag & ~last
         if early.any():
@@ -85,7 +83,44 @@ def read_user_file(path: str | Path, schema: TableSchemaConfig, *, on_invalid: s
         **names,
     )
     validate_frame(canonical, resolved, where)
-    return LoggedDataset(canonical, resolved, path, fingerprint_frame(canonical, resolved))
+    table = LoggedDataset(canonical, resolved, path, fingerprint_frame(canonical, resolved))
+    for warning in weak_spots(table, frame.index, rows.name):
+        _warn_once(f"{where}: {warning}")
+    return table
+
+
+_WARNED: set[str] = set()  # a study reads its file in the flow and in tasks: each warning once per process
+
+
+def _warn_once(message: str) -> None:
+    if message not in _WARNED:
+        _WARNED.add(message)
+        log.warning("%s", message)
+
+
+def _without_lone_timeouts(frame, first, last, terminal, truncated, s: TableSchemaConfig, where: str, rows: _Rows):
+    """Drop the one-step episodes that do not end in a terminal, and say how many (a warning).
+
+    Such an episode has no transition: its one step ends in a timeout, so its next observation is
+    unknown, and d3rlpy's ``MDPDataset`` drops it (``transition_count`` 0; the episode is not stored).
+    Dropping it here keeps the table and d3rlpy's buffer the same episodes. A one-step episode that
+    ends in a terminal is one transition (next observation zero, terminal 1) and is kept.
+    Raises DatasetError when nothing would be left.
+    """
+    lone = first & last & ~terminal
+    if not lone.any():
+        return frame, first, last, terminal, truncated
+    ids = [_plain(e) for e in frame[s.episode].to_numpy()[lone][:SHOWN]]
+    if lone.all():
+        raise DatasetError(f"{where}: every episode ({int(lone.sum())}) is a single step that does not end in a "
+                           f"terminal, so none has a transition (the next observation of a timeout is unknown), e.g. "
+                           f"episode {ids[0]!r} at {rows.name(frame.index[lone])}; check schema.episode "
+                           f"({s.episode!r}) and schema.terminal ({s.terminal!r}).")
+    _warn_once(f"{where}: dropped {int(lone.sum())} one-step episode(s) that end in a timeout, not a terminal (no "
+               f"transition: the next observation is unknown; d3rlpy drops them too): {ids} at "
+               f"{rows.name(frame.index[lone])}")
+    keep = ~lone
+    return frame[keep], first[keep], last[keep], terminal[keep], truncated[keep]
 
 
 class _Rows:
