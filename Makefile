@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser demo test test-fast clean
+.PHONY: install browser demo test test-fast fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,13 @@ test: $(STAMP) browser
 test-fast: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
+
+# the Hypothesis tests (pytest's `hypothesis` marker) with fresh random inputs, FUZZ_EXAMPLES a test (default 1000:
+# about 6,500 inputs over the 7 property tests), one process and one thread; failures are kept in .hypothesis/
+# and replayed first next time. CI runs the same tests under the fixed "ci" profile (tests/conftest.py).
+fuzz: $(STAMP)
+	HYPOTHESIS_PROFILE=fuzz OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -p no:xdist -m hypothesis \
+	  --hypothesis-show-statistics tests/
 
 clean:
 	rm -rf $(VENV) outputs

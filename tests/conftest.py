@@ -1,13 +1,27 @@
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import HealthCheck, settings
+from hypothesis.database import DirectoryBasedExampleDatabase
 
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data.table import LoggedDataset, fingerprint_frame, validate_frame
 
 FEATURES = ["a", "b", "c"]
+
+# Hypothesis profiles. "ci" (the default) is fixed: derandomized, no example database, 100 examples a test, so
+# every CI run tests the same inputs. "fuzz" (HYPOTHESIS_PROFILE=fuzz, `make fuzz`) draws new random inputs each
+# run, FUZZ_EXAMPLES a test (default 1000), and keeps the failing ones in .hypothesis/examples to replay first.
+settings.register_profile("ci", max_examples=100, derandomize=True, database=None, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("fuzz", max_examples=int(os.environ.get("FUZZ_EXAMPLES", "1000")), derandomize=False,
+                          database=DirectoryBasedExampleDatabase(Path(__file__).resolve().parents[1] / ".hypothesis"
+                                                                 / "examples"),
+                          deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 def pytest_configure(config):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from rlformulate.config.load import ConfigError, apply_overrides
@@ -25,7 +25,7 @@ from rlformulate.studies import load_config, parse_config, validate
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p for p in (ROOT / "configs").rglob("*.yaml"))
-FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+FUZZ = settings()  # the loaded profile (tests/conftest.py): "ci", fixed, or "fuzz", random
 
 names = st.text(st.characters(codec="utf-8", exclude_categories=["Cs"]), max_size=12)
 scalars = (st.none() | st.booleans() | st.integers(-(10**30), 10**30) | st.sampled_from([0, -1, 1, 2**63, -(2**63)])
@@ -226,7 +226,7 @@ def test_a_config_file_that_is_not_utf8_is_a_config_error(tmp_path):
         load_config(path)
 
 
-@settings(FUZZ, max_examples=50)
+@settings(FUZZ, max_examples=max(50, settings().max_examples // 2))  # two CLI calls an input
 @given(mutated_configs())
 def test_a_rejected_config_exits_2_through_the_cli_and_writes_nothing(case):
     """``rlformulate validate`` and ``run`` on the mutated file: exit 2 with one message and no traceback,

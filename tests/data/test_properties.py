@@ -17,14 +17,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data.table import DatasetError, fingerprint_frame, validate_frame
 from rlformulate.data.user_files import read_user_file
 
-FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+FUZZ = settings()  # the loaded profile (tests/conftest.py): "ci", fixed, or "fuzz", random
 FEATURES, COMPONENTS, ACTIONS = ["f0", "f1"], ["c0"], 3
 SCHEMA = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS, action_size=ACTIONS)
 NUMERIC = FEATURES + ["r.c0"]
@@ -178,6 +178,7 @@ def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, s
             table = read_user_file(path, schema)
         except DatasetError as exc:
             assert _names_column_or_row(str(exc), frame.columns) or "file" in str(exc), (str(exc), done)
+            assert [p.name for p in Path(tmp).iterdir()] == [path.name], done  # a rejected read writes nothing
             event(f"rejected {suffix}")
             return
     event(f"read {suffix}" + (" (damaged)" if done else ""))
