@@ -50,6 +50,15 @@ def valid_frames(draw) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
+def _cast(frame: pd.DataFrame, col: str, kind: str) -> tuple[pd.DataFrame, str]:
+    """``frame`` with ``col`` cast to ``kind``; a cast pandas refuses ('ep0' to float) leaves the column as it was,
+    since no table can have that column (found by ``make fuzz``: the generator itself raised)."""
+    try:
+        return frame.assign(**{col: frame[col].astype(kind)}), "dtype"
+    except (ValueError, TypeError):
+        return frame, f"dtype {kind} refused"
+
+
 @st.composite
 def mutations(draw, frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """Up to three damages of ``frame``; returns the damaged copy and what was done (for the report)."""
@@ -64,7 +73,7 @@ def mutations(draw, frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
             frame.iloc[row, frame.columns.get_loc(col)] = draw(odd_values)
         elif op == "dtype" and col is not None:
             kind = draw(st.sampled_from(["str", "float", "object", "category", "bool"]))
-            frame[col] = frame[col].astype(kind)
+            frame, op = _cast(frame, col, kind)
         elif op == "drop" and col is not None:
             frame = frame.drop(columns=[col])
         elif op == "shuffle":
@@ -204,3 +213,11 @@ def test_a_flag_that_is_not_true_or_false_is_rejected_naming_column_and_row(colu
     frame.loc[2, column] = value  # astype(bool) made "False", NaN and 0.5 all True: accepted as ending the episode
     with pytest.raises(DatasetError, match=rf"column '{column}', row 2"):
         validate_frame(frame, SCHEMA, "t")
+
+
+def test_a_cast_pandas_refuses_leaves_the_column_and_is_recorded():
+    frame = pd.DataFrame({"episode": ["ep0", 1], "f0": [0.5, 1.0]})
+    same, note = _cast(frame, "episode", "float")
+    assert note == "dtype float refused" and same["episode"].tolist() == ["ep0", 1]
+    cast, note = _cast(frame, "f0", "str")
+    assert note == "dtype" and cast["f0"].tolist() == ["0.5", "1.0"]
