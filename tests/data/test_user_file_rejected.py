@@ -91,3 +91,16 @@ def test_an_empty_file_and_an_unreadable_one(tmp_path, monkeypatch, capsys):
     config = write_config(tmp_path, None, name="sessions.parquet")
     (tmp_path / "sessions.parquet").write_bytes(b"not a parquet file at all")
     assert "sessions.parquet: cannot be read as parquet" in run_rejected(tmp_path, monkeypatch, capsys, config)
+
+
+@pytest.mark.parametrize("value, expect", [
+    (np.inf, "column 'automation': 1 numeric action(s) are not integers >= 0, first at row 3 (CSV line 5): [inf]"),
+    (-np.inf, "column 'automation': 1 numeric action(s) are not integers >= 0, first at row 3 (CSV line 5): [-inf]"),
+    (1e20, "column 'automation': actions up to 100000000000000000000, more than dataset.max_actions = 50"),
+])
+def test_an_infinite_or_huge_integer_action_is_rejected_naming_the_column(tmp_path, monkeypatch, capsys, value, expect):
+    """Found by `make fuzz`: inf passed the integer check (inf == round(inf)) and became an int64 garbage value,
+    and the inferred action size of 1 then failed the schema model with a traceback."""
+    frame = sessions_frame().assign(automation=lambda f: [i % 3 for i in range(len(f))]).astype({"automation": float})
+    frame.loc[3, "automation"] = value
+    assert expect in run_rejected(tmp_path, monkeypatch, capsys, write_config(tmp_path, frame))

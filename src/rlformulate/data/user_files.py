@@ -288,13 +288,16 @@ def _actions(values: pd.Series, s: TableSchemaConfig, max_actions: int, where: s
     if s.action_labels is None and numeric:
         numbers = pd.to_numeric(values)
         a = numbers.to_numpy(dtype=float)
-        bad = (a != np.round(a)) | (a < 0)
+        bad = ~np.isfinite(a) | (a != np.round(a)) | (a < 0)  # inf == round(inf): found by `make fuzz`
         if bad.any():
             raise DatasetError(f"{where}: column {col!r}: {int(bad.sum())} numeric action(s) are not integers >= 0, "
                                f"first at {rows.name(values.index[bad])}: {values[bad].head(3).tolist()}; use "
                                f"integers 0..K-1 or text labels")
+        inferred = int(a.max()) + 1  # from the floats: a huge action (1e20) must not wrap around in int64
+        if inferred > max_actions:
+            raise DatasetError(f"{where}: column {col!r}: actions up to {inferred - 1}, more than dataset.max_actions "
+                               f"= {max_actions}; is it the action column? Raise dataset.max_actions if so.")
         actions, labels = a.astype(np.int64), None
-        inferred = int(actions.max()) + 1
         found = np.unique(actions)
     else:
         text = values.astype(str)
