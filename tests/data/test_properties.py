@@ -10,6 +10,7 @@ table's (``data.validate_frame``: collected tables, exported files) and a user's
 
 from __future__ import annotations
 
+import math
 import re
 import tempfile
 from pathlib import Path
@@ -30,7 +31,7 @@ SCHEMA = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENT
 NUMERIC = FEATURES + ["r.c0"]
 COLUMNS = ["episode", "step", "action", "terminal", "truncated", "behavior_prob", *NUMERIC]
 
-odd_values = st.sampled_from([np.nan, np.inf, -np.inf, None, "x", "", "nan", "1e999", True, -1, 0.5, 3, 10**20,
+odd_values = st.sampled_from([np.nan, np.inf, -np.inf, None, "x", "", "nan", "1e999", True, -1, 0.5, 3, 10**20, 10**400,
                               "False", "0", 1.0])
 
 
@@ -102,8 +103,30 @@ def _names_column_or_row(message: str, columns) -> bool:
 
 
 def _number(v) -> bool:
-    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_) \
-        and bool(np.isfinite(v))
+    """A finite number, not a flag. A Python int beyond int64 (10**20) is one too: ``np.isfinite`` cannot take it
+    (found by ``make fuzz``), so the check goes through float."""
+    if not isinstance(v, int | float | np.integer | np.floating) or isinstance(v, bool | np.bool_):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # an int too large for a float
+        return False
+
+
+def test_an_int_too_large_for_a_float_is_rejected_naming_column_and_row():
+    frame = pd.DataFrame([{"episode": 0, "step": t, "action": t % 3, "terminal": t == 2, "truncated": False,
+                           "behavior_prob": 0.5, "f0": 0.1, "f1": 0.2, "r.c0": 1.0} for t in range(3)], columns=COLUMNS)
+    frame["f1"] = frame["f1"].astype(object)
+    frame.loc[1, "f1"] = 10**400  # pd.to_numeric raised OverflowError: a traceback
+    with pytest.raises(DatasetError, match=r"column 'f1', row 1: value is not a finite number"):
+        validate_frame(frame, SCHEMA, "t")
+    frame.loc[1, "f1"] = 10**20  # beyond int64, but a finite float
+    validate_frame(frame, SCHEMA, "t")
+
+
+def test_the_independent_check_takes_ints_beyond_int64():
+    assert _number(10**20) and _number(np.int64(3)) and _number(-0.5)
+    assert not _number(10**400) and not _number(np.inf) and not _number(True) and not _number("1")
 
 
 def canonical_ok(frame: pd.DataFrame, s: TableSchemaConfig) -> list[str]:

@@ -127,10 +127,19 @@ def _numbers(values: pd.Series) -> np.ndarray:  # (N,) float, NaN where a value 
     if values.dtype == bool:
         return np.full(len(values), np.nan)
     if values.dtype == object or isinstance(values.dtype, pd.CategoricalDtype) or not is_numeric_dtype(values):
-        values = values.astype(object).map(
-            lambda v: v if isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_)
-            else np.nan)
+        values = values.astype(object).map(_as_float)
     return pd.to_numeric(values, errors="coerce").to_numpy(dtype=float)
+
+
+def _as_float(v) -> float:
+    """A number as a float; NaN for anything else, and for an int too large for a float (10**400: found by fuzzing,
+    where ``pd.to_numeric`` raised OverflowError)."""
+    if not isinstance(v, int | float | np.integer | np.floating) or isinstance(v, bool | np.bool_):
+        return np.nan
+    try:
+        return float(v)
+    except OverflowError:
+        return np.nan
 
 
 def _flag_values(frame: pd.DataFrame, column: str, where: str) -> np.ndarray:  # (N,) bool
