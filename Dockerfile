@@ -17,7 +17,7 @@ COPY pyproject.toml README.md ./
 COPY src ./src
 COPY flows ./flows
 COPY tasks ./tasks
-RUN pip install '.[dask]'
+RUN pip install '.[dask,auth]'
 # Dask workers keep glibc's malloc defaults (docker/dask.yaml says why)
 COPY docker/dask.yaml /etc/dask/rlformulate.yaml
 

@@ -1,6 +1,6 @@
 # The team stack: PostgreSQL, a Prefect server, an MLflow tracking server and a process worker.
 #
-#   cp .env.example .env                 # then set POSTGRES_PASSWORD
+#   cp .env.example .env                 # then set every password and secret in it
 #   docker compose up -d --build         # postgres, prefect-server, mlflow, worker
 #   docker compose run --rm worker prefect work-pool create rlformulate --type process
 #   docker compose run --rm worker prefect --no-prompt deploy --all
@@ -10,6 +10,12 @@
 # server (--serve-artifacts), so the worker needs no disk shared with anyone. The variables with
 # defaults below (hosts, ports, the artifact path) are what the native stack test
 # (tests/flows/test_stack.py) sets to run these same commands on loopback without Docker.
+#
+# Both servers ask for credentials from .env. MLflow runs its basic-auth app: on first start it creates
+# the admin user MLFLOW_TRACKING_USERNAME with MLFLOW_TRACKING_PASSWORD (MLflow 3.18 ships no default
+# password and refuses the old one, password1234); its user store is basic_auth.db in the mlflow-auth
+# volume. Prefect checks PREFECT_SERVER_API_AUTH_STRING ("user:password"); every client sends it as
+# PREFECT_API_AUTH_STRING. Only the health checks (/health, /api/health) answer without them.
 name: rlformulate
 
 x-project: &project
@@ -45,6 +51,7 @@ services:
     environment:
       PREFECT_SERVER_DATABASE_CONNECTION_URL: "postgresql+asyncpg://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/prefect"
       PREFECT_UI_API_URL: "http://127.0.0.1:${PREFECT_PORT:-4200}/api"
+      PREFECT_SERVER_API_AUTH_STRING: "${PREFECT_API_AUTH_STRING:?set PREFECT_API_AUTH_STRING (user:password) in .env}"
     ports:
       - "127.0.0.1:${PREFECT_PORT:-4200}:${PREFECT_PORT:-4200}"
     depends_on:
@@ -58,14 +65,20 @@ services:
 
   mlflow:
     <<: *project
-    command: ["mlflow", "server",
+    command: ["mlflow", "server", "--app-name", "basic-auth",
               "--backend-store-uri", "postgresql://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/mlflow",
               "--serve-artifacts", "--artifacts-destination", "${MLFLOW_ARTIFACTS:-/mlartifacts}",
               "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${MLFLOW_PORT:-5000}",
               "--allowed-hosts", "mlflow:${MLFLOW_PORT:-5000},localhost:${MLFLOW_PORT:-5000},127.0.0.1:${MLFLOW_PORT:-5000}"]
+    environment:
+      MLFLOW_FLASK_SERVER_SECRET_KEY: "${MLFLOW_FLASK_SERVER_SECRET_KEY:?set MLFLOW_FLASK_SERVER_SECRET_KEY in .env}"
+      MLFLOW_AUTH_ADMIN_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
+      MLFLOW_AUTH_ADMIN_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
+    working_dir: ${MLFLOW_AUTH_DIR:-/mlflow-auth}  # basic-auth's user store: sqlite:///basic_auth.db, relative
     volumes:
       - mlflow-artifacts:/mlartifacts
-    user: root  # the named volume is created root-owned
+      - mlflow-auth:/mlflow-auth
+    user: root  # the named volumes are created root-owned
     ports:
       - "127.0.0.1:${MLFLOW_PORT:-5000}:${MLFLOW_PORT:-5000}"
     depends_on:
@@ -82,7 +95,10 @@ services:
     command: ["prefect", "worker", "start", "--pool", "rlformulate", "--type", "process"]
     environment:
       PREFECT_API_URL: "http://${PREFECT_HOST:-prefect-server}:${PREFECT_PORT:-4200}/api"
+      PREFECT_API_AUTH_STRING: "${PREFECT_API_AUTH_STRING:?set PREFECT_API_AUTH_STRING (user:password) in .env}"
       MLFLOW_TRACKING_URI: "http://${MLFLOW_HOST:-mlflow}:${MLFLOW_PORT:-5000}"
+      MLFLOW_TRACKING_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
+      MLFLOW_TRACKING_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
     volumes:
       - outputs:/app/outputs  # collected datasets, run.json and Prefect's persisted results
     depends_on:
@@ -105,6 +121,9 @@ services:
     command: ["dask", "worker", "tcp://dask-scheduler:8786", "--nworkers", "1", "--nthreads", "1"]
     environment:
       MLFLOW_TRACKING_URI: "http://${MLFLOW_HOST:-mlflow}:${MLFLOW_PORT:-5000}"
+      MLFLOW_TRACKING_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
+      MLFLOW_TRACKING_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
+      PREFECT_API_AUTH_STRING: "${PREFECT_API_AUTH_STRING:?set PREFECT_API_AUTH_STRING (user:password) in .env}"
       OMP_NUM_THREADS: "1"
     deploy:
       replicas: 2
@@ -114,4 +133,5 @@ services:
 volumes:
   postgres-data:
   mlflow-artifacts:
+  mlflow-auth:
   outputs:

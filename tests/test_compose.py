@@ -57,8 +57,12 @@ def test_ports_are_loopback_only_and_no_secret_is_in_git():
         for port in svc.get("ports", []):
             assert str(port).startswith("127.0.0.1:"), f"{name}: {port}"
     secrets = [(n, k, v) for n, svc in compose()["services"].items() for k, v in (svc.get("environment") or {}).items()
-               if "PASSWORD" in k]
-    assert secrets and all(str(v).startswith("${POSTGRES_PASSWORD:?") for _, _, v in secrets)  # from .env only
+               if any(w in k for w in ("PASSWORD", "SECRET", "AUTH_STRING"))]
+    # from .env only, each a variable without a default: compose refuses to start without it
+    assert {k for _, k, _ in secrets} >= {"POSTGRES_PASSWORD", "MLFLOW_AUTH_ADMIN_PASSWORD", "MLFLOW_TRACKING_PASSWORD",
+                                          "MLFLOW_FLASK_SERVER_SECRET_KEY", "PREFECT_SERVER_API_AUTH_STRING",
+                                          "PREFECT_API_AUTH_STRING"}
+    assert all(re.fullmatch(r"\$\{[A-Z_]+:\?[^}]*\}", str(v)) for _, _, v in secrets), secrets
     assert all("${POSTGRES_PASSWORD}" in str(v) for n, svc in compose()["services"].items()
                for k, v in (svc.get("environment") or {}).items() if "CONNECTION_URL" in k)
     required = set(re.findall(r"\$\{([A-Z_]+):\?", text))
@@ -68,6 +72,23 @@ def test_ports_are_loopback_only_and_no_secret_is_in_git():
     assert ".env" in (ROOT / ".gitignore").read_text().split() and ".env" in (ROOT / ".dockerignore").read_text().split()
     tracked = subprocess.run(["git", "ls-files", ".env"], cwd=ROOT, capture_output=True, text=True).stdout
     assert tracked == ""
+
+
+def test_both_servers_ask_for_the_credentials_every_client_sends():
+    services = compose()["services"]
+    ml = service_command("mlflow", {"POSTGRES_PASSWORD": "x"})
+    assert ml[ml.index("--app-name") + 1] == "basic-auth"
+    assert services["prefect-server"]["environment"]["PREFECT_SERVER_API_AUTH_STRING"].startswith(
+        "${PREFECT_API_AUTH_STRING:?")
+    admin = services["mlflow"]["environment"]
+    for client in ("worker", "dask-worker"):
+        env = services[client]["environment"]
+        assert env["PREFECT_API_AUTH_STRING"] == services["prefect-server"]["environment"]["PREFECT_SERVER_API_AUTH_STRING"]
+        assert env["MLFLOW_TRACKING_USERNAME"] == admin["MLFLOW_AUTH_ADMIN_USERNAME"]
+        assert env["MLFLOW_TRACKING_PASSWORD"] == admin["MLFLOW_AUTH_ADMIN_PASSWORD"]
+    assert any(v.startswith("mlflow-auth:") for v in services["mlflow"]["volumes"])  # the user store survives restarts
+    tomllib_extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert "mlflow[auth]==3.18.0" in tomllib_extras["auth"] and "mlflow[auth]==3.18.0" in tomllib_extras["test"]
 
 
 def _project_image_services():
@@ -98,6 +119,7 @@ def test_dockerfile_installs_as_the_readme_does():
     package = next(r for r in runs if any(a.startswith(".") for a in r[2:]))
     extras = re.match(r"\.\[(.*)\]", next(a for a in package if a.startswith("."))).group(1).split(",")
     assert set(extras) <= set(project["optional-dependencies"]) and "dask" in extras  # the dask profile's commands
+    assert "auth" in extras  # mlflow server --app-name basic-auth
     assert runs.index(package) > 0
     for path in ("src", "flows", "tasks", "configs", "prefect.yaml", "pyproject.toml"):
         assert re.search(rf"^COPY {re.escape(path)}\b", docker, re.M), f"the image lacks {path}"
