@@ -68,7 +68,7 @@ services:
     command: ["mlflow", "server", "--app-name", "basic-auth",
               "--backend-store-uri", "postgresql://${POSTGRES_USER:-rlformulate}:${POSTGRES_PASSWORD}@${POSTGRES_HOST:-postgres}:${DB_PORT:-5432}/mlflow",
               "--serve-artifacts", "--artifacts-destination", "${MLFLOW_ARTIFACTS:-/mlartifacts}",
-              "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${MLFLOW_PORT:-5000}",
+              "--host", "${BIND_HOST:-0.0.0.0}", "--port", "${MLFLOW_PORT:-5000}", "--workers", "${MLFLOW_WORKERS:-4}",
               "--allowed-hosts", "mlflow:${MLFLOW_PORT:-5000},localhost:${MLFLOW_PORT:-5000},127.0.0.1:${MLFLOW_PORT:-5000}"]
     environment:
       MLFLOW_FLASK_SERVER_SECRET_KEY: "${MLFLOW_FLASK_SERVER_SECRET_KEY:?set MLFLOW_FLASK_SERVER_SECRET_KEY in .env}"

@@ -54,6 +54,7 @@ def test_quick_study_through_postgres_prefect_mlflow_and_a_process_worker(tmp_pa
                "DB_PORT": str(pg_port), "BIND_HOST": "127.0.0.1", "PREFECT_HOST": "127.0.0.1",
                "PREFECT_PORT": str(free_port()), "MLFLOW_HOST": "127.0.0.1", "MLFLOW_PORT": str(free_port()),
                "MLFLOW_ARTIFACTS": str(tmp_path / "mlflow-artifacts"), "MLFLOW_AUTH_DIR": str(tmp_path / "mlflow-auth"),
+               "MLFLOW_WORKERS": "1",  # 2 cores: four basic-auth workers take a minute to start
                **CREDENTIALS}  # what .env gives docker compose
         server_env = {**service_environment("prefect-server", env), "PREFECT_HOME": str(tmp_path / "server-home")}
         assert server_env["PREFECT_SERVER_DATABASE_CONNECTION_URL"].startswith("postgresql+asyncpg://postgres:")
@@ -111,7 +112,7 @@ def _status(url: str, auth: str | None = None, body: bytes | None = None) -> int
     if auth is not None:
         request.add_header("Authorization", "Basic " + base64.b64encode(auth.encode()).decode())
     try:
-        with urllib.request.urlopen(request, timeout=10) as response:
+        with urllib.request.urlopen(request, timeout=60) as response:  # a login hashes the password (PBKDF2)
             return response.status
     except urllib.error.HTTPError as err:
         return err.code
