@@ -83,7 +83,8 @@ def test_both_servers_ask_for_the_credentials_every_client_sends():
     admin = services["mlflow"]["environment"]
     for client in ("worker", "dask-worker"):
         env = services[client]["environment"]
-        assert env["PREFECT_API_AUTH_STRING"] == services["prefect-server"]["environment"]["PREFECT_SERVER_API_AUTH_STRING"]
+        server = services["prefect-server"]["environment"]
+        assert env["PREFECT_API_AUTH_STRING"] == server["PREFECT_SERVER_API_AUTH_STRING"]
         assert env["MLFLOW_TRACKING_USERNAME"] == admin["MLFLOW_AUTH_ADMIN_USERNAME"]
         assert env["MLFLOW_TRACKING_PASSWORD"] == admin["MLFLOW_AUTH_ADMIN_PASSWORD"]
     assert any(v.startswith("mlflow-auth:") for v in services["mlflow"]["volumes"])  # the user store survives restarts

@@ -14,7 +14,6 @@ import sys
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data.table import to_mdp_dataset
@@ -64,8 +63,8 @@ def test_a_one_step_episode_that_ends_in_a_terminal_is_kept_and_d3rlpy_trains_on
     x = table.frame[FEATURES].to_numpy(np.float32)
     assert np.isfinite(fqe.predict_value(x, cql.predict(x))).all()
     row = sessions_frame(n_sessions=1, n_steps=1).iloc[0].to_dict()
-    only = _read(tmp_path, pd.DataFrame([{**row, "session_id": f"e{i}", "done": True, "automation": ["auto", "off"][i % 2]}
-                                         for i in range(4)]), name="only.csv")
+    steps = [{**row, "session_id": f"e{i}", "done": True, "automation": ["auto", "off"][i % 2]} for i in range(4)]
+    only = _read(tmp_path, pd.DataFrame(steps), name="only.csv")
     assert only.n_episodes == 4 and _mdp(only).transition_count == 4  # a file of one-step terminal episodes
     cql.fit(_mdp(only), n_steps=3, n_steps_per_epoch=3, show_progress=False, logger_adapter=quiet)
 

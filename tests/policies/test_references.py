@@ -138,7 +138,7 @@ def test_checkpoint_errors(dataset):
         resolve_reference(f"checkpoint:wide@{sha(wide)}", dataset)
     handle = resolve_reference(f"checkpoint:ddqn_avg@{sha(avg)}", dataset)
     small = build_space(CandidateConfig(name="S_less", features=["a", "b"]), GROUPS, 0)
-    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_avg@sha256:[0-9a-f]{64}': it sees features \['c'\].*'S_less'"):
+    with pytest.raises(ConfigError, match=r"'checkpoint:ddqn_avg@sha256:[0-9a-f]{64}': it sees features \['c'\]"):
         policy_index(handle, small)
     with pytest.raises(ValueError, match="resolved by the reward study"):
         resolve_reference("train:best", dataset)

@@ -5,8 +5,8 @@ feature group ``obs`` (columns ``obs_0 .. obs_{D-1}``), ``action``, the reward a
 ``reward``, and the terminal and truncated flags. An episode that ends with neither is marked truncated
 (the log was cut), as for a user's file. An episode of one step that does not end in a terminal
 (or of no step) has no transition: it is dropped with a warning, as d3rlpy drops it. Minari's final
-observation (one more than there are steps) has no row of its own. Only discrete action spaces and flat Box observations fit a discrete CQL
-study; anything else is rejected naming the space.
+observation (one more than there are steps) has no row of its own. Only discrete action spaces and
+flat Box observations fit a discrete CQL study; anything else is rejected naming the space.
 """
 
 from __future__ import annotations
