@@ -17,43 +17,108 @@ from pathlib import Path
 
 from rlformulate.config.load import ConfigError
 from rlformulate.flows.settings import configure_prefect, tracking_uri
+from rlformulate.version import __version__
 
 EXIT_OK, EXIT_FAILED, EXIT_REJECTED = 0, 1, 2
 NO_REUSE_HELP = ("recompute every candidate: ignore results persisted by earlier runs and policies saved by them "
                  "(keys already change with the package's source; this forces it without a code change)")
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="rlformulate", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+DESCRIPTION = """\
+Choose the state space and the reward of an RL problem from logged data: for each candidate,
+train an offline agent (d3rlpy CQL), estimate its value by off-policy evaluation (FQE), and pick
+the best. Runs are Prefect flows; results go to ./outputs/<study>/result.json and to MLflow."""
 
-    run = sub.add_parser("run", help="run the study a config declares")
-    run.add_argument("config", type=Path)
+EPILOG = """\
+examples:
+  rlformulate run configs/lunarlander/state_space.quick.yaml      # the quick study (make demo)
+  rlformulate validate configs/examples/own_logs.yaml             # check a config and its data
+  rlformulate report outputs/lunarlander-state-space-quick        # the ranked table again
+  rlformulate ui                                                  # browse the runs in MLflow
+
+exit codes: 0 every candidate finished; 1 at least one failed (partial results written);
+2 the config or dataset was rejected before any training.
+"rlformulate COMMAND --help" says more about each command."""
+
+#: command -> (one-line summary, what it does, an example)
+COMMANDS = {
+    "run": ("run the study a config declares",
+            "Collect or load the dataset (a stored one with the same collect config is reused), run the\n"
+            "study the config's `kind` declares, print the ranked table and write outputs/<study>/result.json.",
+            "rlformulate run configs/lunarlander/state_space.quick.yaml --set train.n_steps=5000"),
+    "rerun": ("retrain only the candidates that did not finish, under the same parent run",
+              "Resume a study: reuse the finished candidates and compute only the missing or failed ones,\n"
+              "attached to the same MLflow parent run.",
+              "rlformulate rerun outputs/lunarlander-state-space-quick"),
+    "validate": ("check a config and its dataset without training",
+                 "Read the config and its dataset and check both (columns, rows, references); train nothing.",
+                 "rlformulate validate configs/examples/own_logs.yaml"),
+    "report": ("print a study's ranked table from its result.json or its MLflow parent run",
+               "Print the ranked table again, from STUDY_DIR/result.json or from the tracking store alone\n"
+               "(a parent run id); --html also writes a self-contained report.html.",
+               "rlformulate report outputs/lunarlander-state-space-quick --html"),
+    "serve": ("serve the study as a scheduled Prefect deployment (until Ctrl-C or SIGTERM)",
+              "Create the deployment scheduled-study/<study name> and run its flow runs in this process, on the\n"
+              "server in $PREFECT_API_URL (or a local one it starts). Unchanged data retrains nothing.",
+              'rlformulate serve configs/lunarlander/state_space.yaml --cron "0 2 * * *"'),
+    "sweep": ("run a state-space study once per seed; how often is its pick right?",
+              "Run a state-space study once per seed and summarize how often its pick matched the ground\n"
+              "truth's best, or was within noise of it (outputs/<study>-sweep/sweep.json).",
+              "rlformulate sweep configs/lunarlander/state_space.quick.yaml --seeds 0-4"),
+    "export": ("write a study's (or a stored dataset's) logged table with its schema",
+               "Write the logged table a study read as dataset.parquet + schema.json, or as a local Minari dataset.",
+               "rlformulate export outputs/own-logs --to parquet --output exports/own-logs"),
+    "analyze": ("mean (sd) by agent x condition and Mann-Whitney U tests of a long-format table (an online "
+                "study's table.csv, or real study logs)",
+                "Summarize a long-format table (participant, agent, condition, metric, value) by agent x condition\n"
+                "and test every pair of agents with two-sided Mann-Whitney U tests.",
+                "rlformulate analyze outputs/matb-online-eval-quick/table.csv --out outputs/analysis"),
+    "ui": ("start the MLflow UI on the study store (127.0.0.1)",
+           "Start the MLflow UI on the study store, bound to 127.0.0.1, and print each study's experiment page\n"
+           "and the compare view of its last execution's candidates.",
+           "rlformulate ui --port 5000"),
+}
+
+
+def _command(sub, name: str) -> argparse.ArgumentParser:
+    summary, description, example = COMMANDS[name]
+    return sub.add_parser(name, help=summary, description=description, epilog=f"example:\n  {example}",
+                          formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="rlformulate", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"rlformulate {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = _command(sub, "run")
+    run.add_argument("config", type=Path, help="the study config (YAML)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                      help="override a config value (repeatable), e.g. --set train.n_steps=5000")
     run.add_argument("--output-dir", type=Path, default=None, help="default: $RLFORMULATE_OUTPUT_DIR or ./outputs")
     run.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
     run.add_argument("--no-reuse", action="store_true", help=NO_REUSE_HELP)
 
-    rer = sub.add_parser("rerun", help="retrain only the candidates that did not finish, under the same parent run")
+    rer = _command(sub, "rerun")
     rer.add_argument("target", help="a study directory (outputs/<study>) or an MLflow parent run id")
     rer.add_argument("--output-dir", type=Path, default=None)
     rer.add_argument("--tracking-uri", default=None)
     rer.add_argument("--no-reuse", action="store_true", help=NO_REUSE_HELP)
 
-    val = sub.add_parser("validate", help="check a config and its dataset without training")
-    val.add_argument("config", type=Path)
+    val = _command(sub, "validate")
+    val.add_argument("config", type=Path, help="the study config (YAML)")
     val.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
 
-    rep = sub.add_parser("report", help="print a study's ranked table from its result.json or its MLflow parent run")
+    rep = _command(sub, "report")
     rep.add_argument("target", help="a study directory (outputs/<study>), its result.json, or an MLflow parent run id")
     rep.add_argument("--html", action="store_true",
                      help="also write a self-contained report.html (tables, plots, config) and log it to MLflow")
     rep.add_argument("--output-dir", type=Path, default=None)
     rep.add_argument("--tracking-uri", default=None, help="for a parent run id: the store (default as for run)")
 
-    srv = sub.add_parser("serve", help="serve the study as a scheduled Prefect deployment (until Ctrl-C or SIGTERM)")
-    srv.add_argument("config", type=Path)
+    srv = _command(sub, "serve")
+    srv.add_argument("config", type=Path, help="the study config (YAML)")
     when = srv.add_mutually_exclusive_group()
     when.add_argument("--cron", default=None, help='a cron schedule, e.g. "0 2 * * *" (02:00 every night, UTC)')
     when.add_argument("--interval", type=float, default=None, metavar="SECONDS", help="run every SECONDS seconds")
@@ -63,8 +128,8 @@ def _parser() -> argparse.ArgumentParser:
     srv.add_argument("--tracking-uri", default=None,
                      help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
 
-    swp = sub.add_parser("sweep", help="run a state-space study once per seed; how often is its pick right?")
-    swp.add_argument("config", type=Path)
+    swp = _command(sub, "sweep")
+    swp.add_argument("config", type=Path, help="the study config (YAML)")
     swp.add_argument("--seeds", required=True, help="seeds, e.g. 0-9 or 0,3,5-7")
     swp.add_argument("--vary-data", action="store_true",
                      help="also set dataset.collect.seed per seed (one dataset per seed; default: one shared dataset)")
@@ -72,7 +137,7 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--output-dir", type=Path, default=None)
     swp.add_argument("--tracking-uri", default=None, help="default: $MLFLOW_TRACKING_URI or sqlite:///<output-dir>/mlflow.db")
 
-    exp = sub.add_parser("export", help="write a study's (or a stored dataset's) logged table with its schema")
+    exp = _command(sub, "export")
     exp.add_argument("target", help="a study directory (outputs/<study>), its result.json, or a stored table with "
                      "schema.json beside it (a collected dataset's directory)")
     exp.add_argument("--to", required=True, choices=["parquet", "minari"],
@@ -80,12 +145,11 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--output", default=None, help="parquet: directory to write (default: ./exports/<dataset name>); "
                      "minari: the dataset id (default: rlformulate/<dataset name>-v0)")
 
-    ana = sub.add_parser("analyze", help="mean (sd) by agent x condition and Mann-Whitney U tests of a long-format "
-                         "table (an online study's table.csv, or real study logs)")
+    ana = _command(sub, "analyze")
     ana.add_argument("table", type=Path, help="CSV or Parquet with columns participant, agent, condition, metric, value")
     ana.add_argument("--out", type=Path, default=None, help="also write summary.csv, tests.csv and plots/<metric>.png")
 
-    ui = sub.add_parser("ui", help="start the MLflow UI on the study store (127.0.0.1)")
+    ui = _command(sub, "ui")
     ui.add_argument("--output-dir", type=Path, default=None)
     ui.add_argument("--tracking-uri", default=None)
     ui.add_argument("--port", type=int, default=5000)
