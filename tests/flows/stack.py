@@ -21,6 +21,8 @@ from pathlib import Path
 
 import yaml
 
+from tests.components import can_hide_directories, postgres_bindir  # noqa: F401 (re-exported)
+
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 _VAR = re.compile(r"\$\$|\$\{([A-Za-z_][A-Za-z0-9_]*)(?:(:?[-?])([^}]*))?\}")
@@ -110,16 +112,6 @@ def prefect_server(home: Path, env: dict[str, str] | None = None):
         yield url
 
 
-def _pg_bindir() -> Path:
-    out = subprocess.run(["pg_config", "--bindir"], capture_output=True, text=True)
-    if out.returncode == 0 and (Path(out.stdout.strip()) / "initdb").exists():
-        return Path(out.stdout.strip())
-    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"))
-    if not found:
-        raise RuntimeError("PostgreSQL's server binaries (initdb, pg_ctl) are not installed: apt-get install postgresql")
-    return found[-1].parent
-
-
 @contextmanager
 def postgres_cluster():
     """A throwaway PostgreSQL cluster on 127.0.0.1, run as the `postgres` user when we are root.
@@ -127,7 +119,7 @@ def postgres_cluster():
     Yields ``(port, password, run_sql)``; the databases are made as the compose file's postgres
     service makes them (``POSTGRES_DB=prefect`` and ``docker/postgres-init.sql``).
     """
-    bindir = _pg_bindir()
+    bindir = postgres_bindir()  # skips, or fails under CI=true, naming PostgreSQL when it is missing
     as_user = ["runuser", "-u", "postgres", "--"] if os.geteuid() == 0 else []
     base = Path(tempfile.mkdtemp(prefix="rlf-pg-"))
     base.chmod(0o755)
@@ -205,16 +197,6 @@ def dask_worker(address: str, cwd: Path, env: dict[str, str], hide: list[Path] =
         cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", f'{mounts} && exec "$@"', "sh", *cmd]
     with service(cmd, env, cwd / "worker.log", cwd=cwd) as proc:
         yield proc
-
-
-def can_hide_directories() -> bool:
-    """Whether this machine lets a process mount over directories in its own mount namespace (root, or user namespaces)."""
-    if not shutil.which("unshare"):
-        return False
-    with tempfile.TemporaryDirectory() as tmp:
-        probe = subprocess.run(["unshare", "--mount", "--propagation", "private", "sh", "-c",
-                                f"mount -t tmpfs tmpfs {shlex.quote(tmp)}"], capture_output=True)
-    return probe.returncode == 0
 
 
 def wait_for_workers(address: str, n: int, timeout: float = 60) -> dict[str, dict]:

@@ -22,8 +22,8 @@ from distributed import Client
 from mlflow import MlflowClient
 
 from rlformulate.data.table import load_dataset
+from tests.components import mount_namespace
 from tests.flows.stack import (
-    can_hide_directories,
     dask_scheduler,
     dask_worker,
     mlflow_server,
@@ -47,8 +47,8 @@ def children(uri: str, result: dict) -> list:
                                          f"tags.mlflow.parentRunId = '{result['mlflow']['parent_run_id']}'")
 
 
-@pytest.mark.skipif(not can_hide_directories(), reason="needs unshare --mount (root or user namespaces)")
 def test_a_worker_that_shares_no_disk_fetches_the_dataset_and_sends_policies_through_mlflow(tmp_path, shared_api):
+    mount_namespace()  # skips, or fails under CI=true, naming the mount namespace when unshare --mount is refused
     flow, server, worker = tmp_path / "flow", tmp_path / "server", tmp_path / "worker"
     flow.mkdir()
     worker_env = {"TMPDIR": str(worker / "tmp"), "RLFORMULATE_CACHE_DIR": str(worker / "cache"),

@@ -4,7 +4,6 @@ HTML report, and the UI itself in headless Chromium (Debian's chromium and chrom
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -15,6 +14,7 @@ from mlflow import MlflowClient
 
 from rlformulate.evaluation.selection import rank
 from rlformulate.flows.state_space import run_state_space_study
+from tests.components import chromium
 from tests.flows.stack import ROOT, free_port, service, wait_http
 from tests.flows.tiny import tiny_config
 
@@ -100,22 +100,13 @@ def test_report_from_the_tracking_store_alone_and_the_html_report(study, tmp_pat
     assert unknown.returncode == 2 and "no result.json here" in unknown.stderr
 
 
-def _chromium():
-    """Debian's chromium and chromedriver; the test command installs them (Makefile, as root)."""
-    browser, driver = shutil.which("chromium"), shutil.which("chromedriver")
-    if not (browser and driver):
-        pytest.skip("chromium / chromedriver are not installed and could not be: apt-get install chromium "
-                    "chromium-driver (the Makefile's test target does so as root)")
-    return browser, driver
-
-
 def test_the_mlflow_ui_in_headless_chromium(study, tmp_path):
     from selenium import webdriver
     from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.support.ui import WebDriverWait
 
-    browser, driver = _chromium()
+    browser, driver = chromium()  # skips, or fails under CI=true, naming Chromium when it is missing
     out, uri, result = study
     shots = Path(os.environ.get("RLFORMULATE_SCREENSHOTS", ROOT / "outputs" / SCREENSHOTS))
     shots.mkdir(parents=True, exist_ok=True)
