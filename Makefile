@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser demo test test-fast clean
+.PHONY: install browser postgres demo test test-fast docs clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -19,20 +19,43 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/rlformulate run configs/lunarlander/state_space.quick.yaml
 
-# Debian's chromium and chromedriver for the MLflow UI test (never a downloaded browser); apt needs root
+# Debian's packages for the tests of real components (never a downloaded browser or server build); apt needs root.
+# Outside CI a component that cannot be installed is named with what installs it, and its tests skip (listed at the
+# end of `make test`); with CI=true the target fails instead: nothing real may skip in CI.
+APT_INSTALL = DEBIAN_FRONTEND=noninteractive apt-get -o DPkg::Lock::Timeout=600 install -y -qq
+# $(call unavailable,COMPONENT,PACKAGES,WHO NEEDS IT)
+unavailable = { echo "$(1) is not installed, and make could not install it (that needs root and apt-get). Install it with:" >&2; \
+	echo "    sudo apt-get install -y $(2)" >&2; \
+	case "$${CI:-}" in [Tt]rue|TRUE|1|yes) echo "CI=true: $(3) must not skip in CI" >&2; exit 1;; \
+	*) echo "$(3) will skip (make test lists the skips at the end)" >&2;; esac; }
+apt_install = [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && echo "installing Debian's $(1)" && apt-get update -qq && $(APT_INSTALL) $(1) >/dev/null
+
+# chromium and chromedriver for the MLflow UI test (tests/flows/test_mlflow_ui.py)
 browser:
 	@command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
-	{ [ "$$(id -u)" = 0 ] && apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
-	  chromium chromium-driver >/dev/null; } || echo "chromium could not be installed: the browser test will skip"
+	{ $(call apt_install,chromium chromium-driver); } || \
+	$(call unavailable,Chromium,chromium chromium-driver,the MLflow UI test)
 
-test: $(STAMP) browser
+# PostgreSQL's server binaries for the compose-stack test (tests/flows/test_stack.py runs initdb and pg_ctl from
+# /usr/lib/postgresql/<version>/bin, or from `pg_config --bindir`, as the `postgres` user when root)
+postgres:
+	@ls /usr/lib/postgresql/*/bin/initdb >/dev/null 2>&1 || test -x "$$(pg_config --bindir 2>/dev/null)/initdb" || \
+	{ $(call apt_install,postgresql); } || \
+	$(call unavailable,PostgreSQL,postgresql,the compose-stack test)
+
+test: $(STAMP) browser postgres
 	$(VENV)/bin/lint-imports  # the architecture contracts in pyproject.toml
-	# two workers, one test file each at a time: the suite is about half idle on one (servers, subprocesses)
-	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15
+	# two workers, one test file each at a time: the suite is about half idle on one (servers, subprocesses);
+	# -rfEs: failures, errors and every skip with its reason at the end
+	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15 -rfEs
 
 test-fast: $(STAMP)
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow"
+	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow" -rfEs
+
+# the documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link or a missing page fails
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
 
 clean:
-	rm -rf $(VENV) outputs
+	rm -rf $(VENV) outputs site
