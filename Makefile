@@ -1,22 +1,30 @@
-# Two commands from a fresh clone: `make demo` and `make test`. Both install into .venv first.
+# Two commands from a fresh clone: `make demo` and `make test`. Both install into .venv first
+# (`make demo` the package, `make test` with its test extra).
 PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
+BASE := $(VENV)/.installed-base
 STAMP := $(VENV)/.installed
 
 .PHONY: install browser postgres demo test test-fast docs clean
 
-$(STAMP): pyproject.toml
+# the package and what it runs on: enough for `make demo`
+$(BASE): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first: the CPU wheel of exactly this version is on local disk (FACTS.md)
 	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e .
+	touch $(BASE)
+
+# and the test extra (pytest, the Dask and Minari extras, selenium, the docs tools) for `make test` and `make docs`
+$(STAMP): $(BASE)
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)
 
-demo: $(STAMP)
+demo: $(BASE)
 	$(VENV)/bin/rlformulate run configs/lunarlander/state_space.quick.yaml
 
 # Debian's packages for the tests of real components (never a downloaded browser or server build); apt needs root.
