@@ -10,6 +10,7 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -90,12 +91,25 @@ def service(cmd: list[str], env: dict[str, str], log: Path, cwd: Path | None = N
     try:
         yield proc
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        _stop_group(proc)
+
+
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Stop a server and every process it started (its own session): ``mlflow ui`` leaves uvicorn workers, a job
+    runner and huey consumers behind when only its first process is stopped."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        pass
+    try:
+        proc.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        pass
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)  # what is left of the group, the first process included
+    except ProcessLookupError:
+        pass
+    proc.wait()
 
 
 @contextmanager
