@@ -341,10 +341,13 @@ def cmd_ui(args) -> int:
     except Exception as exc:  # noqa: BLE001 - the links are a convenience; the UI starts regardless
         urls = [f"(no study links: {type(exc).__name__}: {exc})"]
     print(f"rlformulate: MLflow UI on {ui} (store {uri})", *urls, sep="\n", flush=True)
+    # one user browsing runs: one worker, and none of MLflow 3's job execution (GenAI jobs; a job runner and eight
+    # huey consumers), so the UI answers in seconds rather than after starting a dozen processes
     cmd = [sys.executable, "-m", "mlflow", "ui", "--backend-store-uri", uri, "--host", "127.0.0.1",
-           "--port", str(args.port)]
+           "--port", str(args.port), "--workers", "1"]
     if uri.startswith("sqlite:"):
         cmd += ["--default-artifact-root", (out / "mlartifacts").as_uri()]
+    os.environ.setdefault("MLFLOW_SERVER_ENABLE_JOB_EXECUTION", "false")
     os.execv(sys.executable, cmd)
     return EXIT_OK  # not reached
 
