@@ -8,7 +8,7 @@
 # flows/scheduled.py:scheduled_study with a config path, `--set`-style overrides, an output
 # directory and a tracking URI (null: $MLFLOW_TRACKING_URI on the worker, else the embedded
 # SQLite store under the output directory). Finished candidates are reused by their keys, so a
-# nightly run on unchanged data retrains nothing; see the README, "Scheduling".
+# nightly run on unchanged data retrains nothing; see docs/guides/scheduling.md.
 #
 # Paths are relative to the working directory of the run. There is no `pull` section: Prefect
 # then sets the working directory to the one `prefect deploy` ran in (the repository root here,

@@ -20,7 +20,7 @@ dataset:
       gamma: 0.99
       hidden_units: [256, 256]
       target_tau: 0.01              # the paper's soft target updates (trainer: fast, the default)
-      target_update_interval: 500   # unused with target_tau; hard copies every 500 steps hovered (README)
+      target_update_interval: 500   # unused with target_tau; hard copies every 500 steps hovered (docs/results/lunarlander.md)
       # Not in the paper, so chosen here: one gradient step per env step (d3rlpy's fit_online
       # default), d3rlpy's Huber TD loss and default (not Gaussian) initialisation, every
       # transition kept, epsilon 1 -> 0.05 over the first third, 4 envs in lockstep.

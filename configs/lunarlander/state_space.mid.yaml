@@ -4,7 +4,7 @@
 # candidate. The data are the quick demo's kind (random, and gymnasium's heuristic lander at three
 # noise levels; collected in seconds), so a sweep spends its time on the study itself. Only the
 # top-level `seed` varies in a sweep: CQL, FQE, the derived noise features and the rollouts;
-# the dataset (dataset.collect.seed) is shared. README "Seed sweeps" has the 10-seed table.
+# the dataset (dataset.collect.seed) is shared. docs/results/lunarlander.md ("Ten seeds at mid scale") has the 10-seed table.
 name: lunarlander-state-space-mid
 kind: state_space
 seed: 0

@@ -6,7 +6,7 @@
 # for 38 minutes, which a demo cannot. At this budget CQL learns to land from S_orig and S_more,
 # and S_less (no position) hovers until the time limit: the ground truth puts it clearly last.
 # FQE's estimates are too high (it extrapolates into states the data does not cover); the table
-# shows them beside the rollouts. README "Quick demo, seed by seed" has the picks for seeds 0-4.
+# shows them beside the rollouts. docs/results/lunarlander.md ("Quick demo, seed by seed") has the picks for seeds 0-4.
 name: lunarlander-state-space-quick
 kind: state_space
 seed: 0

@@ -1,7 +1,7 @@
 # The paper's Lunar Lander state-space study at paper scale (table "State space selection via
 # DM-FQE"): Double DQN behaviour policies (random, avg, best), CQL per candidate, FQE on the
 # union space S_orig ∪ S_more ∪ S_less, ground truth from greedy rollouts.
-# Runtime on 2 cores: see the README ("Paper scale").
+# Runtime on 2 cores: see docs/results/lunarlander.md ("Paper scale").
 name: lunarlander-state-space
 kind: state_space
 seed: 0
@@ -20,7 +20,7 @@ dataset:
       gamma: 0.99
       hidden_units: [256, 256]
       target_tau: 0.01              # the paper's soft target updates (trainer: fast, the default)
-      target_update_interval: 500   # unused with target_tau; hard copies every 500 steps hovered (README)
+      target_update_interval: 500   # unused with target_tau; hard copies every 500 steps hovered (docs/results/lunarlander.md)
       # Not in the paper, so chosen here: one gradient step per env step (d3rlpy's fit_online
       # default), d3rlpy's Huber TD loss and default (not Gaussian) initialisation, every
       # transition kept, epsilon 1 -> 0.05 over the first third, 4 envs in lockstep.

@@ -2,7 +2,7 @@
 # r1 (penalties, the paper's a-g), r2 (rewards, h-m) and r3 = p*r1 + q*r2 with p = q = 1, all weighted
 # sums of the simulator's logged reward components (weights: rlformulate.envs.matb.R1_WEIGHTS / R2_WEIGHTS).
 # As in the paper, the good policy is a CQL agent on S_task+physio+wl. The paper's bad one is random; on the
-# calibrated simulator random automation is the best policy of all (README, "MATB-II calibration"), so the bad
+# calibrated simulator random automation is the best policy of all (docs/results/matb.md, "MATB-II calibration"), so the bad
 # one here is no automation (constant:0), which the truth puts far below both.
 name: matb-reward
 kind: reward

@@ -66,10 +66,11 @@ def test_cli_validate_ok(tmp_path):
     assert "noise_0" in proc.stdout and "3 candidates" in proc.stdout
 
 
-def test_readme_config_reference_is_current():
+def test_the_docs_config_reference_is_current():
     from rlformulate.studies.config_reference import markdown
 
-    assert markdown() in (ROOT / "README.md").read_text(), "regenerate: python -m rlformulate.studies.config_reference"
+    page = ROOT / "docs" / "reference" / "config.md"
+    assert markdown() in page.read_text(), f"regenerate {page.relative_to(ROOT)}: python -m rlformulate.studies.config_reference"
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*/*.yaml")), ids=lambda p: f"{p.parent.name}/{p.name}")

@@ -1,4 +1,4 @@
-"""Running a study from Python through the public API, as the README's "From Python" shows."""
+"""Running a study from Python through the public API, as docs/reference/api/index.md ("From Python") shows."""
 
 import json
 

@@ -52,7 +52,7 @@ def test_quick_study_through_postgres_prefect_mlflow_and_a_process_worker(tmp_pa
             wait_http(f"{api}/health", ps, tmp_path / "prefect.log")
             wait_http(f"{tracking}/health", ms, tmp_path / "mlflow.log")
             cli = {**os.environ, "PREFECT_API_URL": api, "PREFECT_HOME": str(tmp_path / "cli-home")}
-            for args in (["work-pool", "create", "rlformulate", "--type", "process"],  # as the README says
+            for args in (["work-pool", "create", "rlformulate", "--type", "process"],  # as docs/guides/scheduling.md says
                          ["deploy", "-n", DEPLOYMENT.split("/")[1]]):
                 done = subprocess.run([*prefect, *args], cwd=ROOT, env=cli, capture_output=True, text=True, timeout=300)
                 assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]

@@ -1,7 +1,7 @@
 """Study configuration: the shared pydantic sections, YAML loading and ``--set a.b=c`` overrides.
 
 The models are declarative (they build nothing) and are also the Prefect flow parameters.
-Every field carries help text; ``rlformulate validate`` and the README's reference are built
+Every field carries help text; ``rlformulate validate`` and the config reference (docs/reference/config.md) are built
 from them. Each study kind's own model lives in its package (``rlformulate.studies.<kind>``);
 ``rlformulate.studies.load_config`` reads a config of any kind.
 """

@@ -63,7 +63,7 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         loc = ".".join(str(p) for p in e["loc"] if not str(p).startswith("function-after"))
         msg = e["msg"].removeprefix("Value error, ")
         if e["type"] == "extra_forbidden":
-            msg = "unknown key (check the spelling; see the README's config reference)"
+            msg = "unknown key (check the spelling; see the config reference, docs/reference/config.md)"
         elif e["type"] == "missing":
             msg = "required field is missing"
         parts.append(f"{loc}: {msg}" if loc else msg)

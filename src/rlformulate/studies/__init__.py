@@ -16,7 +16,7 @@ from rlformulate.config.load import ConfigError, read_config, validate_model
 from rlformulate.studies.registry import StudyKind, get, known_kinds
 
 # isort: off
-# Each package registers its kind. The order of registration is the order of the README's config reference.
+# Each package registers its kind. The order of registration is the order of the config reference (docs/reference/config.md).
 from rlformulate.studies import state_space, reward, ope_quality, online_eval  # noqa: E402, F401
 # isort: on
 

@@ -1,4 +1,7 @@
-"""Print the config reference (markdown) from the pydantic models: ``python -m rlformulate.studies.config_reference``."""
+"""Print the config reference (markdown) from the pydantic models: ``python -m rlformulate.studies.config_reference``.
+
+Its output is the body of the docs page ``docs/reference/config.md``; ``tests/config/test_config.py`` checks the page is current.
+"""
 
 from __future__ import annotations
 
@@ -44,10 +47,10 @@ def markdown() -> str:
     """The sections every kind shares, then one subsection per study kind with its own keys."""
     shared = rows(StudyBase)
     common = {k for k, _, _ in shared}
-    lines = ["#### Every study kind", ""] + _table(shared)
+    lines = ["## Every study kind", ""] + _table(shared)
     for kind in kinds():
         own = [r for r in rows(kind.config) if r[0] not in common]
-        lines += ["", f"#### `kind: {kind.name}`", ""] + _table(own)
+        lines += ["", f"## `kind: {kind.name}`", ""] + _table(own)
     return "\n".join(lines)
 
 

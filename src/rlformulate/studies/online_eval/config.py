@@ -113,7 +113,7 @@ class AgentsConfig(StrictModel):
 class OnlineEvalConfig(StudyBase):
     """The MATB-II online study (``kind: online_eval``)."""
 
-    kind: Literal["online_eval"] = Field(description="Study kind; see the README for the kinds.")
+    kind: Literal["online_eval"] = Field(description="Study kind: one page per kind in the docs (docs/studies/).")
     participants: ParticipantsConfig = Field(default_factory=ParticipantsConfig, description="Simulated participants.")
     session: SessionConfig = Field(default_factory=SessionConfig, description="The blocks of each session.")
     agents: AgentsConfig = Field(description="RB, RL and RLFT.")

@@ -167,7 +167,7 @@ class GivenTruthConfig(StrictModel):
 class OPEQualityStudyConfig(StudyBase):
     """An OPE-quality study (``kind: ope_quality``)."""
 
-    kind: Literal["ope_quality"] = Field(description="Study kind; see the README for the kinds.")
+    kind: Literal["ope_quality"] = Field(description="Study kind: one page per kind in the docs (docs/studies/).")
     policies: list[PolicySpecConfig] = Field(min_length=1, description="The policies to evaluate, in table order.")
     state: CandidateConfig = Field(
         default_factory=lambda: CandidateConfig(name="S_orig"),

@@ -34,7 +34,7 @@ class TrainedPolicyConfig(StrictModel):
 
 
 class SeparationConfig(StrictModel):
-    """How the two standardized value distributions are compared (see README, "Reward studies")."""
+    """How the two standardized value distributions are compared (see docs/studies/reward.md)."""
 
     estimator: Literal["histogram", "kde"] = Field(
         "histogram",
@@ -72,7 +72,7 @@ def _default_policies() -> dict[str, TrainedPolicyConfig]:
 class RewardStudyConfig(StudyBase):
     """A reward-function selection study (``kind: reward``)."""
 
-    kind: Literal["reward"] = Field(description="Study kind; see the README for the kinds.")
+    kind: Literal["reward"] = Field(description="Study kind: one page per kind in the docs (docs/studies/).")
     state: CandidateConfig = Field(
         default_factory=lambda: CandidateConfig(name="S_orig"),
         description="The state space FQE (and trained policies) see. No features, groups or derived "

@@ -22,7 +22,7 @@ from rlformulate.formulation.spaces import group_candidates
 class StudyConfig(StudyBase):
     """A state-space selection study (``kind: state_space``)."""
 
-    kind: Literal["state_space"] = Field(description="Study kind; see the README for the kinds.")
+    kind: Literal["state_space"] = Field(description="Study kind: one page per kind in the docs (docs/studies/).")
     candidates: list[CandidateConfig] = Field(
         min_length=1, description="Candidate state spaces: a list, or {from_groups: all_combinations / [[task], "
         "[task, physio]], include_random: false}, one candidate per combination of feature groups, named after its "
