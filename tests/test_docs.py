@@ -1,5 +1,5 @@
-"""The documentation site (mkdocs.yml, docs/) builds with ``mkdocs build --strict``, so a broken link or a missing
-page fails."""
+"""The front door: a README a newcomer reads in five minutes, whose links all resolve, and a documentation site
+(mkdocs.yml, docs/) that builds with ``mkdocs build --strict``, so a broken link or a missing page fails."""
 
 import os
 import re
@@ -33,6 +33,25 @@ def tracked(path: Path) -> bool:
     return done.returncode == 0
 
 
+def test_the_readme_is_short_and_every_relative_link_resolves_to_a_file_in_the_repo():
+    text = README.read_text()
+    assert len(text.splitlines()) <= 150, f"README.md has {len(text.splitlines())} lines; the docs take the rest"
+    links = relative_links(text)
+    assert "docs/assets/quickstart.png" in links  # the picture make demo makes, committed
+    assert any(link.startswith("docs/") and link.endswith(".md") for link in links)  # where to go next
+    for link in links:
+        path = (ROOT / link.split("#")[0]).resolve()
+        assert path.is_relative_to(ROOT) and path.is_file(), f"README link {link!r}: no such file in the repository"
+        assert tracked(path), f"README link {link!r}: {path.relative_to(ROOT)} is not committed"
+
+
+def test_the_readme_has_no_hand_typed_test_counts_or_dated_timings():
+    """They go stale (issue 34): the docs' results pages carry them, each with its date and command."""
+    text = README.read_text()
+    assert not re.findall(r"\b\d+ (?:tests|passed)\b", text)
+    assert not re.findall(r"\b20\d\d-\d\d-\d\d\b", text)
+
+
 def _nav_files(nav) -> list[str]:
     if isinstance(nav, str):
         return [nav]
@@ -64,4 +83,4 @@ def test_the_docs_build_with_strict(tmp_path):
     assert "dataset.schema.features" in config and "kind: online_eval" in config  # the generated reference
     api = (site / "reference/api/ope/index.html").read_text()
     assert "fit_fqe" in api  # from the docstrings (mkdocstrings)
-    assert (site / "assets/experiment_runs.png").is_file()  # the browser test's screenshots
+    assert (site / "assets/quickstart.png").is_file() and (site / "assets/experiment_runs.png").is_file()
