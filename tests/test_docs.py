@@ -7,7 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,8 +71,8 @@ def test_every_docs_page_is_in_the_nav_and_its_links_resolve():
             assert target.is_relative_to(DOCS) and target.is_file(), f"docs/{page}: link {link!r} names no file in docs/"
 
 
-@pytest.mark.slow
 def test_the_docs_build_with_strict(tmp_path):
+    """About 10 s on a quiet 2-core machine (make docs), so it runs in make test-fast too."""
     site = tmp_path / "site"
     proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)], cwd=ROOT,
                           capture_output=True, text=True, timeout=900, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
