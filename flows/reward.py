@@ -40,13 +40,13 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
                  parent_run_id: str | None = None) -> dict:
     out = Path(output_dir)
     study_dir = contained(out, config.name)
-    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars())
+    dataset_path = collect_dataset(config.dataset, str(out / "datasets"), config.runtime.bars()).path
     policies = prepare_policies(config, dataset_path, str(study_dir), tracking_uri)
     session = open_reward_study(config, dataset_path, policies, tracking_uri, artifact_root, str(study_dir),
                                 parent_run_id)
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     # on Dask: the dataset, pi+ and pi- by content
-    session = for_workers(config, dataset, session, artifact_root, [p["handle"]["path"] for p in policies.values()])
+    session = for_workers(config, dataset, session, artifact_root, policies.paths())
 
     names = [r.name for r in config.rewards]
     evaluate = evaluate_reward.with_options(
@@ -54,7 +54,7 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
         retry_condition_fn=retry_unless_diverged,
     )
     futures = evaluate.map(
-        names, [session["keys"][n] for n in names], unmapped(config), unmapped(dataset_path),
+        names, [session.keys[n] for n in names], unmapped(config), unmapped(dataset_path),
         unmapped(session), unmapped(policies), unmapped(str(study_dir)),
     )
     wait(futures)
@@ -62,9 +62,9 @@ def reward_study(config: RewardStudyConfig, output_dir: str, tracking_uri: str, 
     plan = plan_reward_study(config, dataset)
     entries = gather(names, futures, session, config, "reward candidate", space_of=lambda name: plan.space)
 
-    info = {k: session[k] for k in ("tracking_uri", "experiment_id", "parent_run_id")}
-    result = build_reward_result(config, entries, dataset, info, session["prefect"], plan.space.columns, policies)
-    return record_reward_selection(result, str(study_dir))
+    result = build_reward_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                                 plan.space.columns, policies.to_dict())
+    return record_reward_selection(result, str(study_dir)).result
 
 
 def run_reward_study(config: RewardStudyConfig, output_dir: Path, tracking_uri: str, artifact_root: str | None,

@@ -9,6 +9,7 @@ import signal
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 from prefect.exceptions import ExternalSignal, UnfinishedRun
@@ -18,7 +19,7 @@ from prefect.task_runners import ProcessPoolTaskRunner, ThreadPoolTaskRunner
 from rlformulate.config.load import ConfigError
 from rlformulate.config.sections import RuntimeConfig
 from rlformulate.runs.child_runs import CandidateFailed, failed_entry
-from rlformulate.runs.execution import attach_reused, end_stale_children
+from rlformulate.runs.execution import StudySession, attach_reused, end_stale_children
 from rlformulate.runs.remote_workers import (
     localize_policy,
     publish_dataset,
@@ -128,31 +129,32 @@ def run_study_flow(study_flow, config, output_dir: Path, tracking_uri: str, arti
     )
 
 
-def for_workers(config, dataset, session: dict, artifact_root: str | None, files=()) -> dict:
+def for_workers(config, dataset, session: StudySession, artifact_root: str | None, files=()) -> StudySession:
     """The session the candidate tasks get. On Dask it also names the dataset, and the other ``files`` the flow
     prepared for every task, published by content (``rlformulate.runs.remote_workers``): workers that do not see
     the flow's paths fetch them from MLflow."""
     if config.runtime.task_runner != "dask":
         return session
-    return {**session, "dataset": publish_dataset(dataset, session["tracking_uri"], artifact_root),
-            "files": publish_files([f for f in files if f], session["tracking_uri"], artifact_root)}
+    return replace(session, dataset=publish_dataset(dataset, session.tracking_uri, artifact_root),
+                   files=publish_files([f for f in files if f], session.tracking_uri, artifact_root))
 
 
-def gather(names: list[str], futures, session: dict, config, what: str,
+def gather(names: list[str], futures, session: StudySession, config, what: str,
            space_of: Callable[[str], object] = lambda name: None, study_dir: str | None = None) -> list[dict]:
     """Fan in, in the order of ``names``: each finished task's entry, and a failed entry for each failure.
 
     An entry reused from an earlier execution (a ``Cached`` state) is attached to this one. A
     failure never raises here: its error, and the MLflow run it left behind, go into its entry.
     A policy saved on a worker that shares no disk with the flow is downloaded into ``study_dir``.
+    Each finished task returned a :class:`~rlformulate.tasks.results.CandidateEntry`.
     """
     entries, stale = [], end_stale_children(session)
     for name, future in zip(names, futures):
         state = future.state
         if state.is_completed():
-            entry = future.result()
+            entry = future.result().entry
             if study_dir:
-                entry = localize_policy(entry, Path(study_dir), session["tracking_uri"])
+                entry = localize_policy(entry, Path(study_dir), session.tracking_uri)
             entries.append(attach_reused(entry, session, config) if state.name == "Cached" else entry)
             continue
         try:
