@@ -75,7 +75,7 @@ def test_quick_study_through_postgres_prefect_mlflow_and_a_process_worker(tmp_pa
             assert (auth_dir / "basic_auth.db").is_file()  # the user store, in the compose file's mlflow-auth volume
             cli = {**os.environ, "PREFECT_API_URL": api, "PREFECT_HOME": str(tmp_path / "cli-home"),
                    "PREFECT_API_AUTH_STRING": CREDENTIALS["PREFECT_API_AUTH_STRING"]}
-            for args in (["work-pool", "create", "rlformulate", "--type", "process"],  # as the README says
+            for args in (["work-pool", "create", "rlformulate", "--type", "process"],  # as docs/guides/scheduling.md says
                          ["deploy", "-n", DEPLOYMENT.split("/")[1]]):
                 done = subprocess.run([*prefect, *args], cwd=ROOT, env=cli, capture_output=True, text=True, timeout=300)
                 assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
