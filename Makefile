@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 BASE := $(VENV)/.installed-base
 STAMP := $(VENV)/.installed
 
-.PHONY: install browser postgres demo test test-fast docs clean
+.PHONY: install browser postgres demo test test-fast docs fuzz clean
 
 # the package and what it runs on: enough for `make demo`
 $(BASE): pyproject.toml
@@ -64,6 +64,13 @@ test-fast: $(STAMP)
 # the documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link or a missing page fails
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict
+
+# the Hypothesis tests (pytest's `hypothesis` marker) with fresh random inputs, FUZZ_EXAMPLES a test (default 1000:
+# about 6,500 inputs over the 7 property tests), one process and one thread; failures are kept in .hypothesis/
+# and replayed first next time. CI runs the same tests under the fixed "ci" profile (tests/conftest.py).
+fuzz: $(STAMP)
+	HYPOTHESIS_PROFILE=fuzz OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -q -p no:xdist -m hypothesis \
+	  --hypothesis-show-statistics tests/
 
 clean:
 	rm -rf $(VENV) outputs site

@@ -10,6 +10,7 @@ table's (``data.validate_frame``: collected tables, exported files) and a user's
 
 from __future__ import annotations
 
+import math
 import re
 import tempfile
 from pathlib import Path
@@ -17,20 +18,20 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from rlformulate.config.sections import TableSchemaConfig
 from rlformulate.data.table import DatasetError, fingerprint_frame, validate_frame
 from rlformulate.data.user_files import read_user_file
 
-FUZZ = settings(max_examples=100, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True)
+FUZZ = settings()  # the loaded profile (tests/conftest.py): "ci", fixed, or "fuzz", random
 FEATURES, COMPONENTS, ACTIONS = ["f0", "f1"], ["c0"], 3
 SCHEMA = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS, action_size=ACTIONS)
 NUMERIC = FEATURES + ["r.c0"]
 COLUMNS = ["episode", "step", "action", "terminal", "truncated", "behavior_prob", *NUMERIC]
 
-odd_values = st.sampled_from([np.nan, np.inf, -np.inf, None, "x", "", "nan", "1e999", True, -1, 0.5, 3, 10**20,
+odd_values = st.sampled_from([np.nan, np.inf, -np.inf, None, "x", "", "nan", "1e999", True, -1, 0.5, 3, 10**20, 10**400,
                               "False", "0", 1.0])
 
 
@@ -50,6 +51,15 @@ def valid_frames(draw) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=COLUMNS)
 
 
+def _cast(frame: pd.DataFrame, col: str, kind: str) -> tuple[pd.DataFrame, str]:
+    """``frame`` with ``col`` cast to ``kind``; a cast pandas refuses ('ep0' to float) leaves the column as it was,
+    since no table can have that column (found by ``make fuzz``: the generator itself raised)."""
+    try:
+        return frame.assign(**{col: frame[col].astype(kind)}), "dtype"
+    except (ValueError, TypeError):
+        return frame, f"dtype {kind} refused"
+
+
 @st.composite
 def mutations(draw, frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """Up to three damages of ``frame``; returns the damaged copy and what was done (for the report)."""
@@ -64,7 +74,7 @@ def mutations(draw, frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
             frame.iloc[row, frame.columns.get_loc(col)] = draw(odd_values)
         elif op == "dtype" and col is not None:
             kind = draw(st.sampled_from(["str", "float", "object", "category", "bool"]))
-            frame[col] = frame[col].astype(kind)
+            frame, op = _cast(frame, col, kind)
         elif op == "drop" and col is not None:
             frame = frame.drop(columns=[col])
         elif op == "shuffle":
@@ -93,8 +103,30 @@ def _names_column_or_row(message: str, columns) -> bool:
 
 
 def _number(v) -> bool:
-    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool | np.bool_) \
-        and bool(np.isfinite(v))
+    """A finite number, not a flag. A Python int beyond int64 (10**20) is one too: ``np.isfinite`` cannot take it
+    (found by ``make fuzz``), so the check goes through float."""
+    if not isinstance(v, int | float | np.integer | np.floating) or isinstance(v, bool | np.bool_):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # an int too large for a float
+        return False
+
+
+def test_an_int_too_large_for_a_float_is_rejected_naming_column_and_row():
+    frame = pd.DataFrame([{"episode": 0, "step": t, "action": t % 3, "terminal": t == 2, "truncated": False,
+                           "behavior_prob": 0.5, "f0": 0.1, "f1": 0.2, "r.c0": 1.0} for t in range(3)], columns=COLUMNS)
+    frame["f1"] = frame["f1"].astype(object)
+    frame.loc[1, "f1"] = 10**400  # pd.to_numeric raised OverflowError: a traceback
+    with pytest.raises(DatasetError, match=r"column 'f1', row 1: value is not a finite number"):
+        validate_frame(frame, SCHEMA, "t")
+    frame.loc[1, "f1"] = 10**20  # beyond int64, but a finite float
+    validate_frame(frame, SCHEMA, "t")
+
+
+def test_the_independent_check_takes_ints_beyond_int64():
+    assert _number(10**20) and _number(np.int64(3)) and _number(-0.5)
+    assert not _number(10**400) and not _number(np.inf) and not _number(True) and not _number("1")
 
 
 def canonical_ok(frame: pd.DataFrame, s: TableSchemaConfig) -> list[str]:
@@ -138,6 +170,29 @@ def test_a_damaged_canonical_table_is_rejected_naming_column_or_row_or_is_truly_
     assert fingerprint_frame(frame, SCHEMA).startswith("sha256:")
 
 
+def _parquet_storable(frame: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """``frame`` as a Parquet file can hold it: a column of mixed types (pyarrow stores one type per column) is
+    written as text, as a spreadsheet or a script exporting it would; returns the frame and those columns."""
+    import pyarrow as pa
+
+    frame, as_text = frame.copy(), []
+    for col in frame.columns:
+        try:
+            pa.array(frame[col], from_pandas=True)
+        except (pa.ArrowInvalid, pa.ArrowTypeError, OverflowError):
+            frame[col] = frame[col].map(lambda v: None if v is None else str(v))  # None stays a null (NaN)
+            as_text.append(str(col))
+    return frame, as_text
+
+
+def test_a_mixed_type_column_is_stored_as_text_in_parquet():
+    frame = pd.DataFrame({"a": [1.0, "x", None], "b": [1, 2, 3]})
+    stored, as_text = _parquet_storable(frame)
+    assert as_text == ["a"] and stored["a"].tolist()[:2] == ["1.0", "x"] and pd.isna(stored["a"][2])
+    assert stored["b"].tolist() == [1, 2, 3]
+    stored.to_parquet(Path(tempfile.mkdtemp()) / "t.parquet")
+
+
 @FUZZ
 @given(st.data(), st.sampled_from([".csv", ".parquet"]))
 def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, suffix):
@@ -145,15 +200,17 @@ def test_a_damaged_user_file_is_rejected_naming_column_or_row_or_is_read(data, s
     schema = TableSchemaConfig(features={"g": FEATURES}, reward_components=COMPONENTS)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"log{suffix}"
-        try:
-            frame.to_csv(path, index=False) if suffix == ".csv" else frame.to_parquet(path, index=False)
-        except Exception:  # noqa: BLE001 - pyarrow cannot store mixed-type columns: no such file can exist
-            event("not writable")
-            return
+        if suffix == ".csv":
+            frame.to_csv(path, index=False)
+        else:
+            frame, stored_as_text = _parquet_storable(frame)
+            done += [f"stored as text:{c}" for c in stored_as_text]
+            frame.to_parquet(path, index=False)
         try:
             table = read_user_file(path, schema)
         except DatasetError as exc:
             assert _names_column_or_row(str(exc), frame.columns) or "file" in str(exc), (str(exc), done)
+            assert [p.name for p in Path(tmp).iterdir()] == [path.name], done  # a rejected read writes nothing
             event(f"rejected {suffix}")
             return
     event(f"read {suffix}" + (" (damaged)" if done else ""))
@@ -179,3 +236,11 @@ def test_a_flag_that_is_not_true_or_false_is_rejected_naming_column_and_row(colu
     frame.loc[2, column] = value  # astype(bool) made "False", NaN and 0.5 all True: accepted as ending the episode
     with pytest.raises(DatasetError, match=rf"column '{column}', row 2"):
         validate_frame(frame, SCHEMA, "t")
+
+
+def test_a_cast_pandas_refuses_leaves_the_column_and_is_recorded():
+    frame = pd.DataFrame({"episode": ["ep0", 1], "f0": [0.5, 1.0]})
+    same, note = _cast(frame, "episode", "float")
+    assert note == "dtype float refused" and same["episode"].tolist() == ["ep0", 1]
+    cast, note = _cast(frame, "f0", "str")
+    assert note == "dtype" and cast["f0"].tolist() == ["0.5", "1.0"]

@@ -46,9 +46,11 @@ CASES = {
     "duplicate steps": (lambda f: _set(f, "t", [10], 2), {},
                         "column 't': steps must be strictly increasing within an episode (rows unsorted, or a step "
                         "logged twice); 1 offending row(s), first at row 10 (CSV line 12): episode 's1' has 2 after 2"),
-    "episode of length 1": (lambda f: _set(f, "session_id", [47], "s9"), {},
-                            "1 episode(s) have a single step, e.g. episode 's9' at row 47 (CSV line 49); an episode "
-                            "needs at least two steps"),
+    "every episode one step, none terminal": (
+        lambda f: f.assign(session_id=[f"e{i}" for i in range(len(f))], done=False), {},
+        "every episode (48) is a single step that does not end in a terminal, so none has a transition (the next "
+        "observation of a timeout is unknown), e.g. episode 'e0' at rows 0, 1, 2, 3, 4 and 43 more (CSV lines 2, 3, "
+        "4, 5, 6)"),
     "single action": (lambda f: f.assign(automation="auto"), {},
                       "column 'automation': every row has the same action 'auto'; with a single action there is no "
                       "decision to learn"),
@@ -89,3 +91,16 @@ def test_an_empty_file_and_an_unreadable_one(tmp_path, monkeypatch, capsys):
     config = write_config(tmp_path, None, name="sessions.parquet")
     (tmp_path / "sessions.parquet").write_bytes(b"not a parquet file at all")
     assert "sessions.parquet: cannot be read as parquet" in run_rejected(tmp_path, monkeypatch, capsys, config)
+
+
+@pytest.mark.parametrize("value, expect", [
+    (np.inf, "column 'automation': 1 numeric action(s) are not integers >= 0, first at row 3 (CSV line 5): [inf]"),
+    (-np.inf, "column 'automation': 1 numeric action(s) are not integers >= 0, first at row 3 (CSV line 5): [-inf]"),
+    (1e20, "column 'automation': actions up to 100000000000000000000, more than dataset.max_actions = 50"),
+])
+def test_an_infinite_or_huge_integer_action_is_rejected_naming_the_column(tmp_path, monkeypatch, capsys, value, expect):
+    """Found by `make fuzz`: inf passed the integer check (inf == round(inf)) and became an int64 garbage value,
+    and the inferred action size of 1 then failed the schema model with a traceback."""
+    frame = sessions_frame().assign(automation=lambda f: [i % 3 for i in range(len(f))]).astype({"automation": float})
+    frame.loc[3, "automation"] = value
+    assert expect in run_rejected(tmp_path, monkeypatch, capsys, write_config(tmp_path, frame))
