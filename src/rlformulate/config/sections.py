@@ -261,6 +261,10 @@ class FQEConfig(_FitSettings):
         1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
         "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."
     )
+    ensemble_mode: Literal["batched", "sequential"] = Field(
+        "batched", description="How ensemble > 1 fits train: 'batched', all K in one stacked model (torch.func "
+        "vmap; about the cost of 1-2 fits), or 'sequential', one d3rlpy fit after another. They agree to float rounding."
+    )
     convergence_window: int = Field(
         3, ge=2, description="Epochs over which FQE's mean V(s0) must have settled (the convergence check)."
     )

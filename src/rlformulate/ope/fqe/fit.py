@@ -35,28 +35,9 @@ def fit_fqe(
     evaluated with the expected target sum_a pi(a|s') Q(s', a) (``rlformulate.ope.fqe.expected``).
     """
     import d3rlpy
-    from d3rlpy.ope import DiscreteFQE
-    from d3rlpy.ope import FQEConfig as D3FQEConfig
-
-    from rlformulate.ope.fqe.expected import (
-        ExpectedDiscreteFQE,
-        StochasticTarget,
-        is_stochastic,
-    )
 
     d3rlpy.seed(seed)
-    stochastic = is_stochastic(policy)
-    fqe = (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
-        algo=StochasticTarget(policy) if stochastic else policy,
-        config=D3FQEConfig(
-            learning_rate=cfg.learning_rate,
-            batch_size=cfg.batch_size,
-            gamma=gamma,
-            target_update_interval=cfg.target_update_interval,
-            encoder_factory=encoder_factory(cfg.hidden_units),
-        ),
-        device="cpu:0",
-    )
+    fqe = make_fqe(policy, cfg, gamma)
     logger_adapter = logger_adapter or d3rlpy.logging.NoopAdapterFactory()
     curve: list[float] = []
     log = EpochLog(label, cfg.n_steps // cfg.n_steps_per_epoch, cfg.n_steps_per_epoch)
@@ -74,13 +55,40 @@ def fit_fqe(
     return fqe, curve
 
 
+def make_fqe(policy, cfg: FQEConfig, gamma: float):
+    """An unfitted d3rlpy DiscreteFQE for ``policy`` under ``cfg`` (the expected-target one for a stochastic policy)."""
+    from d3rlpy.ope import DiscreteFQE
+    from d3rlpy.ope import FQEConfig as D3FQEConfig
+
+    from rlformulate.ope.fqe.expected import (
+        ExpectedDiscreteFQE,
+        StochasticTarget,
+        is_stochastic,
+    )
+
+    stochastic = is_stochastic(policy)
+    return (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
+        algo=StochasticTarget(policy) if stochastic else policy,
+        config=D3FQEConfig(
+            learning_rate=cfg.learning_rate,
+            batch_size=cfg.batch_size,
+            gamma=gamma,
+            target_update_interval=cfg.target_update_interval,
+            encoder_factory=encoder_factory(cfg.hidden_units),
+        ),
+        device="cpu:0",
+    )
+
+
 def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,
                      seed: int, initial_observations: np.ndarray, **fit_kwargs):
     """``cfg.ensemble`` FQE fits; returns (first fit, its curve, V(s0) of every fit (K, n0)).
 
     With ``ensemble: 1``, one fit on all the data. With K > 1, fit k learns from a bootstrap resample
     of the episodes with seed ``seed + k``, so the spread of the K fits holds FQE's fitting and
-    data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them).
+    data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them). The K fits
+    train together in one batched model (``ensemble_mode: batched``, ``rlformulate.ope.fqe.batched``)
+    or one after another (``sequential``); the two agree to float rounding.
     """
     import dataclasses
 
@@ -91,14 +99,24 @@ def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndar
                              initial_observations, **fit_kwargs)
         return fqe, curve, initial_state_values(fqe, initial_observations, policy)[None, :]
     episodes = dataset.frame[dataset.schema.episode].to_numpy()
-    fits, values = [], []
+    resamples, seeds = [], []
     for k in range(cfg.ensemble):
         rows = bootstrap_episode_rows(episodes, np.random.default_rng([seed, k]))
         sub = dataclasses.replace(dataset, frame=dataset.frame.iloc[rows].reset_index(drop=True))
+        resamples.append(to_mdp_dataset(observations[rows], sub, rewards[rows]))
+        seeds.append(seed + k)
+    if cfg.ensemble_mode == "batched":
+        from rlformulate.ope.fqe.batched import fit_fqe_batched
+
+        fqes, curves = fit_fqe_batched(policy, resamples, cfg, gamma, seeds, initial_observations, **fit_kwargs)
+        values = [initial_state_values(f, initial_observations, policy) for f in fqes]
+        return fqes[0], [float(v) for v in curves[0]], np.stack(values)
+    fits, values = [], []
+    for k in range(cfg.ensemble):
         kwargs = fit_kwargs if k == 0 else {**fit_kwargs, "logger_adapter": None}  # fit 0's curve is logged
         label = f"{fit_kwargs.get('label', 'fqe')} [{k + 1}/{cfg.ensemble}]"
-        fqe, curve = fit_fqe(policy, to_mdp_dataset(observations[rows], sub, rewards[rows]), cfg, gamma, seed + k,
-                             initial_observations, **{**kwargs, "label": label})
+        fqe, curve = fit_fqe(policy, resamples[k], cfg, gamma, seeds[k], initial_observations,
+                             **{**kwargs, "label": label})
         fits.append((fqe, curve))
         values.append(initial_state_values(fqe, initial_observations, policy))
     return fits[0][0], fits[0][1], np.stack(values)

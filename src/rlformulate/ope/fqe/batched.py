@@ -1,0 +1,233 @@
+"""K FQE fits trained together as one batched model: the bootstrap ensemble at the cost of about one fit.
+
+``fit_fqe_ensemble`` with ``ope.fqe.ensemble: K > 1`` fits K d3rlpy ``DiscreteFQE`` models, fit k on
+its own bootstrap resample of the episodes with seed ``seed + k``. Run one after another, that is K
+times the cost of one fit, although each step of each fit is a small matrix product on 128 rows that
+leaves most of a core idle. Here the K Q-networks are stacked (``torch.func.stack_module_state``)
+and each step runs all K at once (``torch.func.vmap`` of ``functional_call``): one forward, one
+backward and one Adam step for the K members.
+
+What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member by member:
+
+- target ``y = r + gamma * (1 - terminal) * Q_target(s', pi(s'))`` (or, for a stochastic target
+  policy, ``sum_a pi(a | s') Q_target(s', a)``: ``rlformulate.ope.fqe.expected``), with ``pi(s')``
+  computed once per transition as the fast trainer does (``TargetPolicyActions``);
+- loss: Huber (beta 1) of ``Q(s, a) - y``, the mean over the member's minibatch; the K members'
+  losses are summed, so each member's gradient is its own loss's gradient;
+- Adam with d3rlpy's defaults (lr from the config, betas (0.9, 0.999), eps 1e-8), fused as in the
+  fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams;
+- a hard copy of the online weights into the target weights after the step whose grad step
+  (counted from 0) is a multiple of ``target_update_interval``.
+
+Each member starts where its sequential fit would: a d3rlpy ``DiscreteFQE`` is built for it after
+``d3rlpy.seed(seed_k)`` (the same initial weights), the fitter's preamble is replayed (its shape
+probe draws one index) and the member's transition indices are then drawn from a copy of numpy's
+global generator in that state, one epoch at a time, exactly as ``fast_fitter`` draws them. So the
+batched ensemble equals K separate fits on the same resamples up to float rounding
+(tests/ope/fqe/test_batched.py checks 1e-5). At the end each member's weights are written back into
+its ``DiscreteFQE``, which then predicts as a sequential fit would.
+
+Not supported (``sequential`` is used instead, with the reason in the log): ``n_critics`` other
+than 1 (the config has no such field; d3rlpy's FQE default is 1), observation, action or reward
+scalers (none are configured here), and ``compile`` (the batched step runs eager).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import time
+
+import numpy as np
+import torch
+from torch import nn
+from torch.func import functional_call, stack_module_state, vmap
+
+from rlformulate.config.sections import FQEConfig
+from rlformulate.training.epochs import EpochLog
+
+LOG = logging.getLogger("rlformulate")
+
+_CHUNK = 4096  # TargetPolicyActions' chunk
+
+
+class _QValues(nn.Module):
+    """A d3rlpy Q-function's q values as a plain tensor (vmap needs tensors out)."""
+
+    def __init__(self, q_func: nn.Module):
+        super().__init__()
+        self.q = q_func
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.q(x).q_value
+
+
+class _Member:
+    """One member's d3rlpy FQE, its transitions and its index stream, as its sequential fit would have them."""
+
+    def __init__(self, fqe, dataset, seed: int):
+        import d3rlpy
+        from d3rlpy.algos.utility import (
+            assert_action_space_with_dataset,
+            build_scalers_with_transition_picker,
+        )
+
+        from rlformulate.training.fast.sampler import TransitionSampler
+
+        d3rlpy.seed(seed)  # as fit_fqe does, before the FQE's weights exist
+        assert_action_space_with_dataset(fqe, dataset.dataset_info)  # fast_fitter's preamble, in its order
+        build_scalers_with_transition_picker(fqe, dataset)
+        if any((fqe.observation_scaler, fqe.action_scaler, fqe.reward_scaler)):
+            raise ValueError("the batched FQE ensemble does not support scalers")
+        shape = dataset.sample_transition().observation_signature.shape
+        fqe.create_impl(shape[0] if len(shape) == 1 else shape, dataset.dataset_info.action_size)
+        if len(fqe.impl.modules.q_funcs) != 1:
+            raise ValueError("the batched FQE ensemble needs n_critics = 1")
+        self.fqe = fqe
+        self.sampler = TransitionSampler.for_algo(fqe, dataset)
+        self.rng = np.random.RandomState()
+        self.rng.set_state(np.random.get_state())  # the stream fast_fitter would draw this member's indices from
+        policy = fqe.impl._algo  # the evaluated policy's impl (or StochasticTarget)
+        x = self.sampler.scaled_next_observations()
+        with torch.no_grad():
+            self.target = torch.cat([policy.predict_best_action(x[i:i + _CHUNK]) for i in range(0, len(x), _CHUNK)])
+
+    def draw(self, steps: int, batch_size: int) -> np.ndarray:  # (steps, batch_size)
+        return self.rng.randint(self.sampler.n_transitions, size=(steps, batch_size))
+
+
+class BatchedFQE:
+    """K DiscreteFQE members, stacked; ``step(indices)`` is one d3rlpy FQE update of every member."""
+
+    def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int):
+        self.members, self.gamma, self.interval = members, float(gamma), int(target_update_interval)
+        modules = [_QValues(m.fqe.impl.modules.q_funcs[0]) for m in members]
+        params, buffers = stack_module_state(modules)
+        self.params = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
+        self.target = {k: v.detach().clone() for k, v in params.items()}  # d3rlpy hard-syncs at construction
+        self.buffers = buffers
+        base = copy.deepcopy(modules[0]).to("meta")
+        self._q = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)))  # (K, B, D) -> (K, B, A)
+        self._q_shared = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)), in_dims=(0, 0, None))
+        self.optim = torch.optim.Adam(list(self.params.values()), lr=learning_rate, betas=(0.9, 0.999), eps=1e-8,
+                                      weight_decay=0.0, amsgrad=False, fused=True)
+        # all members' transitions in one table; member k's rows start at offsets[k]
+        self.table = torch.cat([m.sampler.table for m in members])
+        self.slices = members[0].sampler._slices
+        sizes = [m.sampler.n_transitions for m in members]
+        self.offsets = torch.as_tensor(np.concatenate([[0], np.cumsum(sizes)[:-1]]), dtype=torch.long)[:, None]
+        self.next_target = torch.cat([m.target for m in members])  # (sum N,) actions or (sum N, A) probabilities
+        self.grad_step = 0
+
+    @property
+    def k(self) -> int:
+        return len(self.members)
+
+    def step(self, indices: torch.Tensor) -> torch.Tensor:
+        """One update of every member; ``indices`` (K, B) index each member's own transitions. Returns (K,) losses."""
+        k, b = indices.shape
+        flat = (indices + self.offsets).reshape(-1)
+        rows = self.table.index_select(0, flat)
+        obs, next_obs, actions, _, rewards, terminals = (rows[:, s].reshape(k, b, -1) for s in self.slices)
+        served = self.next_target.index_select(0, flat)
+        with torch.no_grad():
+            q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
+            if served.dim() == 1:  # a deterministic policy's actions
+                v_next = q_next.gather(2, served.reshape(k, b, 1).long())
+            else:  # pi(a | s'): the expected target
+                v_next = (q_next * served.reshape(k, b, -1)).sum(dim=2, keepdim=True)
+        q = self._q(self.params, self.buffers, obs).gather(2, actions.long())  # (K, B, 1)
+        y = rewards + self.gamma * v_next * (1 - terminals)
+        diff = y - q
+        huber = torch.where(diff.detach().abs() < 1.0, 0.5 * diff**2, diff.abs() - 0.5)
+        losses = huber.mean(dim=(1, 2))  # (K,)
+        self.optim.zero_grad()
+        losses.sum().backward()
+        self.optim.step()
+        if self.grad_step % self.interval == 0:
+            with torch.no_grad():
+                for name, p in self.params.items():
+                    self.target[name].copy_(p)
+        self.grad_step += 1
+        return losses.detach()
+
+    def q_values(self, observations: torch.Tensor) -> torch.Tensor:  # (n, D) -> (K, n, A)
+        with torch.no_grad():
+            return self._q_shared(self.params, self.buffers, observations)
+
+    def write_back(self) -> None:
+        """Each member's weights (online and target) into its d3rlpy DiscreteFQE, and the grad step."""
+        with torch.no_grad():
+            for i, m in enumerate(self.members):
+                modules = m.fqe.impl.modules
+                for stacked, module in ((self.params, modules.q_funcs[0]), (self.target, modules.targ_q_funcs[0])):
+                    for name, p in module.named_parameters():
+                        p.copy_(stacked[f"q.{name}"][i])
+                m.fqe.set_grad_step(self.grad_step)
+
+
+def _initial_targets(policy, initial_observations: np.ndarray):
+    """What V(s0) is read with: pi(s0) actions (n0,) or pi(. | s0) probabilities (n0, A)."""
+    from rlformulate.ope.fqe.expected import is_stochastic
+
+    obs = np.asarray(initial_observations, dtype=np.float32)
+    if is_stochastic(policy):
+        with torch.no_grad():
+            return policy.target_action_probs(torch.as_tensor(obs)).to(torch.float64)
+    return torch.as_tensor(np.asarray(policy.predict(obs), dtype=np.int64))
+
+
+def _values(q: torch.Tensor, targets: torch.Tensor) -> np.ndarray:  # (K, n0, A) -> (K, n0)
+    q = q.to(torch.float64)
+    if targets.dim() == 1:
+        return q.gather(2, targets[None, :, None].expand(q.shape[0], -1, 1)).squeeze(2).numpy()
+    return (q * targets[None]).sum(dim=2).numpy()
+
+
+def fit_fqe_batched(
+    policy,  # ProjectedPolicy (or a stochastic policy) over the union space
+    datasets: list,  # K d3rlpy MDPDatasets: member k's bootstrap resample
+    cfg: FQEConfig,
+    gamma: float,
+    seeds: list[int],  # member k's seed, as its sequential fit's
+    initial_observations: np.ndarray,  # (n0, D)
+    logger_adapter=None,
+    label: str = "fqe",
+    show_progress: bool = False,  # noqa: ARG001 - epoch lines are logged instead of bars
+):
+    """Fit K FQE members together. Returns (the K fitted DiscreteFQEs, curves (K, epochs) of mean V(s0)).
+
+    Member k equals ``fit_fqe(policy, datasets[k], cfg, gamma, seeds[k], ...)`` up to float rounding.
+    """
+    from d3rlpy.logging import D3RLPyLogger, NoopAdapterFactory
+
+    from rlformulate.ope.fqe.fit import make_fqe
+    from rlformulate.training.epochs import check_finite
+
+    if len(datasets) != len(seeds) or not datasets:
+        raise ValueError(f"fit_fqe_batched needs one seed per dataset; got {len(datasets)} and {len(seeds)}")
+    members = [_Member(make_fqe(policy, cfg, gamma), ds, s) for ds, s in zip(datasets, seeds)]
+    model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval)
+    logger = D3RLPyLogger(algo=members[0].fqe, adapter_factory=logger_adapter or NoopAdapterFactory(),
+                          experiment_name="fqe", n_steps_per_epoch=cfg.n_steps_per_epoch, with_timestamp=False)
+    init_obs = torch.as_tensor(np.asarray(initial_observations, dtype=np.float32))
+    init_targets = _initial_targets(policy, initial_observations)
+    n_epochs = cfg.n_steps // cfg.n_steps_per_epoch
+    log = EpochLog(f"{label} [batched x{model.k}]", n_epochs, cfg.n_steps_per_epoch)
+    curves = []
+    total_step = 0
+    for epoch in range(1, n_epochs + 1):
+        started = time.perf_counter()
+        indices = torch.as_tensor(np.stack([m.draw(cfg.n_steps_per_epoch, cfg.batch_size) for m in members], axis=1))
+        losses = torch.stack([model.step(indices[i]) for i in range(cfg.n_steps_per_epoch)])  # (steps, K)
+        total_step += cfg.n_steps_per_epoch
+        mean_loss = losses.mean(dim=0).tolist()
+        check_finite("FQE", epoch, {f"loss.{i}": v for i, v in enumerate(mean_loss)})
+        logger.add_metric("loss", mean_loss[0])  # member 0's epoch-mean loss, as its sequential fit logs it
+        logger.add_metric("time_step", (time.perf_counter() - started) / cfg.n_steps_per_epoch)
+        metrics = logger.commit(epoch, total_step)
+        curves.append(_values(model.q_values(init_obs), init_targets).mean(axis=1))
+        log(epoch, metrics, f", mean V(s0)={curves[-1][0]:.2f} (member 1)")
+    logger.close()
+    model.write_back()
+    return [m.fqe for m in members], np.stack(curves, axis=1) if curves else np.zeros((model.k, 0))
