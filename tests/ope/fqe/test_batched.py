@@ -13,7 +13,11 @@ import pytest
 import torch
 
 from rlformulate.config.sections import CandidateConfig, FQEConfig
-from rlformulate.formulation.spaces import build_space, offline_observations, projection_indices
+from rlformulate.formulation.spaces import (
+    build_space,
+    offline_observations,
+    projection_indices,
+)
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 from rlformulate.ope.fqe.qmodel import FQEQModel
 from rlformulate.policies.wrappers import ProjectedPolicy
@@ -77,7 +81,7 @@ def test_batched_ensemble_equals_k_separate_fits_for_a_greedy_policy():
 
 
 def test_batched_ensemble_equals_k_separate_fits_for_a_stochastic_policy():
-    mdp, data, space, obs = _setup(seed=4)
+    mdp, data, _, obs = _setup(seed=4)
     probs = np.full((mdp.n_states, mdp.n_actions), 0.1)
     probs[np.arange(mdp.n_states), COVERAGE_TABLE] = 0.8
     out = _both(SoftTablePolicy(probs), data, obs, mdp.gamma)

@@ -193,7 +193,7 @@ def fit_fqe_batched(
     initial_observations: np.ndarray,  # (n0, D)
     logger_adapter=None,
     label: str = "fqe",
-    show_progress: bool = False,  # noqa: ARG001 - epoch lines are logged instead of bars
+    show_progress: bool = False,  # epoch lines are logged instead of bars
 ):
     """Fit K FQE members together. Returns (the K fitted DiscreteFQEs, curves (K, epochs) of mean V(s0)).
 
@@ -201,7 +201,7 @@ def fit_fqe_batched(
     """
     from d3rlpy.logging import D3RLPyLogger, NoopAdapterFactory
 
-    from rlformulate.ope.fqe.fit import make_fqe
+    from rlformulate.ope.fqe.build import make_fqe
     from rlformulate.training.epochs import check_finite
 
     if len(datasets) != len(seeds) or not datasets:

@@ -10,12 +10,8 @@ import numpy as np
 
 from rlformulate.config.sections import FQEConfig
 from rlformulate.ope.bootstrap import bootstrap_episode_rows
-from rlformulate.training.epochs import (
-    EpochLog,
-    check_finite,
-    encoder_factory,
-    fit_epochs,
-)
+from rlformulate.ope.fqe.build import make_fqe
+from rlformulate.training.epochs import EpochLog, check_finite, fit_epochs
 
 
 def fit_fqe(
@@ -53,31 +49,6 @@ def fit_fqe(
         curve.append(float(initial_state_values(fqe, initial_observations, policy).mean()))
         log(epoch, metrics, f", mean V(s0)={curve[-1]:.2f}")
     return fqe, curve
-
-
-def make_fqe(policy, cfg: FQEConfig, gamma: float):
-    """An unfitted d3rlpy DiscreteFQE for ``policy`` under ``cfg`` (the expected-target one for a stochastic policy)."""
-    from d3rlpy.ope import DiscreteFQE
-    from d3rlpy.ope import FQEConfig as D3FQEConfig
-
-    from rlformulate.ope.fqe.expected import (
-        ExpectedDiscreteFQE,
-        StochasticTarget,
-        is_stochastic,
-    )
-
-    stochastic = is_stochastic(policy)
-    return (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
-        algo=StochasticTarget(policy) if stochastic else policy,
-        config=D3FQEConfig(
-            learning_rate=cfg.learning_rate,
-            batch_size=cfg.batch_size,
-            gamma=gamma,
-            target_update_interval=cfg.target_update_interval,
-            encoder_factory=encoder_factory(cfg.hidden_units),
-        ),
-        device="cpu:0",
-    )
 
 
 def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,
