@@ -109,3 +109,15 @@ def test_small_ensembles_run_batched(k):
     policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
     out = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update={"ensemble": k}))
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
+
+
+def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch):
+    """Networks other than d3rlpy's plain MLP run through torch.func.vmap; forced here on the plain MLP."""
+    import rlformulate.ope.fqe.batched as batched
+
+    monkeypatch.setattr(batched, "_linear_relu_layers", lambda module: None)
+    mdp, data, space, obs = _setup()
+    policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
+    out = _both(policy, data, obs, mdp.gamma)
+    np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(out["batched"][1], out["sequential"][1], rtol=1e-5, atol=1e-5)

@@ -5,7 +5,9 @@ its own bootstrap resample of the episodes with seed ``seed + k``. Run one after
 times the cost of one fit, although each step of each fit is a small matrix product on 128 rows that
 leaves most of a core idle. Here the K Q-networks are stacked (``torch.func.stack_module_state``)
 and each step runs all K at once (``torch.func.vmap`` of ``functional_call``): one forward, one
-backward and one Adam step for the K members.
+backward and one Adam step for the K members. d3rlpy's plain MLP (Linear and ReLU layers, what
+``hidden_units`` builds) runs as batched matrix products (``torch.baddbmm`` on the stacked weights);
+any other network through ``vmap``.
 
 What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member by member:
 
@@ -62,6 +64,29 @@ class _QValues(nn.Module):
         return self.q(x).q_value
 
 
+def _linear_relu_layers(module: _QValues) -> list[tuple[str, str, bool]] | None:
+    """(weight, bias, ReLU after?) of each layer when the Q-network is d3rlpy's plain MLP, else None.
+
+    d3rlpy's ``VectorEncoder`` without dropout, batch or layer norm is ``Sequential(Linear, ReLU, ...)``
+    and ``DiscreteMeanQFunction`` puts one ``Linear`` on it; such a network runs as batched matmuls
+    (``torch.baddbmm``), a third of the cost of vmap's dispatch on one thread. Anything else: None.
+    """
+    q = module.q
+    layers = getattr(getattr(q, "_encoder", None), "_layers", None)
+    fc = getattr(q, "_fc", None)
+    if not isinstance(layers, nn.Sequential) or not isinstance(fc, nn.Linear) or len(layers) % 2:
+        return None
+    out = []
+    for i in range(0, len(layers), 2):
+        linear, act = layers[i], layers[i + 1]
+        if type(linear) is not nn.Linear or linear.bias is None or type(act) is not nn.ReLU:
+            return None
+        out.append((f"q._encoder._layers.{i}.weight", f"q._encoder._layers.{i}.bias", True))
+    if fc.bias is None or dict(module.named_buffers()):
+        return None
+    return [*out, ("q._fc.weight", "q._fc.bias", False)]
+
+
 class _Member:
     """One member's d3rlpy FQE, its transitions and its index stream, as its sequential fit would have them."""
 
@@ -106,9 +131,10 @@ class BatchedFQE:
         self.params = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
         self.target = {k: v.detach().clone() for k, v in params.items()}  # d3rlpy hard-syncs at construction
         self.buffers = buffers
-        base = copy.deepcopy(modules[0]).to("meta")
-        self._q = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)))  # (K, B, D) -> (K, B, A)
-        self._q_shared = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)), in_dims=(0, 0, None))
+        self._layers = _linear_relu_layers(modules[0])
+        if self._layers is None:  # any other network: vmap of the module itself
+            base = copy.deepcopy(modules[0]).to("meta")
+            self._vmapped = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)))  # (K, B, D) -> (K, B, A)
         self.optim = torch.optim.Adam(list(self.params.values()), lr=learning_rate, betas=(0.9, 0.999), eps=1e-8,
                                       weight_decay=0.0, amsgrad=False, fused=True)
         # all members' transitions in one table; member k's rows start at offsets[k]
@@ -151,9 +177,18 @@ class BatchedFQE:
         self.grad_step += 1
         return losses.detach()
 
+    def _q(self, params: dict, buffers: dict, x: torch.Tensor) -> torch.Tensor:  # (K, B, D) -> (K, B, A)
+        if self._layers is None:
+            return self._vmapped(params, buffers, x)
+        for weight, bias, relu in self._layers:  # y_k = x_k W_k^T + b_k, the K members in one batched matmul
+            x = torch.baddbmm(params[bias].unsqueeze(1), x, params[weight].transpose(1, 2))
+            if relu:
+                x = torch.relu(x)
+        return x
+
     def q_values(self, observations: torch.Tensor) -> torch.Tensor:  # (n, D) -> (K, n, A)
         with torch.no_grad():
-            return self._q_shared(self.params, self.buffers, observations)
+            return self._q(self.params, self.buffers, observations.expand(self.k, -1, -1))
 
     def write_back(self) -> None:
         """Each member's weights (online and target) into its d3rlpy DiscreteFQE, and the grad step."""
