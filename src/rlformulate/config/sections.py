@@ -251,6 +251,32 @@ class CQLConfig(_FitSettings):
     alpha: float = Field(1.0, ge=0, description="Weight of the conservative (logsumexp) term.")
 
 
+class FQESetting(StrictModel):
+    """One setting of FQE's selection grid: overrides of ``ope.fqe`` (unset fields keep its value)."""
+
+    name: str | None = Field(None, pattern=r"^[A-Za-z0-9_.-]+$",
+                             description="Name in MLflow keys (fqe.select.<name>.score); default from the overrides.")
+    learning_rate: LearningRate | None = None
+    target_update_interval: TargetUpdateInterval | None = None
+    n_steps: int | None = Field(None, ge=1, description="Gradient steps.")
+    batch_size: int | None = Field(None, ge=1, description="Mini-batch size.")
+    hidden_units: list[PositiveInt] | None = Field(None, min_length=1, description="MLP hidden layer sizes.")
+
+    def overrides(self) -> dict:
+        return {k: v for k, v in self.model_dump(exclude={"name"}).items() if v is not None}
+
+
+class FQESelectConfig(StrictModel):
+    """FQE's settings chosen per policy from the data: the held-out TD error of each setting (``rlformulate.ope.fqe.select``)."""
+
+    grid: list[FQESetting] = Field(..., min_length=2, description="Settings to score (overrides of ope.fqe).")
+    holdout: float = Field(0.2, gt=0, lt=1, description="Share of the episodes held out to score the settings.")
+    score: Literal["bvft", "td"] = Field(
+        "bvft", description="'bvft': Zhang & Jiang's (2021) Bellman error in the pair's value grid (the backups' noise "
+        "averaged out); 'td': the mean squared one-sample TD error, which favours Q-functions whose backups vary little."
+    )
+
+
 class FQEConfig(_FitSettings):
     """d3rlpy DiscreteFQE settings, fitted on the union state space over the full dataset."""
 
@@ -264,6 +290,9 @@ class FQEConfig(_FitSettings):
     ensemble_mode: Literal["batched", "sequential"] = Field(
         "batched", description="How ensemble > 1 fits train: 'batched', all K in one stacked model (torch.func "
         "vmap; about the cost of 1-2 fits), or 'sequential', one d3rlpy fit after another. They agree to float rounding."
+    )
+    select: FQESelectConfig | None = Field(
+        None, description="Choose these settings per policy from a grid, by held-out TD error; null: use them as set."
     )
     convergence_window: int = Field(
         3, ge=2, description="Epochs over which FQE's mean V(s0) must have settled (the convergence check)."
