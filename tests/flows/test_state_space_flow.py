@@ -109,3 +109,29 @@ def test_flow_writes_result_mlflow_runs_and_champion(study, tmp_path):
     again = json.loads((out / "tiny-again" / "result.json").read_text())
     assert again["dataset"] == result["dataset"]
     assert Path(result["dataset"]["path"]).stat().st_mtime_ns == mtime
+
+
+def test_fqe_settings_chosen_per_candidate_and_a_batched_ensemble_reach_mlflow_and_result(study):
+    """ope.fqe.select: every grid setting's score and the chosen one in each child run and in result.json."""
+    out, uri, artifacts = study
+    cfg = tiny_config("name=tiny-select", "ope.fqe.ensemble=2", "ope.fqe.select={holdout: 0.25, grid: ["
+                      "{name: fast, learning_rate: 1.0e-3}, {name: slow, learning_rate: 1.0e-4, n_steps: 100}]}")
+    assert cfg.ope.fqe.ensemble_mode == "batched"
+    state = run_state_space_study(cfg, out, uri, artifacts)
+    assert state.is_completed()
+    result = json.loads((out / cfg.name / "result.json").read_text())
+    jsonschema.validate(result, SCHEMA)
+    client = MlflowClient(uri)
+    exp = client.get_experiment_by_name(cfg.name)
+    children = {r.data.tags["rlformulate.candidate"]: r for r in client.search_runs(
+        [exp.experiment_id], f"tags.mlflow.parentRunId = '{result['mlflow']['parent_run_id']}'")}
+    for c in result["candidates"]:
+        sel = c["fqe_select"]
+        assert set(sel["scores"]) == {"fast", "slow"} and sel["chosen"] == min(sel["scores"], key=sel["scores"].get)
+        assert sel["settings"]["slow"] == {"learning_rate": 1e-4, "n_steps": 100}
+        run = children[c["name"]]
+        assert run.data.params["fqe.select.chosen"] == sel["chosen"]
+        for name, score in sel["scores"].items():
+            assert run.data.metrics[f"fqe.select.{name}.score"] == pytest.approx(score)
+        fqe = c["ope"]["fqe"]
+        assert fqe["ci_low"] < fqe["value"] < fqe["ci_high"]  # two fits: their spread joins the interval

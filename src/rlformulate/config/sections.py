@@ -256,8 +256,8 @@ class FQESetting(StrictModel):
 
     name: str | None = Field(None, pattern=r"^[A-Za-z0-9_.-]+$",
                              description="Name in MLflow keys (fqe.select.<name>.score); default from the overrides.")
-    learning_rate: LearningRate | None = None
-    target_update_interval: TargetUpdateInterval | None = None
+    learning_rate: float | None = Field(None, gt=0, description="Adam learning rate.")
+    target_update_interval: int | None = Field(None, ge=1, description="Hard target-network update period, in steps.")
     n_steps: int | None = Field(None, ge=1, description="Gradient steps.")
     batch_size: int | None = Field(None, ge=1, description="Mini-batch size.")
     hidden_units: list[PositiveInt] | None = Field(None, min_length=1, description="MLP hidden layer sizes.")
@@ -292,7 +292,8 @@ class FQEConfig(_FitSettings):
         "vmap; about the cost of 1-2 fits), or 'sequential', one d3rlpy fit after another. They agree to float rounding."
     )
     select: FQESelectConfig | None = Field(
-        None, description="Choose these settings per policy from a grid, by held-out TD error; null: use them as set."
+        None, description="Choose these settings per policy from a grid, scored on held-out episodes (BVFT or TD "
+        "error; no ground truth); null: use them as set."
     )
     convergence_window: int = Field(
         3, ge=2, description="Epochs over which FQE's mean V(s0) must have settled (the convergence check)."

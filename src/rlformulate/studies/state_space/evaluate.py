@@ -26,6 +26,7 @@ from rlformulate.formulation.spaces import (
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.ope.fqe.select import select_fqe_setting
 from rlformulate.ope.replicates import paired_replicates
 from rlformulate.plotting import plot_utilization
 from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy, save_policy
@@ -112,13 +113,19 @@ def assess_candidate(
     init_obs = union_obs[dataset.initial_rows()]
     own_columns = projection_indices(space, plan.union)
     policy = ProjectedPolicy(algo, own_columns)
+    fqe_cfg, selection = cfg.ope.fqe, None
+    if fqe_cfg.select is not None:  # FQE's settings for this policy, chosen from the data (held-out episodes)
+        fqe_cfg, selection = select_fqe_setting(policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed,
+                                                label=f"{name} FQE")
+        rec.params(selection.params())
+        rec.metrics(selection.metrics())
     fqe, curve, fits = fit_fqe_ensemble(
-        policy, union_obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+        policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed, init_obs,
         logger_adapter=rec.adapter("fqe"), show_progress=_bars(cfg), label=f"{name} FQE",
     )  # fits: V(s0) of each of the ope.fqe.ensemble fits, (K, n0)
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
-    convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
+    convergence = check_convergence(curve, fqe_cfg, f"{name} FQE")
     rec.metrics(convergence_metrics(convergence))
     values = fits.mean(axis=0)
     boot = cfg.ope.bootstrap
@@ -130,6 +137,7 @@ def assess_candidate(
         "name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
         "features": space.columns, "ope": {"fqe": est.to_dict()}, "ground_truth": None, "error": None,
         "fqe_convergence": convergence,
+        **({"fqe_select": selection.to_dict()} if selection is not None else {}),
         # paired with every other candidate's (the study seed's indices): P(best) at fan-in, not kept in result.json
         "fqe_replicates": paired_replicates(fits, boot.p_best_replicates, cfg.seed).to_dict(),
     }
