@@ -29,7 +29,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench/procstat.py
-from procstat import OthersCPU, machine  # noqa: E402
+from procstat import OthersCPU, machine
 
 QUICK_CONFIG = ROOT / "configs/lunarlander/state_space.quick.yaml"
 SETTINGS = {

@@ -113,7 +113,7 @@ def test_small_ensembles_run_batched(k):
 
 def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch):
     """Networks other than d3rlpy's plain MLP run through torch.func.vmap; forced here on the plain MLP."""
-    import rlformulate.ope.fqe.batched as batched
+    from rlformulate.ope.fqe import batched
 
     monkeypatch.setattr(batched, "_linear_relu_layers", lambda module: None)
     mdp, data, space, obs = _setup()

@@ -12,8 +12,17 @@ import numpy as np
 import pytest
 import torch
 
-from rlformulate.config.sections import CandidateConfig, FQEConfig, FQESelectConfig, FQESetting
-from rlformulate.formulation.spaces import build_space, offline_observations, projection_indices
+from rlformulate.config.sections import (
+    CandidateConfig,
+    FQEConfig,
+    FQESelectConfig,
+    FQESetting,
+)
+from rlformulate.formulation.spaces import (
+    build_space,
+    offline_observations,
+    projection_indices,
+)
 from rlformulate.ope.fqe.fit import fit_fqe
 from rlformulate.ope.fqe.qmodel import FQEQModel
 from rlformulate.ope.fqe.select import (
@@ -130,3 +139,15 @@ def test_a_bad_grid_names_the_field():
         FQEConfig(select={"grid": [{"learning_rate": 1e-3}]})
     with pytest.raises(ValidationError, match="gamma"):
         FQEConfig(select={"grid": [{"gamma": 0.5}, {"learning_rate": 1e-3}]})
+
+
+@pytest.mark.parametrize("config", ["reward.quick.yaml", "ope_quality.quick.yaml"])
+def test_other_study_kinds_refuse_the_selection_by_name(config):
+    from pathlib import Path
+
+    from rlformulate import load_config
+    from rlformulate.config import ConfigError
+
+    path = Path(__file__).resolve().parents[3] / "configs/lunarlander" / config
+    with pytest.raises(ConfigError, match="ope.fqe.select: .*state-space studies only"):
+        load_config(path, ["ope.fqe.select={grid: [{learning_rate: 1.0e-3}, {learning_rate: 1.0e-4}]}"])

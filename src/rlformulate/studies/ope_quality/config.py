@@ -187,6 +187,9 @@ class OPEQualityStudyConfig(StudyBase):
     @model_validator(mode="after")
     def _consistent(self) -> OPEQualityStudyConfig:
         seen: set[str] = set()
+        if self.ope.fqe.select is not None:
+            raise ValueError("ope.fqe.select: choosing FQE's settings from the data is implemented for state-space "
+                             "studies only; remove it or set it to null")
         for i, p in enumerate(self.policies):
             if p.name in seen:
                 raise ValueError(f"policies[{i}].name: duplicate policy name {p.name!r}")

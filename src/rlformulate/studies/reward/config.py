@@ -112,6 +112,9 @@ class RewardStudyConfig(StudyBase):
     @model_validator(mode="after")
     def _consistent(self) -> RewardStudyConfig:
         seen: set[str] = set()
+        if self.ope.fqe.select is not None:
+            raise ValueError("ope.fqe.select: choosing FQE's settings from the data is implemented for state-space "
+                             "studies only; remove it or set it to null")
         for i, r in enumerate(self.rewards):
             if r.name in seen:
                 raise ValueError(f"rewards[{i}].name: duplicate reward name {r.name!r}")
