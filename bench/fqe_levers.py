@@ -45,6 +45,8 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=30_000, help="FQE steps of the baseline (the demo's 30k)")
     p.add_argument("--only", default="", help="comma-separated lever names")
+    p.add_argument("--select", default="", help="comma-separated lever names to score with ope.fqe.select (BVFT "
+                   "and TD error on 20%% held-out episodes) instead of the lever table")
     args = p.parse_args()
 
     import torch
@@ -83,6 +85,9 @@ def main() -> None:
     policy = ProjectedPolicy(cql, projection_indices(space, plan.union))
     init = union[dataset.initial_rows()]
     base = cfg.ope.fqe.model_copy(update={"n_steps": args.steps, "compile": False})
+    if args.select:
+        select(args, cfg, base, policy, union, dataset, rewards, truth)
+        return
     chosen = [x for x in args.only.split(",") if x]
     rows = []
     for name, (update, scale) in levers(args.steps).items():
@@ -108,6 +113,44 @@ def main() -> None:
         print(f"| {r['lever']} | {r['v0']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}] | {100 * r['drift']:.1f}% | "
               f"{r['error']:+.2f} | {100 * r['rel_error']:.0f}% | {'yes' if r['covers'] else 'no'} | {r['wall_s']:.0f} |")
     print(json.dumps({"bench": "fqe_levers", "truth": truth, "truth_episodes": gt.episodes, "rows": rows}))
+
+
+def select(args, cfg, base, policy, union, dataset, rewards, truth) -> None:
+    """The held-out scores of ``ope.fqe.select`` (BVFT and TD error, one fit per lever) beside each lever's truth error."""
+    import dataclasses
+
+    from rlformulate.data.table import to_mdp_dataset
+    from rlformulate.ope.fqe.fit import fit_fqe
+    from rlformulate.ope.fqe.select import _backup_terms, bvft_scores, split_episodes
+
+    names = args.select.split(",")
+    episodes = dataset.frame[dataset.schema.episode].to_numpy()
+    train, held = split_episodes(episodes, 0.2, cfg.seed)
+
+    def part(rows):
+        sub = dataclasses.replace(dataset, frame=dataset.frame.iloc[rows].reset_index(drop=True))
+        return to_mdp_dataset(union[rows], sub, rewards[rows])
+
+    train_ds, held_ds = part(train), part(held)
+    init = union[train][dataset.frame[dataset.schema.step].to_numpy()[train] == 0]
+    terms = {}
+    for n in names:
+        c = base.model_validate({**base.model_dump(), **levers(args.steps)[n][0], "ensemble": 1})
+        fqe, curve = fit_fqe(policy, train_ds, c, cfg.gamma, cfg.seed, init)
+        terms[n] = _backup_terms(fqe, policy, held_ds, cfg.gamma)
+        print(f"{n}: V(s0) on the training episodes {curve[-1]:.2f}", file=sys.stderr)
+    q, y = np.stack([terms[n][0] for n in names]), np.stack([terms[n][1] for n in names])
+    bvft, bins = bvft_scores(q, y)
+    td = np.mean((q - y) ** 2, axis=1)
+    print(f"\nheld-out scores, {q.shape[1]} transitions of {len(np.unique(episodes[held]))} held-out episodes "
+          f"(BVFT grid {bins} x {bins}); truth {truth:.2f}")
+    print("| lever | BVFT | TD error |")
+    print("|---|---|---|")
+    for i, n in enumerate(names):
+        print(f"| {n} | {bvft[i]:.3f} | {td[i]:.3f} |")
+    print(f"BVFT picks {names[int(np.argmin(bvft))]}, TD error picks {names[int(np.argmin(td))]}")
+    print(json.dumps({"bench": "fqe_levers.select", "truth": truth, "levers": names, "bvft": bvft.tolist(),
+                      "td": td.tolist(), "bins": bins}))
 
 
 if __name__ == "__main__":
