@@ -29,9 +29,9 @@ batched ensemble equals K separate fits on the same resamples up to float roundi
 (tests/ope/fqe/test_batched.py checks 1e-5). At the end each member's weights are written back into
 its ``DiscreteFQE``, which then predicts as a sequential fit would.
 
-Not supported (``sequential`` is used instead, with the reason in the log): ``n_critics`` other
-than 1 (the config has no such field; d3rlpy's FQE default is 1), observation, action or reward
-scalers (none are configured here), and ``compile`` (the batched step runs eager).
+Not supported, with a clear error (no config here can ask for them): ``n_critics`` other than 1 (not
+a config field; d3rlpy's FQE default is 1) and observation, action or reward scalers. The batched
+step runs eager: ``compile`` applies to single and sequential fits only.
 """
 
 from __future__ import annotations
