@@ -71,6 +71,7 @@ nav:
       - results/index.md
       - Lunar Lander: results/lunarlander.md
       - MATB-II: results/matb.md
+      - "FQE: levers, cost, settings": results/fqe-trust.md
       - MATB-II calibration, constant by constant: matb-calibration.md
       - Benchmarks: results/benchmarks.md
       - Training performance: performance.md
