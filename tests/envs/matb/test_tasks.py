@@ -83,14 +83,39 @@ def test_sysmon_automation_solves_a_failure_after_1_s():
     assert sm.auto_fixes == 1 and sm.misses == 0 and sm.light_on == [True, False]
 
 
-def test_sysmon_automation_turned_on_mid_failure_solves_1_s_later():
+def test_sysmon_automation_leaves_a_failure_already_pending_to_its_timeout():
+    # OpenMATB arms the solver at a failure's onset: one that began before automation keeps its
+    # 30 s timeout (the old simulator fixed it 1 s after automation started, at t = 4.0)
     sm = SystemMonitoring(_stream())
     sm.start_failure(0, 0.0, side=1)
     _run_sysmon(sm, 0.0, 3.0)
     sm.set_automated(True, 3.0)
-    failing = _run_sysmon(sm, 3.0, 5.0)
-    assert failing[3.8] == [0] and failing[4.0] == []
-    assert sm.auto_fixes == 1 and sm.misses == 0
+    failing = _run_sysmon(sm, 3.0, 31.0)
+    assert failing[4.0] == [0] and failing[29.8] == [0] and failing[30.0] == []
+    assert sm.auto_fixes == 0 and sm.misses == 1 and sm.resolved == [(0.0, "miss", 30.0)]
+
+
+def test_sysmon_solver_timer_ending_after_automation_is_off_is_a_miss():
+    # armed at onset (0.0); automation off at 0.6; OpenMATB's 1 s timer still ends it at 1.0,
+    # with negative feedback
+    sm = SystemMonitoring(_stream())
+    sm.set_automated(True, 0.0)
+    sm.start_failure(2, 0.0, side=-1)
+    _run_sysmon(sm, 0.0, 0.6)
+    sm.set_automated(False, 0.6)
+    failing = _run_sysmon(sm, 0.6, 2.0)
+    assert failing[0.8] == [2] and failing[1.0] == []
+    assert sm.misses == 1 and sm.auto_fixes == 0
+
+
+def test_sysmon_keys_do_not_respond_while_automated():
+    sm = SystemMonitoring(_stream())
+    sm.start_failure(1, 0.0, side=1)
+    sm.set_automated(True, 1.0)
+    assert sm.press(1, 2.0) is None and sm.press(3, 2.0) is None
+    assert sm.hits == 0 and sm.false_alarms == 0 and sm.failing == [1]
+    sm.set_automated(False, 3.0)
+    assert sm.press(1, 3.5) is True and sm.response_times == [pytest.approx(3.5)]
 
 
 def test_sysmon_press_hit_and_false_alarm():
@@ -233,6 +258,29 @@ def test_resman_failed_pump_moves_nothing_then_returns_off():
     assert rm.pump[1] == 0
 
 
+def test_resman_automation_is_openmatbs_heuristic():
+    rm = ResourceManagement(0.0)
+    rm.automated = True
+    rm.level[:4] = [2450.0, 2551.0, 1000.0, 1000.0]
+    rm.pump[5] = -1  # F->D failed: left alone
+    rm._automate()
+    # pumps C->A, E->A (A at 2450: on); D->B, F->B (B at 2551: off, after F->B was first
+    # switched on as a pump from an unlimited tank); E->C on; A->B: A below B's target -> off;
+    # B->A: B (2551) >= A's target (2500) >= A (2450) -> on
+    assert rm.pump == [1, 1, 0, 0, 1, -1, 0, 1]
+    rm.level[:2] = [2500.0, 2500.0]
+    rm._automate()
+    # inside 2450-2550 the target rule keeps D->B off, but F->B (off, from F) is switched on;
+    # A and B equal at their target: both A<->B pumps on
+    assert rm.pump == [1, 1, 0, 1, 1, -1, 1, 1]
+    rm.automated = False
+    rm.toggle(2)
+    assert rm.pump[2] == 1
+    rm.automated = True
+    rm.toggle(2)
+    assert rm.pump[2] == 1  # keys do not respond while automated
+
+
 def test_resman_automation_keeps_a_and_b_in_range_at_overload():
     rm = ResourceManagement(CONDITIONS["OL"].leak_per_min)
     rm.automated = True
@@ -287,12 +335,28 @@ def test_comm_other_callsign_needs_no_answer_and_audio_lasts_8_s():
     assert cm.timeouts == 0
 
 
-def test_comm_automation_answers_1_s_after_the_audio():
+def test_comm_automation_works_at_openmatbs_80_ms_rate_after_the_audio():
+    # 3 radio moves (COM2 from NAV1) + 60 tunes + 1 confirm = 64 solver updates of 80 ms;
+    # 12.5 per second from the audio's end (8 s): cumulative 12, 25, 37, 50, 62, 75 -> the 6th
+    # second after the audio, t = 14 (the old simulator answered at t = 9)
     cm = Communications(_stream())
     cm.automated = True
     cm.start_prompt(0.0, True, 3, 60)
     target = cm.prompt[2]
-    cm.update(8.0)
-    assert cm.prompt is not None
-    cm.update(9.0)
+    for t in range(1, 14):
+        cm.update(float(t))
+        assert cm.prompt is not None, t
+    assert cm.selected == 3 and abs(cm.freq[3] - target) == 1  # 62 updates: 3 moves + 59 tunes
+    cm.update(14.0)
     assert cm.prompt is None and cm.auto_hits == 1 and cm.freq[3] == target and cm.hits == 0
+    assert cm.auto_response_times == [14.0]
+
+
+def test_comm_keys_do_not_respond_while_automated():
+    cm = Communications(_stream())
+    cm.start_prompt(0.0, True, 2, 50)
+    cm.automated = True
+    before = cm.freq[2]
+    cm.select(2)
+    cm.tune(10)
+    assert cm.selected == 0 and cm.freq[2] == before and cm.confirm(3.0) is None and cm.prompt is not None

@@ -31,7 +31,17 @@ class SystemMonitoring:
     about 15 % failures needs (docs/matb-calibration.md). The schedule still spaces
     failures by OpenMATB's 11 s slots, so a failure scheduled on a gauge that is still failing is
     ignored (``start_failure`` returns False).
-    When automated, every failure is fixed 1 s after it starts (or after automation starts).
+
+    Automation follows OpenMATB's ``sysmon`` plugin (``automaticsolver``): the solver is armed
+    *at a failure's onset*. A failure that starts while the task is automated gets a 1 s timer
+    (``automaticsolverdelay``) instead of the alert timeout; when that timer runs out the failure
+    ends, fixed by automation if the task is still automated, otherwise as a miss (OpenMATB's
+    negative feedback). A failure already pending when automation is switched on keeps its full
+    timeout: automation does not clear it. While the task is automated its keys do not respond
+    (OpenMATB's ``can_receive_keys = not automaticsolver``): a press is ignored, neither a hit
+    nor a false alarm. Remaining difference: OpenMATB logs a pending failure that times out while
+    the solver is on as a HIT with the timeout as response time (its feedback type is positive
+    whenever the solver is on); here it is a miss, because nothing fixed it.
     Gauges are indexed 0-3 (scales F1-F4) and 4-5 (lights F5, F6).
     """
 
@@ -47,7 +57,8 @@ class SystemMonitoring:
         self.rng = rng
         self.pos, self.zone, self.light_on = [5, 5, 5, 5], [0, 0, 0, 0], list(self.LIGHT_DEFAULT)
         self.onset: list[float | None] = [None] * 6
-        self.automated, self._auto_since = False, 0.0
+        self.armed = [False] * 6  # the failure began while automated: the 1 s solver timer runs
+        self.automated = False
         self.reset_counters()
 
     def reset_counters(self) -> None:
@@ -61,15 +72,15 @@ class SystemMonitoring:
         self.resolved: list[tuple[float, str, float]] = []
 
     def set_automated(self, on: bool, t: float) -> None:
-        if on and not self.automated:
-            self._auto_since = t
-        self.automated = on
+        """Switches the automatic solver; it acts only on failures that start while it is on."""
+        self.automated = bool(on)
 
     def start_failure(self, gauge: int, t: float, side: int | None = None) -> bool:
         """Starts a failure on ``gauge``; ignored (False) if it is already failing."""
         if self.onset[gauge] is not None:
             return False
         self.onset[gauge] = t
+        self.armed[gauge] = self.automated
         if gauge < 4:
             self.zone[gauge] = side if side in (-1, 1) else (1 if self.rng.uniform() < 0.5 else -1)
         else:
@@ -77,14 +88,17 @@ class SystemMonitoring:
         return True
 
     def _stop(self, gauge: int) -> None:
-        self.onset[gauge] = None
+        self.onset[gauge], self.armed[gauge] = None, False
         if gauge < 4:
             self.zone[gauge] = 0
         else:
             self.light_on[gauge - 4] = self.LIGHT_DEFAULT[gauge - 4]
 
-    def press(self, gauge: int, t: float) -> bool:
-        """The operator presses ``gauge``'s key at ``t``: a hit (True) or a false alarm."""
+    def press(self, gauge: int, t: float) -> bool | None:
+        """The operator presses ``gauge``'s key at ``t``: a hit (True), a false alarm (False), or
+        nothing (None) while the task is automated (its keys do not respond)."""
+        if self.automated:
+            return None
         if self.onset[gauge] is None:
             self.false_alarms += 1
             return False
@@ -100,12 +114,16 @@ class SystemMonitoring:
             onset = self.onset[g]
             if onset is None:
                 continue
-            if self.automated and t - max(onset, self._auto_since) >= self.AUTO_DELAY_S - _EPS:
-                self.auto_fixes += 1
-                self.auto_response_times.append(t - onset)
-                self.resolved.append((onset, "auto", t - onset))
+            if self.armed[g] and t - onset >= self.AUTO_DELAY_S - _EPS:
+                if self.automated:
+                    self.auto_fixes += 1
+                    self.auto_response_times.append(t - onset)
+                    self.resolved.append((onset, "auto", t - onset))
+                else:  # the solver's timer ran out after automation was switched off
+                    self.misses += 1
+                    self.resolved.append((onset, "miss", t - onset))
                 self._stop(g)
-            elif t - onset >= self.TIMEOUT_S - _EPS:
+            elif not self.armed[g] and t - onset >= self.TIMEOUT_S - _EPS:
                 self.misses += 1
                 self.resolved.append((onset, "miss", t - onset))
                 self._stop(g)
@@ -154,7 +172,9 @@ class Tracking:
     of 1258 and 1049 updates, about 25.2 s and 21.0 s), of amplitude 0.8 of the reticle
     half-size, plus the integral of the joystick (rate control: a full deflection moves the
     cursor ``joystick_force`` px per update). Automation instead moves the cursor 1 px/update
-    toward the centre on each axis. The cursor is kept inside the reticle the way OpenMATB does.
+    toward the centre on each axis (OpenMATB ``track`` with ``automaticsolver``; there the
+    joystick's input is added on top of the automatic compensation, here the operator does not
+    move the joystick while tracking is automated, so the two agree). The cursor is kept inside the reticle the way OpenMATB does.
     The target circle has radius ``target_proportion * half_size_px``. Errors are in px: the
     distance of the cursor from the reticle centre.
     """
@@ -245,6 +265,14 @@ class ResourceManagement:
     empty one switch off. Failed pumps move nothing and return to "off" when the failure ends.
     The study's acceptable range for A and B is 2000-3000. Levels are floats (OpenMATB truncates
     to integers per update). Pump states: 0 off, 1 on, -1 failed.
+
+    Automation is OpenMATB's ``resman`` heuristic solver, applied to working pumps at each
+    update: pumps drawing from the unlimited tanks E and F are always on; a pump into a target
+    tank is switched on at or below 2450 and off at or above 2550; the A<->B pumps run only while
+    their source tank is at or above the destination's target and the destination is at or below
+    it. While automated the pump keys do not respond (``toggle`` is ignored). Remaining
+    differences: OpenMATB truncates flows to whole units and waits ``wait_before_leak`` updates
+    before the first leak.
     """
 
     UPDATE_S = 2.0
@@ -261,7 +289,10 @@ class ResourceManagement:
         self.leak_per_min, self.automated = float(leak_per_min), False
 
     def toggle(self, p: int) -> None:
-        """The operator's key press on pump ``p`` (0-7); a failed pump does not respond."""
+        """The operator's key press on pump ``p`` (0-7); a failed pump does not respond, nor does
+        any pump while the task is automated."""
+        if self.automated:
+            return
         self.pump[p] = 1 - self.pump[p] if self.pump[p] >= 0 else -1
 
     def fail_pump(self, p: int, t: float, duration_s: float) -> None:
@@ -287,10 +318,23 @@ class ResourceManagement:
                 want[p] = int(self.level[tank] < 1200.0)
         return want
 
+    AUTO_TOLERANCE = 50.0  # OpenMATB's solver: on at target - 50, off at target + 50
+
     def _automate(self) -> None:
-        for p, s in self.desired_pumps(band=60.0).items():
-            if self.pump[p] >= 0:
-                self.pump[p] = s
+        """OpenMATB's three heuristics, in its order, on every working pump."""
+        lv, target = self.level, self.TARGET
+        for p, (src, dst, _) in enumerate(PUMPS):
+            if self.pump[p] < 0:
+                continue
+            if not self.DEPLETABLE[src] and self.pump[p] == 0:
+                self.pump[p] = 1
+            if dst < 2:  # a target tank
+                if lv[dst] <= target - self.AUTO_TOLERANCE:
+                    self.pump[p] = 1
+                elif lv[dst] >= target + self.AUTO_TOLERANCE:
+                    self.pump[p] = 0
+            if src < 2 and dst < 2:  # A <-> B: equilibrate
+                self.pump[p] = int(lv[src] >= target >= lv[dst])
 
     def update(self, t: float) -> None:
         """One 2 s update ending at ``t``: failures end, automation, leak, flows, cut-offs."""
@@ -325,14 +369,22 @@ class Communications:
     ``AUDIO_S`` (8 s: the paper's r1 grace period); an own-callsign prompt must be answered
     (radio selected, frequency tuned, confirmed) within 20 s of its onset or it times out.
     Confirming with no own prompt pending is a false response; confirming a wrong setting is an
-    error. When automated, the radio is set and confirmed 1 s after the audio ends.
+    error.
+
+    Automation is OpenMATB's ``communications`` solver at its 80 ms update: once the prompt's
+    audio has ended, each update moves the selection one radio toward the prompt's radio, or,
+    on that radio, tunes 0.1 MHz toward the target, or, when it is there, confirms. So a
+    5-6 MHz change takes 4-5 s after the audio (a 12-13 s response from onset). While automated
+    the operator's radio keys do not respond (``select``, ``tune`` and ``confirm`` are ignored).
+    Remaining difference: the solver acts at 1 s resolution here, 12.5 of its updates at once,
+    so its confirmation falls on the second after the one OpenMATB's would.
     """
 
     RADIOS = ("NAV1", "NAV2", "COM1", "COM2")
     F_MIN, F_MAX = 1080, 1370  # tenths of MHz
     DEADLINE_S = 20.0
     AUDIO_S = 8.0
-    AUTO_DELAY_S = 1.0
+    AUTO_UPDATE_S = 0.08  # OpenMATB's communications update: one solver action each
 
     def __init__(self, rng: RandomStream):
         self.freq = [self.F_MIN + rng.integer(self.F_MAX - self.F_MIN + 1) for _ in range(4)]
@@ -340,6 +392,7 @@ class Communications:
         self.automated = False
         self.prompt: tuple[float, int, int] | None = None  # own prompt: (onset, radio, target)
         self.audio_until = -1.0
+        self._auto_credit = 0.0  # solver updates owed since the last second
         self.reset_counters()
 
     def reset_counters(self) -> None:
@@ -381,14 +434,20 @@ class Communications:
         return t - self.prompt[0] if self.prompt is not None else 0.0
 
     def select(self, radio: int) -> None:
-        self.selected = radio
+        if not self.automated:
+            self.selected = radio
 
     def tune(self, delta_tenths: int) -> None:
+        if self.automated:
+            return
         f = self.freq[self.selected] + delta_tenths
         self.freq[self.selected] = min(max(f, self.F_MIN), self.F_MAX)
 
     def confirm(self, t: float, by_automation: bool = False) -> str:
-        """Validates the current setting: ``"hit"``, ``"error"`` or ``"false_response"``."""
+        """Validates the current setting: ``"hit"``, ``"error"`` or ``"false_response"`` (None: the
+        operator's keys do not respond while the task is automated)."""
+        if self.automated and not by_automation:
+            return None
         if self.prompt is None:
             self.false_responses += 1
             return "false_response"
@@ -408,13 +467,27 @@ class Communications:
         return "hit"
 
     def update(self, t: float) -> None:
-        """End of a second at ``t``: automation, then the 20 s deadline."""
+        """End of a second at ``t``: automation (the solver's updates in the second), then the
+        20 s deadline."""
         if self.prompt is None:
+            self._auto_credit = 0.0
             return
         onset, radio, target = self.prompt
-        if self.automated and t >= onset + self.AUDIO_S + self.AUTO_DELAY_S - _EPS:
-            self.selected, self.freq[radio] = radio, target
-            self.confirm(t, by_automation=True)
-        elif t - onset >= self.DEADLINE_S - _EPS:
+        if self.automated and t - 1.0 >= onset + self.AUDIO_S - _EPS:
+            self._auto_credit += 1.0 / self.AUTO_UPDATE_S
+            while self._auto_credit >= 1.0 - _EPS and self.prompt is not None:
+                self._auto_credit -= 1.0
+                if self.selected != radio:
+                    self.selected += 1 if radio > self.selected else -1
+                elif self.freq[radio] != target:
+                    self.freq[radio] += 1 if target > self.freq[radio] else -1
+                else:
+                    self.confirm(t, by_automation=True)
+                    self._auto_credit = 0.0
+            if self.prompt is None:
+                return
+        else:
+            self._auto_credit = 0.0
+        if t - onset >= self.DEADLINE_S - _EPS:
             self.timeouts, self.prompt = self.timeouts + 1, None
             self.resolved.append((onset, "timeout", t - onset))
