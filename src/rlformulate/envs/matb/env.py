@@ -48,6 +48,7 @@ from rlformulate.envs.matb.rewards import (
     R2_WEIGHTS,
     R3_PQ,
     REWARD_COMPONENTS,
+    comm_timeout_term,
     weighted_sum,
 )
 from rlformulate.envs.matb.schedule import DEFAULT_BLOCK_S, parse_schedule, plan_session
@@ -288,7 +289,8 @@ class MATBEnv(gymnasium.Env):
         comp["sysmon_lights_out"] -= sm.lights_out
         comp["track_error"] -= err
         comp["resman_out_of_range"] -= oor
-        comp["comm_timeout"] -= max(cm.elapsed(t1) - 8.0, 0.0) * ok if cm.prompt is not None else 0.0
+        comp["comm_timeout"] += comm_timeout_term(cm.elapsed(t1) if cm.prompt is not None else None,
+                                                  cm.radio_ok, cm.freq_ok)
         comp["human_idle"] -= float(idle)
         comp["automation_on"] -= float(auto >= 0)
         comp["track_bonus"] += max(trk.max_error_px / 2.0 - err, 0.0)

@@ -16,7 +16,8 @@ sysmon_gauges_out   a    -(# scales outside the normal zone 3-7)               g
 sysmon_lights_out   b    -(# lights not in their default state)                light * s
 track_error         c    -(RMS cursor-centre distance over the second)         px * s
 resman_out_of_range d    -(units A is outside 2000-3000 + units B is outside)  unit * s
-comm_timeout        e    -max(t_since_prompt - 8, 0) * (radio_ok + freq_ok)/2  s * s
+comm_timeout        e    -max(t_since_prompt - 8, 0) * (1 - (radio_ok +       s * s
+                         freq_ok)/2), see below
 human_idle          f    -1 if the operator made no input in the second        s
 automation_on       g    -1 if a task is automated                             s
 =================== ==== ==================================================== ===============
@@ -36,10 +37,14 @@ human_active        l    +1 if the operator made some input in the second      s
 no_automation       m    +1 if no task is automated                            s
 =================== ==== ==================================================== ===============
 
-``comm_timeout`` follows the paper's formula literally: it is non-zero only while an
-own-callsign prompt is pending and more than 8 s old, scaled by how much of the answer is
-already set (``radio_ok``: the prompt's radio is selected; ``freq_ok``: that radio is on the
-target frequency). With no prompt pending both flags are 1 (nothing to fix) and the term is 0.
+``comm_timeout`` is non-zero only while an own-callsign prompt is pending and more than 8 s
+old, scaled by how much of the answer is still *missing* (``radio_ok``: the prompt's radio is
+selected; ``freq_ok``: that radio is on the target frequency). The paper's table writes the
+factor as ``(radio_ok + freq_ok)/2``; read literally, an ignored prompt (both flags 0) costs
+nothing and an almost-finished late answer costs the most, the opposite of a timeout penalty,
+so we take it for a slip and use ``1 - (radio_ok + freq_ok)/2`` (issue 33; the k term of r2
+keeps the paper's ``(radio_ok + freq_ok)/2``). With no prompt pending both flags are 1 and
+the term is 0. ``comm_timeout_term`` is the per-second value.
 
 The weights are ours (the paper gives only letters): they put a typical 5 s step's terms on a
 common scale of about 1-5 per component.
@@ -47,7 +52,9 @@ common scale of about 1-5 per component.
 
 from __future__ import annotations
 
-__all__ = ["R1_WEIGHTS", "R2_WEIGHTS", "R3_PQ", "REWARD_COMPONENTS", "r3_weights", "weighted_sum"]
+__all__ = [
+    "R1_WEIGHTS", "R2_WEIGHTS", "R3_PQ", "REWARD_COMPONENTS", "comm_timeout_term", "r3_weights", "weighted_sum",
+]
 
 #: r1 component -> weight (the paper's a-g).
 R1_WEIGHTS: dict[str, float] = {
@@ -83,3 +90,11 @@ def r3_weights(p: float = R3_PQ[0], q: float = R3_PQ[1]) -> dict[str, float]:
 def weighted_sum(components: dict[str, float], weights: dict[str, float]) -> float:
     """``sum_c weights[c] * components[c]``."""
     return float(sum(w * components[c] for c, w in weights.items()))
+
+
+def comm_timeout_term(elapsed_s: float | None, radio_ok: float, freq_ok: float) -> float:
+    """The per-second ``comm_timeout`` value (<= 0): ``-max(elapsed - 8, 0) * (1 - (radio_ok +
+    freq_ok) / 2)`` while an own prompt is pending (``elapsed_s`` = its age, None when none is)."""
+    if elapsed_s is None:
+        return 0.0
+    return -max(elapsed_s - 8.0, 0.0) * (1.0 - (radio_ok + freq_ok) / 2.0)
