@@ -31,6 +31,7 @@ import numpy as np
 
 from rlformulate.envs.matb.calibration import (
     AGENTS,
+    CONSTANT_AGENTS,
     calibration_table,
     run_session,
     session_seeds,
@@ -44,7 +45,7 @@ def _run(job):
 
 
 def compare(results, base="rb", others=("none", "random"), key="ret"):
-    by = {a: {r.participant: getattr(r, key) for r in results if r.agent == a} for a in AGENTS}
+    by = {a: {r.participant: getattr(r, key) for r in results if r.agent == a} for a in AGENTS + CONSTANT_AGENTS}
     out = {}
     for a in others:
         pids = sorted(set(by[a]) & set(by[base]))
@@ -64,10 +65,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--first-id", type=int, default=100, help="first participant id (ids are consecutive)")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--agents", default=",".join(AGENTS), help="comma-separated subset of rb,none,random")
+    ap.add_argument("--agents", default=",".join(AGENTS), help="comma-separated: rb, none, random and the constant policies always_sysmon, always_tracking, "
+                         "always_resman, always_comm")
     ap.add_argument("--json", default=None, help="write the results as JSON here ('-' = stdout only)")
     args = ap.parse_args(argv)
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
+    bad = [a for a in agents if a not in AGENTS + CONSTANT_AGENTS]
+    if bad:
+        print(f"--agents: unknown {', '.join(bad)}; use {', '.join(AGENTS + CONSTANT_AGENTS)}", file=sys.stderr)
+        return 2
     started = time.perf_counter()
     jobs = [(pid, s, a) for pid, s in session_seeds(args.participants, args.seed, args.first_id) for a in agents]
     if args.jobs > 1:

@@ -30,19 +30,19 @@ candidates:
 reward:
   name: r3
   weights:
-    sysmon_gauges_out: 1.0
-    sysmon_lights_out: 1.0
-    track_error: 0.02
-    resman_out_of_range: 0.002
-    comm_timeout: 0.1
-    human_idle: 0.5
-    automation_on: 0.2
-    sysmon_fixes: 2.0
-    track_bonus: 0.02
-    resman_in_range: 0.5
+    sysmon_gauges_out: 0.15
+    sysmon_lights_out: 0.15
+    track_error: 0.007
+    resman_out_of_range: 0.0015
+    comm_timeout: 1.0
+    human_idle: 0.2
+    automation_on: 0.1       # g: an automated second costs 0.1 ...
+    sysmon_fixes: 0.5
+    track_bonus: 0.007
+    resman_in_range: 0.4
     comm_ok: 0.5
-    human_active: 0.25
-    no_automation: 0.2
+    human_active: 0.1
+    no_automation: 0.5       # m: ... and a manual second earns 0.5: automation must save 0.6/s (issue 33)
 
 train:
   n_steps: 40000

@@ -25,6 +25,8 @@ def _block_stats(condition, pid, policy=lambda obs: 0, seconds=450):
     keep = rows[6:]  # after the first 30 s window
     f = {name: float(np.mean([o[FEATURES.index(name)] for o, _ in keep]))
          for name in ("hr_mean", "hrv_mean", "resp_mean", "track_error_px", "wl_overall")}
+    for k, name in enumerate(("hr_mean", "hrv_mean", "resp_mean")):  # the observed means are from rest: add it back
+        f[name] += float(env.unwrapped.physio.rest[k])
     f["W"] = float(np.mean([w for _, w in keep]))
     rts = [rt for p in perf for rt in p["sysmon_response_times"]]
     f["sysmon_rt"] = float(np.mean(rts))
@@ -97,13 +99,30 @@ def test_automation_reduces_latent_workload():
     assert all(a < n for a, n in zip(auto, none))
 
 
+def test_physiological_means_are_baseline_corrected_per_participant():
+    sim = PhysiologySimulator(Participant.draw(0), np.random.default_rng(0))
+    rest = np.stack([np.full(30, 70.0 + k) for k in range(len(SIGNALS))], axis=1)
+    sim.push(rest)
+    sim.rest = sim.window.mean(axis=0)  # what prime() records
+    sim.push(rest[:10] + 5.0)  # 10 s at +5 units: window mean = 70 + k + 5 * 10 / 30
+    feats = sim.features().reshape(len(SIGNALS), 3)
+    raw = sim.features(corrected=False).reshape(len(SIGNALS), 3)
+    for k in range(len(SIGNALS)):
+        assert feats[k, 0] == pytest.approx(5.0 / 3.0) and raw[k, 0] == pytest.approx(70.0 + k + 5.0 / 3.0)
+        assert feats[k, 1] == pytest.approx(raw[k, 1]) and feats[k, 2] == pytest.approx(raw[k, 2])
+    env = MATBEnv(participant=0)
+    obs, _ = env.reset(seed=3)
+    means = obs[[FEATURES.index(f"{s}_mean") for s in SIGNALS]]
+    assert np.allclose(means, 0.0, atol=1e-4)  # the primed window is the baseline itself
+
+
 def test_window_summary_is_mean_sd_and_least_squares_slope():
     sim = PhysiologySimulator(Participant.draw(0), np.random.default_rng(0))
     t = np.arange(30.0)
     x = np.stack([3.0 + 0.5 * t + (k + 1) * np.sin(t) for k in range(len(SIGNALS))], axis=1)
     sim.push(x[:20])
     sim.push(x[20:])
-    feats = sim.features().reshape(len(SIGNALS), 3)
+    feats = sim.features(corrected=False).reshape(len(SIGNALS), 3)
     for k in range(len(SIGNALS)):
         assert feats[k, 0] == pytest.approx(x[:, k].mean())
         assert feats[k, 1] == pytest.approx(x[:, k].std(ddof=1))
@@ -166,12 +185,12 @@ def test_the_vigilance_decrement_is_smaller_under_low_workload():
     op, sm, trk, rm, cm = _operator_and_tasks(
         params=replace(CALIBRATED, vigil_per_min=0.06, vigil_power=1.5, vigil_full_w=0.8))
     full = (0.06 * 30.0) ** 1.5  # 30 min on task
-    for w, share in ((0.4, 0.5), (0.8, 1.0), (1.1, 1.0)):
-        op.W = w
+    for w, share in ((0.4, 0.5), (0.8, 1.0), (1.1, 1.0)):  # the demand-driven workload (issue 33)
+        op.W = op.Wd = w
         op._urgencies(sm, trk, rm, cm, 1800.0, -1)
         assert op.vigil == pytest.approx(1.0 / (1.0 + share * full))
     op.params = replace(op.params, vigil_full_w=0.0)  # off: the decrement of time on task alone
-    op.W = 0.4
+    op.W = op.Wd = 0.4
     op._urgencies(sm, trk, rm, cm, 1800.0, -1)
     assert op.vigil == pytest.approx(1.0 / (1.0 + full))
 
@@ -183,7 +202,7 @@ def _glances(shed, w, n=400):
     rm.level[0] = rm.level[1] = 1200.0
     seen = 0
     for t in range(n):
-        op.focus, op.W, op._resman_seen = 1, w, 0.0
+        op.focus, op.W, op.Wd, op._resman_seen = 1, w, w, 0.0
         op._urgencies(sm, trk, rm, cm, float(t), -1)
         seen += op._resman_seen > 0
     return seen
@@ -240,3 +259,82 @@ def test_the_tank_drift_the_operator_lets_pass_is_smallest_at_moderate_workload(
     assert urgency(0.3) == pytest.approx((400.0 - 380.0) / 300.0)  # 0.2 below WU tolerates 80 more
     op.params = replace(op.params, resman_dev_under=0.0, resman_dev_load=0.0)
     assert urgency(0.3) == urgency(1.0) == urgency(0.6)  # both off: one criterion at every W
+
+
+# ---------------------------------------------------------------- automation's costs and the hidden state (issue 33)
+def _operator(pid=0, seed=0, **params):
+    from rlformulate.envs.matb.operator import Operator
+    from rlformulate.envs.matb.randomness import RandomStream
+    from rlformulate.envs.matb.tasks import Communications, ResourceManagement, SystemMonitoring, Tracking
+
+    rs = RandomStream(np.random.default_rng(seed))
+    op = Operator(Participant.draw(pid), rs, params=replace(CALIBRATED, **params),
+                  drift_rng=np.random.default_rng(seed + 1))
+    return op, (SystemMonitoring(rs), Tracking(), ResourceManagement(), Communications(rs))
+
+
+def test_return_to_manual_delay_grows_with_the_time_automated():
+    op, tasks = _operator()
+    for t in range(120):  # sysmon automated for 120 s
+        op.begin_second(float(t), *tasks, auto=0)
+    tasks[0].set_automated(False, 120.0)
+    tasks[0].start_failure(4, 120.0)
+    op.press_at = None
+    for t in range(120, 134):  # back to manual: out of the loop for 2 + 6 * 2 = 14 s
+        op.begin_second(float(t), *tasks, auto=-1)
+        assert not op.noticed and op._loop_s[0] == pytest.approx(14.0)
+        op.press_at = None  # (the env would execute or drop it)
+    seen = False
+    for t in range(134, 200):  # then the failure is noticed and a press on F5 is scheduled
+        op.begin_second(float(t), *tasks, auto=-1)
+        if op.press_at is not None and op.press_at[1] == 4:
+            seen = True
+            break
+        op.press_at = None
+    assert seen
+    assert op._handback_delay(1, 600.0) == pytest.approx(20.0)  # tracking: 2 + 4 * 10, capped at 20 s
+    assert op._handback_delay(2, 60.0) == pytest.approx(CALIBRATED.resman_out_of_loop_s)  # resman: its fixed delay
+    assert op._handback_delay(3, 600.0) == 0.0  # communications: none
+    assert op._handback_delay(1, 5.0) == pytest.approx(2.0 + 4.0 * 5.0 / 60.0)
+
+
+def test_a_change_of_automation_interrupts_the_operator():
+    op, tasks = _operator(track_gain=0.05, auto_switch_s=0.8, auto_switch_w=0.03)
+    trk = tasks[1]
+    trk.x, trk.y = 30.0, 0.0
+    op.begin_second(0.0, *tasks, auto=-1)
+    op.focus = 1  # tracking in focus
+    w0 = op.Wd
+    op.begin_second(1.0, *tasks, auto=2)  # automation on: 0.8 s = four 200 ms joystick updates lost
+    assert op.Wd == pytest.approx(w0 + 0.03)
+    op.focus = 1
+    assert [op.joystick(trk, False) for _ in range(4)] == [(0.0, 0.0)] * 4
+    assert op.joystick(trk, False)[0] < 0.0  # then the cursor (30 px right) is steered back
+
+
+def test_hidden_drift_is_an_ou_process_that_the_agent_does_not_move():
+    a, _ = _operator(pid=1, seed=5)
+    b, _ = _operator(pid=1, seed=5)
+    z = np.random.default_rng(6).standard_normal(2)  # the same stream a and b draw from
+    k = 1.0 - 1.0 / 240.0
+    sd = 0.12 * a.p.drift_scale
+    a.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
+    b.end_second((0.5, 0.5, 0.5, 0.5), auto=-1)  # another demand: the drift is the same
+    assert a.drift == pytest.approx(sd * np.sqrt(1 - k ** 2) * z[0]) and b.drift == a.drift
+    a.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
+    assert a.drift == pytest.approx(k * sd * np.sqrt(1 - k ** 2) * z[0] + sd * np.sqrt(1 - k ** 2) * z[1])
+    assert a.W == pytest.approx(max(a.Wd + a.H, 0.0))
+
+
+def test_automation_in_underload_builds_boredom_that_decays_in_manual_work():
+    op, _ = _operator(pid=2, drift_sd=0.0)
+    for _ in range(60):  # a minute with tracking automated and next to no demand
+        op.end_second((0.0, 0.0, 0.0, 0.0), auto=1)
+    assert op.bored == pytest.approx(0.08 * op.p.boredom)
+    for _ in range(180):  # three minutes without automation: decays with tau 180 s
+        op.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
+    assert op.bored == pytest.approx(0.08 * op.p.boredom * (1 - 1 / 180) ** 180)
+    busy, _ = _operator(pid=2, drift_sd=0.0, bored_w=0.0)  # never underloaded: no boredom
+    for _ in range(60):
+        busy.end_second((0.0, 0.0, 0.0, 0.0), auto=1)
+    assert busy.bored == 0.0

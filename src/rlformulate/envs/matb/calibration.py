@@ -24,7 +24,7 @@ import numpy as np
 
 from rlformulate.envs.matb.operator_params import CALIBRATED, OperatorParams
 
-__all__ = ["AGENTS", "PAPER_N", "PAPER_RB", "SessionResult", "calibration_table", "run_session", "session_seeds"]
+__all__ = ["AGENTS", "CONSTANT_AGENTS", "PAPER_N", "PAPER_RB", "SessionResult", "calibration_table", "run_session", "session_seeds"]
 
 #: metric -> condition -> (mean, sd) of the paper's RB row.
 PAPER_RB: dict[str, dict[str, tuple[float, float]]] = {
@@ -41,6 +41,8 @@ PAPER_RB: dict[str, dict[str, tuple[float, float]]] = {
 PAPER_N = 19
 #: Agents ``run_session`` knows: the paper's rule-based agent, no automation, uniform random.
 AGENTS: tuple[str, ...] = ("rb", "none", "random")
+#: Constant policies ``run_session`` also knows: always automate one task (actions 1-4).
+CONSTANT_AGENTS: tuple[str, ...] = ("always_sysmon", "always_tracking", "always_resman", "always_comm")
 
 
 @dataclass
@@ -67,15 +69,17 @@ def run_session(participant: int, session_seed: int, agent: str, gamma: float = 
     are the simulated operator's constants (default: the calibrated record)."""
     from rlformulate.envs.matb import MATBEnv, SessionMetrics, rule_based_action
 
-    if agent not in AGENTS:
-        raise ValueError(f"agent {agent!r}: use one of {', '.join(AGENTS)}")
+    if agent not in AGENTS + CONSTANT_AGENTS:
+        raise ValueError(f"agent {agent!r}: use one of {', '.join(AGENTS + CONSTANT_AGENTS)}")
+    constant = 1 + CONSTANT_AGENTS.index(agent) if agent in CONSTANT_AGENTS else 0
     env = MATBEnv(participant=participant, operator_params=operator_params,
                   **({} if block_s is None else {"block_s": block_s}))
     obs, _ = env.reset(seed=session_seed)
     pick = np.random.default_rng([session_seed, 0xAC7])
     metrics, ret, disc, k, trunc = SessionMetrics(), 0.0, 0.0, 0, False
     while not trunc:
-        a = rule_based_action(obs) if agent == "rb" else (0 if agent == "none" else int(pick.integers(5)))
+        a = (rule_based_action(obs) if agent == "rb" else int(pick.integers(5)) if agent == "random"
+             else constant)
         obs, r, _, trunc, info = env.step(a)
         metrics.add(info, a)
         ret += r

@@ -12,7 +12,8 @@ return to the operator.
 
 Observation: a flat float32 Box of named features (``FEATURES``), in three groups
 (``FEATURE_GROUPS``): ``task`` (task state over the last step, the operator's engagement, the
-current automation), ``physio`` (30 s window mean/sd/slope of seven signals, 5 s stride) and
+current automation), ``physio`` (30 s window mean/sd/slope of seven signals, 5 s stride; the
+means relative to the participant's resting baseline) and
 ``wl`` (the workload estimate). Counts and shares in ``task`` are over the last step.
 
 Reward: ``r3 = p * r1 + q * r2`` with the components and weights of ``rewards.py``;
@@ -118,9 +119,9 @@ def _feature_bounds(half_size_px: float) -> tuple[np.ndarray, np.ndarray]:
     }
     lo = [-r if n.startswith("track_cursor") else 0.0 for n in TASK_FEATURES]
     hi = [float(high.get(n, 1.0)) for n in TASK_FEATURES]
-    for s_lo, s_hi in SENSOR_RANGES.values():  # mean, sd, slope
-        lo += [s_lo, 0.0, -(s_hi - s_lo)]
-        hi += [s_hi, s_hi - s_lo, s_hi - s_lo]
+    for s_lo, s_hi in SENSOR_RANGES.values():  # mean (change from the resting baseline), sd, slope
+        lo += [-(s_hi - s_lo), 0.0, -(s_hi - s_lo)]
+        hi += [s_hi - s_lo, s_hi - s_lo, s_hi - s_lo]
     n_ch = len(WL_FEATURES) - 1
     lo += [0.0] * (n_ch + 1)
     hi += [WL_CHANNEL_MAX] * n_ch + [WL_CHANNEL_MAX * n_ch]
@@ -189,7 +190,9 @@ class MATBEnv(gymnasium.Env):
         self.trk = Tracking(self.tracking_half_size_px, first.target_proportion)
         self.rm = ResourceManagement(first.leak_per_min)
         self.cm = Communications(self.rs)
-        self.op = Operator(self.person, self.rs, params=self.operator_params)
+        # the hidden drift's own stream: one draw here, so every agent meets the same drift
+        self.op = Operator(self.person, self.rs, params=self.operator_params,
+                           drift_rng=np.random.default_rng([pid, int(rng.integers(2**31))]))
         self.physio = PhysiologySimulator(self.person, rng)
         self.physio.prime(self.op.W)
         self.estimator = WorkloadEstimator(self.rs)
@@ -242,6 +245,7 @@ class MATBEnv(gymnasium.Env):
         truncated = self._t >= self.plan.duration_s - 1e-9
         info = self._info(comp, stats, condition)
         info["latent_workload_mean"] = float(np.mean(w))
+        info["hidden_state"] = float(self.op.H)
         return self.last_obs.copy(), float(reward), False, truncated, info
 
     # ------------------------------------------------------------------ one simulated second

@@ -11,9 +11,51 @@ Each simulated second the operator
 3. acts on the focused task: system-monitoring key presses after a log-normal response time,
    pump toggles (two per second at most), the radio/frequency/confirm sequence of a prompt,
    and joystick control of tracking (full gain in focus, a peripheral gain otherwise);
-4. updates its latent workload ``W`` (first order, time constant ``tau_s``) toward
-   ``0.05 + sensitivity * sum_k m_k * demand_k``, with ``m_k = automated_residual`` for the
-   automated task and 1 otherwise.
+4. updates the demand-driven part of its latent workload (first order, time constant
+   ``tau_s``) toward ``0.05 + 0.8 * sensitivity * sum_k m_k * demand_k``, with
+   ``m_k = automated_residual`` for the automated task and 1 otherwise; the latent workload is
+   ``W = max(that + H, 0)``.
+
+**Hidden state H** (issue 33), which task demand does not drive and only physiology (a linear
+readout of W) reveals: ``H = drift + boredom``.
+
+- *drift*: a slow arousal/fatigue fluctuation, an Ornstein-Uhlenbeck process (time constant
+  ``drift_tau_s`` = 4 min, stationary sd ``drift_sd`` x the participant's ``drift_scale``),
+  drawn from its own random stream so every agent meets the same drift in a session. Slow
+  state fluctuations of arousal and fatigue over minutes, independent of the task, are the
+  rule in sustained operation (Hancock & Warm 1989, "A dynamic model of stress and sustained
+  attention"; Matthews et al. 2002, task-induced state change).
+- *boredom*: while a task is automated and the demand-driven workload is below ``bored_w``,
+  H grows by ``bored_per_min`` x the participant's ``boredom`` per minute (up to
+  ``bored_max``) and otherwise decays (``bored_tau_s``): automation in underload shrinks
+  the attentional resources the operator brings to the tasks left (malleable attentional
+  resources, Young & Stanton 2002; automation-induced complacency and the vigilance cost of
+  monitoring automation, Parasuraman, Molloy & Singh 1993). H counts as load: every
+  performance decrement of W applies, so automating when it is high is worth more and
+  automating in underload costs later performance.
+
+Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
+issue 33) scales
+the demand-driven part: the same task state loads people differently, which physiology shows
+and task features do not.
+
+**Automation's costs to the operator** (issue 33):
+
+- *return to manual* (out of the loop): when automation hands a task back after ``d``
+  minutes, the operator stays out of it for ``min(b + k * d, ool_max_s)`` seconds, ``k`` per task
+  (``sysmon_ool_s_per_min``: failures are not noticed; ``tracking_ool_s_per_min``: the cursor
+  is not controlled; for both a re-acquisition time ``b = ool_base_s`` however short the
+  automation was); resource management keeps its calibrated fixed delay
+  ``resman_out_of_loop_s``; communications has none (answers are cued by audio). The decrement
+  grows with time out of the loop: Endsley & Kiris 1995 (out-of-the-loop performance problem,
+  slower and worse return to manual after automation); Parasuraman, Mouloua & Molloy 1996
+  (MATB engine-monitoring detection after automated periods); Kaber & Endsley 2004 (manual
+  control after adaptive automation in a dynamic control task); Manzey, Reichenbach &
+  Onnasch 2012 (return-to-manual decrement after automated process control).
+- *a cost per switch*: each change of automation interrupts the operator for
+  ``auto_switch_s`` (presses and joystick wait) and adds ``auto_switch_w`` to the workload:
+  reorienting to a mode change (Sarter & Woods 1995, mode awareness; task-switch costs,
+  Monsell 2003); the paper analyses the rate of change of actions for this reason.
 
 Performance degrades with ``W``: response times stretch by ``1 + rt_load * max(W - 0.3, 0)``,
 peripheral noticing drops, control gain falls and motor noise grows, and slips (false alarms,
@@ -75,6 +117,8 @@ class Participant:
     intensity_base: float  # speech intensity, dB
     intensity_gain: float
     noise_base: float  # ambient noise at the microphone, dB(A)
+    drift_scale: float = 1.0  # x drift_sd: the amplitude of the hidden arousal/fatigue drift
+    boredom: float = 1.0  # x bored_per_min: how fast automation in underload erodes attention
 
     @classmethod
     def draw(cls, pid: int) -> Participant:
@@ -83,7 +127,7 @@ class Participant:
         return cls(
             pid=int(pid),
             skill=float(np.clip(n(1.0, 0.15), 0.6, 1.4)),
-            wl_sensitivity=float(np.clip(math.exp(n(0.0, 0.15)), 0.7, 1.4)),
+            wl_sensitivity=float(np.clip(math.exp(n(0.0, 0.2)), 0.6, 1.6)),
             rest_tendency=float(r.uniform(0.05, 0.3)),
             peripheral=float(np.clip(n(0.55, 0.1), 0.3, 0.8)),
             hr_base=float(n(78.0, 9.0)),
@@ -99,6 +143,8 @@ class Participant:
             intensity_base=float(n(62.0, 3.0)),
             intensity_gain=float(max(n(2.0, 1.0), 0.0)),
             noise_base=float(n(45.0, 2.0)),
+            drift_scale=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
+            boredom=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
         )
 
 
@@ -124,11 +170,18 @@ class Operator:
     """
 
     def __init__(self, person: Participant, rng: RandomStream, w0: float = 0.1, *,
-                 params: OperatorParams = CALIBRATED):
+                 params: OperatorParams = CALIBRATED, drift_rng: np.random.Generator | None = None):
         self.p = person
         self.params = params  # the calibration constants (``operator_params``)
         self.rng = rng
-        self.W = w0
+        # the hidden drift's own stream (default: from the participant), apart from ``rng`` so it
+        # does not depend on what the agent does
+        self._drift_rng = drift_rng if drift_rng is not None else np.random.default_rng([person.pid, 0xD21F])
+        self.W = self.Wd = w0  # latent workload, and its demand-driven part
+        self.drift = self.bored = 0.0  # the hidden state H = drift + bored
+        self._auto_start = 0.0
+        self._interrupt_left = 0  # 200 ms joystick updates still interrupted by an automation change
+        self._trk_out = False  # tracking is out of the loop this second
         self.focus = -1
         self.dwell = 0
         self.noticed: set[int] = set()
@@ -160,7 +213,7 @@ class Operator:
         seen = self.p.peripheral * max(1.0 - c.sysmon_load * load, 0.0)
         decrement = (c.vigil_per_min * t / 60.0) ** c.vigil_power
         if c.vigil_full_w > 0:
-            decrement *= min(self.W / c.vigil_full_w, 1.0)
+            decrement *= min(self.Wd / c.vigil_full_w, 1.0)  # the demand it is sustained under
         self.vigil = 1.0 / (1.0 + decrement)
         seen *= self.vigil
         for g in sm.failing:
@@ -170,7 +223,7 @@ class Operator:
                 if u() < p:
                     self.noticed.add(g)
         self.noticed &= set(sm.failing)
-        awake = min(self.W / c.resman_awake_w, 1.0) if c.resman_awake_w > 0 else 1.0  # underload: drowsy
+        awake = min(self.Wd / c.resman_awake_w, 1.0) if c.resman_awake_w > 0 else 1.0  # underload: drowsy
         shed = 1.0 - c.resman_shed * min(max((load - c.resman_shed_w0) / (c.resman_shed_w1 - c.resman_shed_w0), 0.0), 1.0)
         if self.focus == 2 or u() < c.resman_glance * periph * awake * shed:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
@@ -190,7 +243,23 @@ class Operator:
         for k, since in enumerate(self._handback):  # out of the loop: not yet back on a returned task
             if t - since < self._loop_s[k]:
                 urg[k] = 0.0
+                if k == 0:
+                    self.noticed.clear()  # the gauges are not looked at
+        self._trk_out = t - self._handback[1] < self._loop_s[1]
         return urg
+
+    @property
+    def H(self) -> float:
+        """The hidden operator state: drift plus boredom (latent-workload units)."""
+        return self.drift + self.bored
+
+    def _handback_delay(self, task: int, automated_s: float) -> float:
+        """How long the operator stays out of ``task`` after ``automated_s`` of automation."""
+        c = self.params
+        per_min = (c.sysmon_ool_s_per_min, c.tracking_ool_s_per_min, c.resman_ool_s_per_min, 0.0)[task]
+        fixed = c.out_of_loop_s if task != 2 else max(c.out_of_loop_s, c.resman_out_of_loop_s)
+        base = c.ool_base_s if task in (0, 1) else 0.0
+        return max(fixed, min(base + per_min * automated_s / 60.0, c.ool_max_s))
 
     def _tank_tolerance(self, load: float) -> float:
         """The tank deviation (units from 2500) the operator lets pass unattended at workload ``load``."""
@@ -260,12 +329,21 @@ class Operator:
         only scheduled here (``press_at``); the env executes them inside the 200 ms updates.
         """
         self.acted = self.moved = False
-        if auto != self._auto_prev and self._auto_prev >= 0:
-            self._handback[self._auto_prev] = t
+        c = self.params
+        interrupt = 0.0
+        if auto != self._auto_prev:  # a change of automation: the operator is interrupted
+            if self._auto_prev >= 0:
+                self._handback[self._auto_prev] = t
+                self._loop_s[self._auto_prev] = self._handback_delay(self._auto_prev, t - self._auto_start)
+            self._auto_start = t
+            interrupt = c.auto_switch_s
+            self._interrupt_left = round(interrupt / 0.2)
+            self.Wd += c.auto_switch_w
+            self.W = max(self.Wd + self.H, 0.0)
         self._auto_prev = auto
         urg = self._urgencies(sm, trk, rm, cm, t, auto)
         focus = self._choose_focus(urg, auto == 1)
-        start = t if focus == self.focus else t + self.params.switch_s
+        start = t + max(0.0 if focus == self.focus else c.switch_s, interrupt)
         self.dwell = self.dwell + 1 if focus == self.focus else 0
         self.focus = focus
         if focus == 0:
@@ -338,7 +416,10 @@ class Operator:
 
     def joystick(self, trk: Tracking, tracking_automated: bool) -> tuple[float, float]:
         """Joystick deflection for the next 200 ms, from the cursor seen now."""
-        if tracking_automated or self.focus == -1:
+        if self._interrupt_left > 0:
+            self._interrupt_left -= 1
+            return 0.0, 0.0
+        if tracking_automated or self.focus == -1 or self._trk_out:
             return 0.0, 0.0
         c = self.params
         gain = c.track_gain * self.p.skill / (1.0 + c.track_gain_load * max(self.W - c.track_w0, 0.0))
@@ -355,7 +436,16 @@ class Operator:
 
     def end_second(self, demand: tuple[float, float, float, float], auto: int) -> bool:
         """Latent-workload update over the second; returns whether the second was idle."""
-        total = sum(d * (self.params.automated_residual if k == auto else 1.0) for k, d in enumerate(demand))
+        c = self.params
+        total = sum(d * (c.automated_residual if k == auto else 1.0) for k, d in enumerate(demand))
         target = 0.05 + 0.8 * self.p.wl_sensitivity * total
-        self.W += (target - self.W) / self.params.tau_s
+        self.Wd += (target - self.Wd) / c.tau_s
+        a = 1.0 / c.drift_tau_s  # OU: exact one-second update with stationary sd drift_sd * drift_scale
+        sd = c.drift_sd * self.p.drift_scale
+        self.drift = (1.0 - a) * self.drift + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(self._drift_rng.standard_normal())
+        if auto >= 0 and self.Wd < c.bored_w:
+            self.bored = min(self.bored + c.bored_per_min * self.p.boredom / 60.0, c.bored_max)
+        else:
+            self.bored -= self.bored / c.bored_tau_s
+        self.W = max(self.Wd + self.H, 0.0)
         return not (self.acted or self.moved)

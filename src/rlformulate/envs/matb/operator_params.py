@@ -9,7 +9,7 @@ not a patch::
     no_decrement = dataclasses.replace(CALIBRATED, vigil_per_min=0.0, vigil_rt_per_min=0.0)
     env = MATBEnv(operator_params=no_decrement)
 
-W is the operator's latent workload; "x response-time scale" means the value is stretched by
+W is the operator's latent workload (its demand-driven part plus the hidden state H); "x response-time scale" means the value is stretched by
 ``Operator._rt_scale`` (load and skill).
 """
 
@@ -75,6 +75,21 @@ class OperatorParams:
     resman_shed: float = 0.7  # overload: glances at the tanks fall by up to this share as W goes from ...
     resman_shed_w0: float = 0.75  # ... this to resman_shed_w1 (task shedding)
     resman_shed_w1: float = 1.0
+    # automation's costs to the operator (issue 33)
+    sysmon_ool_s_per_min: float = 6.0  # return to manual: sysmon failures go unnoticed this long per minute automated ...
+    tracking_ool_s_per_min: float = 4.0  # ... tracking is left uncontrolled this long per minute automated ...
+    resman_ool_s_per_min: float = 0.0  # ... (resman keeps its fixed resman_out_of_loop_s)
+    ool_max_s: float = 20.0  # ... at most this long, ...
+    ool_base_s: float = 2.0  # ... and sysmon and tracking at least this long after any handback (re-acquiring the task)
+    auto_switch_s: float = 1.5  # a change of automation interrupts the operator this long (mode change)
+    auto_switch_w: float = 0.05  # ... and adds this to the latent workload (reorienting)
+    # hidden operator state that task demand does not drive (issue 33): W = demand-driven part + H
+    drift_tau_s: float = 240.0  # arousal/fatigue drift: an Ornstein-Uhlenbeck process with this time constant ...
+    drift_sd: float = 0.12  # ... and this stationary sd (x the participant's drift_scale)
+    bored_w: float = 0.45  # a task automated while the demand-driven workload is below this ...
+    bored_per_min: float = 0.08  # ... raises H by this per minute (x the participant's boredom) ...
+    bored_tau_s: float = 180.0  # ... and H's boredom part decays with this time constant otherwise
+    bored_max: float = 0.35
 
 
 #: The current calibration (the fifth, 2026-12-20; docs/matb-calibration.md).

@@ -20,6 +20,11 @@ Samples are clipped to sensor ranges (``SENSOR_RANGES``). Window features are co
 mean, the sample SD and the least-squares slope (unit/s). The window is primed at reset with a
 30 s resting baseline (``W`` at its initial value), which also calibrates the estimator.
 
+**Baseline correction** (issue 33): as a real pipeline does, the window means are reported
+relative to the participant's own resting baseline (the primed window's means, ``rest``), so a
+mean feature is the change from rest (``hr_mean`` = bpm above the participant's resting heart
+rate); SDs and slopes need no correction. ``features(corrected=False)`` gives the raw values.
+
 The workload estimate has five channels and their sum (``overall``), VACP-style: each channel is
 a task-state demand (the tasks that are not automated, their event load, audio and speech
 activity, manual input) plus, for ``cognitive``, a physiology index (HRV drop, HR and respiration
@@ -76,6 +81,7 @@ class PhysiologySimulator:
         self.rng = rng
         self.ar = rng.standard_normal(len(SIGNALS)) * _AR_SD
         self.window = np.zeros((WINDOW_S, len(SIGNALS)))
+        self.rest: np.ndarray | None = None  # the resting baseline's means (``prime``)
 
     def generate(self, w: np.ndarray, audio: np.ndarray) -> np.ndarray:
         """Samples for seconds with latent workloads ``w`` (n,) and audio flags (n,): (n, 7)."""
@@ -101,15 +107,19 @@ class PhysiologySimulator:
             self.window[-n:] = samples
 
     def prime(self, w0: float) -> None:
-        """Fills the window with a 30 s resting baseline at workload ``w0``."""
+        """Fills the window with a 30 s resting baseline at workload ``w0``; its means become ``rest``."""
         self.push(self.generate(np.full(WINDOW_S, w0), np.zeros(WINDOW_S)))
+        self.rest = self.window.mean(axis=0)
 
-    def features(self) -> np.ndarray:
-        """(21,) mean, sd, slope of each signal over the window, in ``PHYSIO_FEATURES`` order."""
+    def features(self, corrected: bool = True) -> np.ndarray:
+        """(21,) mean, sd, slope of each signal over the window, in ``PHYSIO_FEATURES`` order; the
+        means relative to ``rest`` unless ``corrected`` is False (or before ``prime``)."""
         x = self.window
         mean = x.mean(axis=0)
+        if corrected and self.rest is not None:
+            mean = mean - self.rest
         sd = x.std(axis=0, ddof=1)
-        slope = (_T @ (x - mean)) / _T_SS
+        slope = (_T @ (x - x.mean(axis=0))) / _T_SS
         return np.stack([mean, sd, slope], axis=1).ravel()
 
 

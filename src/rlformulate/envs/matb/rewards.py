@@ -46,8 +46,15 @@ so we take it for a slip and use ``1 - (radio_ok + freq_ok)/2`` (issue 33; the k
 keeps the paper's ``(radio_ok + freq_ok)/2``). With no prompt pending both flags are 1 and
 the term is 0. ``comm_timeout_term`` is the per-second value.
 
-The weights are ours (the paper gives only letters): they put a typical 5 s step's terms on a
-common scale of about 1-5 per component.
+The weights are ours (the paper gives only letters). Since issue 33 they are chosen as a
+designer would, so that no task's automation dominates the return: automating a task for a
+whole session changes that task's own terms by a similar amount for every task (on the README's
+19 participants, always automating sysmon, tracking, resman or comms gains 860, 1210, 1730 and
+910 over no automation in that task's terms), and an automated second costs ``g + m = 0.6``
+against a manual one, about what automating one task in overload saves, so automation pays
+only where the operator needs it. (Before, a gauge-second out of range weighed 1.0 and a fix
+2.0 while a second of automation cost 0.4, and automating sysmon was worth 2.7 per automated
+second, tracking 1.4, resman 1.2 and comms 0.8: always automating sysmon was the best policy.)
 """
 
 from __future__ import annotations
@@ -58,22 +65,22 @@ __all__ = [
 
 #: r1 component -> weight (the paper's a-g).
 R1_WEIGHTS: dict[str, float] = {
-    "sysmon_gauges_out": 1.0,  # a
-    "sysmon_lights_out": 1.0,  # b
-    "track_error": 0.02,  # c, per px*s
-    "resman_out_of_range": 0.002,  # d, per unit*s
-    "comm_timeout": 0.1,  # e
-    "human_idle": 0.5,  # f
-    "automation_on": 0.2,  # g
+    "sysmon_gauges_out": 0.15,  # a, per gauge*s
+    "sysmon_lights_out": 0.15,  # b, per light*s
+    "track_error": 0.007,  # c, per px*s
+    "resman_out_of_range": 0.0015,  # d, per unit*s
+    "comm_timeout": 1.0,  # e, per s*s
+    "human_idle": 0.2,  # f
+    "automation_on": 0.1,  # g: what an automated second costs ...
 }
 #: r2 component -> weight (the paper's h-m).
 R2_WEIGHTS: dict[str, float] = {
-    "sysmon_fixes": 2.0,  # h
-    "track_bonus": 0.02,  # i
-    "resman_in_range": 0.5,  # j
+    "sysmon_fixes": 0.5,  # h
+    "track_bonus": 0.007,  # i
+    "resman_in_range": 0.4,  # j
     "comm_ok": 0.5,  # k
-    "human_active": 0.25,  # l
-    "no_automation": 0.2,  # m
+    "human_active": 0.1,  # l
+    "no_automation": 0.5,  # m: ... and what a manual second earns (together 0.6 per automated second)
 }
 #: Default (p, q) of r3 = p * r1 + q * r2; the env's own reward uses them.
 R3_PQ: tuple[float, float] = (1.0, 1.0)

@@ -1,0 +1,152 @@
+"""What physiology tells about the MATB-II operator beyond the task state, and what that is worth.
+
+1. **Information.** Logs sessions of the collector's behaviour policy (the rule-based agent,
+   epsilon = 0.2) on ``--fit`` participants and fits, by ridge regression with
+   participant-grouped 5-fold cross-validation, the latent workload (``info["latent_workload"]``
+   at each observation) from the task features alone and from task + physio features. Prints
+   both cross-validated R^2 and physio's share of the variance the task model leaves,
+   ``1 - SSE(task+physio) / SSE(task)`` (out of fold).
+2. **Value.** Rules of one form, "automate the task farthest from the engaged one (as RB)
+   while the predicted workload is at least theta, else nothing", with the workload predicted
+   from task features only or from task + physio (models fitted on all ``--fit`` sessions).
+   theta is chosen per model on the ``--fit`` participants (a grid of quantiles of the
+   prediction) by mean true r3 return; the two chosen rules are then played on the evaluation
+   participants (``session_seeds(--participants, --seed, --first-id)``, the README's 19 by
+   default) with common random numbers, and the paired difference physio - task is printed
+   with its paired SE (undiscounted and discounted, gamma 0.99).
+
+    python bench/matb_physio_value.py [--fit 19 --fit-seed 3 --fit-first-id 500] [--participants 19 --seed 0 --first-id 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from sklearn.linear_model import Ridge
+from sklearn.model_selection import GroupKFold
+from sklearn.pipeline import make_pipeline
+from sklearn.preprocessing import StandardScaler
+
+from rlformulate.envs.matb import FARTHEST_TASK, FEATURE_GROUPS, FEATURES, MATBEnv, rule_based_action
+from rlformulate.envs.matb.calibration import session_seeds
+from rlformulate.envs.matb.operator import TASKS
+
+TASK_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["task"]]
+PHYSIO_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["physio"]]
+ENGAGED_IDX = [FEATURES.index(f"engaged_{k}") for k in TASKS]
+AUTO_IDX = [FEATURES.index(f"auto_{k}") for k in TASKS]
+
+
+def log_sessions(seeds, epsilon=0.2):
+    """(X (n, features), W (n,), participant (n,)) of epsilon-greedy RB sessions."""
+    xs, ws, ps = [], [], []
+    for pid, seed in seeds:
+        env = MATBEnv(participant=pid)
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.default_rng([seed, 0xE95])
+        trunc = False
+        while not trunc:
+            a = int(rng.integers(5)) if rng.random() < epsilon else rule_based_action(obs)
+            obs, _, _, trunc, info = env.step(a)
+            xs.append(obs.astype(np.float64))
+            ws.append(info["latent_workload"])
+            ps.append(pid)
+    return np.array(xs), np.array(ws), np.array(ps)
+
+
+def _model():
+    return make_pipeline(StandardScaler(), Ridge(alpha=1.0))
+
+
+def information(x, w, groups, folds=5):
+    """Cross-validated (participant-grouped) R^2 of task-only and task+physio ridge models."""
+    cols = {"task": TASK_IDX, "task+physio": TASK_IDX + PHYSIO_IDX}
+    pred = {k: np.zeros_like(w) for k in cols}
+    for train, test in GroupKFold(n_splits=folds).split(x, w, groups):
+        for k, c in cols.items():
+            pred[k][test] = _model().fit(x[train][:, c], w[train]).predict(x[test][:, c])
+    sst = float(((w - w.mean()) ** 2).sum())
+    sse = {k: float(((w - p) ** 2).sum()) for k, p in pred.items()}
+    return {"r2_task": 1 - sse["task"] / sst, "r2_task_physio": 1 - sse["task+physio"] / sst,
+            "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": int(len(w))}
+
+
+def play_rule(model, cols, theta, pid, seed, gamma=0.99):
+    """(return, discounted return) of the threshold rule on one session."""
+    env = MATBEnv(participant=pid)
+    obs, _ = env.reset(seed=seed)
+    ret = disc = 0.0
+    k, trunc = 0, False
+    while not trunc:
+        wl = float(model.predict(obs[cols].astype(np.float64)[None, :])[0])
+        if wl < theta:
+            a = 0
+        else:
+            engaged = obs[ENGAGED_IDX]
+            if engaged.max() <= 0:
+                auto = obs[AUTO_IDX]
+                a = 1 + (int(np.argmax(auto)) if auto.max() > 0.5 else TASKS.index("tracking"))
+            else:
+                a = 1 + TASKS.index(FARTHEST_TASK[TASKS[int(np.argmax(engaged))]])
+        obs, r, _, trunc, _ = env.step(a)
+        ret += r
+        disc += gamma ** k * r
+        k += 1
+    return ret, disc
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fit", type=int, default=19, help="participants whose logged sessions fit the models")
+    ap.add_argument("--fit-seed", type=int, default=3)
+    ap.add_argument("--fit-first-id", type=int, default=500)
+    ap.add_argument("--participants", type=int, default=19, help="evaluation participants")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--first-id", type=int, default=100)
+    ap.add_argument("--quantiles", default="0.3,0.45,0.55,0.65,0.75,0.85,0.95")
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    started = time.perf_counter()
+    fit_seeds = session_seeds(args.fit, args.fit_seed, args.fit_first_id)
+    x, w, groups = log_sessions(fit_seeds)
+    info = information(x, w, groups)
+    print(f"latent workload from features, {info['n']} logged steps of {args.fit} participants, "
+          f"participant-grouped 5-fold CV: R2 task {info['r2_task']:.3f}, task+physio {info['r2_task_physio']:.3f}; "
+          f"physio explains {info['physio_share_of_task_residual']:.3f} of the variance the task model leaves")
+    out = {"information": info, "rules": {}}
+    qs = [float(q) for q in args.quantiles.split(",")]
+    evals = session_seeds(args.participants, args.seed, args.first_id)
+    per = {}
+    for name, cols in (("task", TASK_IDX), ("task+physio", TASK_IDX + PHYSIO_IDX)):
+        model = _model().fit(x[:, cols], w)
+        thetas = np.quantile(model.predict(x[:, cols]), qs)
+        scores = [float(np.mean([play_rule(model, cols, th, p, s)[0] for p, s in fit_seeds])) for th in thetas]
+        best = int(np.argmax(scores))
+        res = np.array([play_rule(model, cols, thetas[best], p, s) for p, s in evals])
+        per[name] = res
+        out["rules"][name] = {"theta": float(thetas[best]), "quantile": qs[best],
+                              "fit_scores": dict(zip(map(str, qs), scores)),
+                              "ret_mean": float(res[:, 0].mean()), "disc_mean": float(res[:, 1].mean())}
+        print(f"rule on {name}: theta {thetas[best]:.3f} (quantile {qs[best]}), fit returns "
+              + ", ".join(f"{q}:{s:.0f}" for q, s in zip(qs, scores))
+              + f"; on the {len(evals)} evaluation participants return {res[:, 0].mean():.1f}, "
+              f"discounted {res[:, 1].mean():.2f}")
+    for j, measure in enumerate(("return", "discounted")):
+        d = per["task+physio"][:, j] - per["task"][:, j]
+        se = float(d.std(ddof=1) / math.sqrt(len(d)))
+        out[f"physio-task/{measure}"] = {"diff": float(d.mean()), "se_paired": se, "z": float(d.mean() / se)}
+        print(f"physio rule - task rule, {measure}: {d.mean():.2f} (paired SE {se:.2f}, {d.mean() / se:+.1f} SE)")
+    print(f"{time.perf_counter() - started:.0f} s")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
