@@ -7,7 +7,8 @@
    both cross-validated R^2 and physio's share of the variance the task model leaves,
    ``1 - SSE(task+physio) / SSE(task)`` (out of fold).
 2. **Value.** Rules of one form, "automate the task farthest from the engaged one (as RB)
-   while the predicted workload is at least theta, else nothing", with the workload predicted
+   while the predicted workload is at least theta (hysteresis: an active automation stays on
+   down to theta - 0.05, as RB's does), else nothing", with the workload predicted
    from task features only or from task + physio (models fitted on all ``--fit`` sessions).
    theta is chosen per model on the ``--fit`` participants (a grid of quantiles of the
    prediction) by mean true r3 return; the two chosen rules are then played on the evaluation
@@ -76,15 +77,16 @@ def information(x, w, groups, folds=5):
             "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": int(len(w))}
 
 
-def play_rule(model, cols, theta, pid, seed, gamma=0.99):
-    """(return, discounted return) of the threshold rule on one session."""
+def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05):
+    """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
+    an active automation stays on down to ``theta - release``."""
     env = MATBEnv(participant=pid)
     obs, _ = env.reset(seed=seed)
     ret = disc = 0.0
     k, trunc = 0, False
     while not trunc:
         wl = float(model.predict(obs[cols].astype(np.float64)[None, :])[0])
-        if wl < theta:
+        if wl < (theta - release if obs[AUTO_IDX].max() > 0.5 else theta):
             a = 0
         else:
             engaged = obs[ENGAGED_IDX]

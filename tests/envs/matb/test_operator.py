@@ -323,7 +323,7 @@ def test_hidden_drift_is_an_ou_process_that_the_agent_does_not_move():
     assert a.drift == pytest.approx(sd * np.sqrt(1 - k ** 2) * z[0]) and b.drift == a.drift
     a.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
     assert a.drift == pytest.approx(k * sd * np.sqrt(1 - k ** 2) * z[0] + sd * np.sqrt(1 - k ** 2) * z[1])
-    assert a.W == pytest.approx(max(a.Wd + a.H, 0.0))
+    assert a.W == pytest.approx(max(a.Wd + a.drift, 0.0)) and a.arousal == pytest.approx(a.W - a.bored)
 
 
 def test_automation_in_underload_builds_boredom_that_decays_in_manual_work():
@@ -338,3 +338,7 @@ def test_automation_in_underload_builds_boredom_that_decays_in_manual_work():
     for _ in range(60):
         busy.end_second((0.0, 0.0, 0.0, 0.0), auto=1)
     assert busy.bored == 0.0
+    b = op.bored  # boredom slows: the response-time scale stretches by 1 + bored_slow * boredom
+    op.W = 0.2
+    assert op._rt_scale() == pytest.approx((1.0 + 1.0 * b) / op.p.skill)
+    assert op.arousal == pytest.approx(op.W - b)  # and physiology shows lower arousal

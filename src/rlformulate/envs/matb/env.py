@@ -194,7 +194,7 @@ class MATBEnv(gymnasium.Env):
         self.op = Operator(self.person, self.rs, params=self.operator_params,
                            drift_rng=np.random.default_rng([pid, int(rng.integers(2**31))]))
         self.physio = PhysiologySimulator(self.person, rng)
-        self.physio.prime(self.op.W)
+        self.physio.prime(self.op.arousal)
         self.estimator = WorkloadEstimator(self.rs)
         self.estimator.calibrate(self.physio.features())
         self._t, self._auto, self._cursor, self._tank_s_out = 0.0, -1, [0, 0, 0], 0.0
@@ -218,7 +218,7 @@ class MATBEnv(gymnasium.Env):
         self.sm.reset_counters()
         self.cm.reset_counters()
         comp = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-        w, audio, engaged = [], [], [0.0] * 4
+        w, arousal, audio, engaged = [], [], [], [0.0] * 4
         err2 = in_target = idle = speaking = 0.0
         demand_sum = [0.0] * 4
         self._tank_s_out = 0.0
@@ -226,6 +226,7 @@ class MATBEnv(gymnasium.Env):
             s = self._second(self._t, auto, comp)
             self._t += 1.0
             w.append(self.op.W)
+            arousal.append(self.op.arousal)
             audio.append(s["audio"])
             err2 += s["err2"]
             in_target += s["in_target"]
@@ -235,7 +236,7 @@ class MATBEnv(gymnasium.Env):
                 engaged[self.op.focus] += 1.0 / DECISION_S
             demand_sum = [a + b for a, b in zip(demand_sum, s["demand"])]
         comp["sysmon_fixes"] = float(self.sm.hits + self.sm.auto_fixes)
-        self.physio.push(self.physio.generate(np.array(w), np.array(audio)))
+        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio)))  # physiology reads arousal
         stats = {"err2": err2 / DECISION_S, "in_target": in_target / DECISION_S, "audio": sum(audio) / DECISION_S,
                  "engaged": engaged, "idle": idle / DECISION_S, "speaking": speaking / DECISION_S,
                  "demand": tuple(d / DECISION_S for d in demand_sum)}

@@ -16,8 +16,10 @@ Each simulated second the operator
    ``m_k = automated_residual`` for the automated task and 1 otherwise; the latent workload is
    ``W = max(that + H, 0)``.
 
-**Hidden state H** (issue 33), which task demand does not drive and only physiology (a linear
-readout of W) reveals: ``H = drift + boredom``.
+**Hidden state** (issue 33), which task demand does not drive and only physiology reveals: a
+*drift* that is part of the workload, and *boredom*, which lowers arousal. Physiology reads the
+operator's arousal, ``W - boredom`` (``arousal``), not W alone: strain raises heart rate and
+lowers HRV, underarousal does the opposite while performance falls.
 
 - *drift*: a slow arousal/fatigue fluctuation, an Ornstein-Uhlenbeck process (time constant
   ``drift_tau_s`` = 4 min, stationary sd ``drift_sd`` x the participant's ``drift_scale``),
@@ -25,14 +27,18 @@ readout of W) reveals: ``H = drift + boredom``.
   state fluctuations of arousal and fatigue over minutes, independent of the task, are the
   rule in sustained operation (Hancock & Warm 1989, "A dynamic model of stress and sustained
   attention"; Matthews et al. 2002, task-induced state change).
+  The drift counts as load: ``W = max(demand-driven part + drift, 0)``, and every performance
+  decrement of W applies, so automation is worth more while it is high.
 - *boredom*: while a task is automated and the demand-driven workload is below ``bored_w``,
-  H grows by ``bored_per_min`` x the participant's ``boredom`` per minute (up to
+  boredom grows by ``bored_per_min`` x the participant's ``boredom`` per minute (up to
   ``bored_max``) and otherwise decays (``bored_tau_s``): automation in underload shrinks
   the attentional resources the operator brings to the tasks left (malleable attentional
   resources, Young & Stanton 2002; automation-induced complacency and the vigilance cost of
-  monitoring automation, Parasuraman, Molloy & Singh 1993). H counts as load: every
-  performance decrement of W applies, so automating when it is high is worth more and
-  automating in underload costs later performance.
+  monitoring automation, Parasuraman, Molloy & Singh 1993). It is a vigilance decrement, not
+  load: noticing of sysmon failures divides, and response times (sysmon presses, the comms
+  answer) stretch, by ``1 + bored_slow * boredom``; physiology shows lower arousal. So
+  automating in underload costs later performance, and what automation is worth depends on
+  a state the task features do not show.
 
 Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
 issue 33) scales
@@ -203,7 +209,8 @@ class Operator:
 
     # ------------------------------------------------------------------ perception & focus
     def _rt_scale(self) -> float:
-        return (1.0 + self.params.rt_load * max(self.W - 0.3, 0.0)) / self.p.skill
+        c = self.params
+        return (1.0 + c.rt_load * max(self.W - 0.3, 0.0)) * (1.0 + c.bored_slow * self.bored) / self.p.skill
 
     def _urgencies(self, sm, trk, rm, cm, t, auto) -> list[float]:
         c = self.params
@@ -214,7 +221,7 @@ class Operator:
         decrement = (c.vigil_per_min * t / 60.0) ** c.vigil_power
         if c.vigil_full_w > 0:
             decrement *= min(self.Wd / c.vigil_full_w, 1.0)  # the demand it is sustained under
-        self.vigil = 1.0 / (1.0 + decrement)
+        self.vigil = 1.0 / ((1.0 + decrement) * (1.0 + c.bored_slow * self.bored))
         seen *= self.vigil
         for g in sm.failing:
             if g not in self.noticed:
@@ -252,6 +259,11 @@ class Operator:
     def H(self) -> float:
         """The hidden operator state: drift plus boredom (latent-workload units)."""
         return self.drift + self.bored
+
+    @property
+    def arousal(self) -> float:
+        """What physiology reads: the latent workload less boredom's de-arousal."""
+        return self.W - self.bored
 
     def _handback_delay(self, task: int, automated_s: float) -> float:
         """How long the operator stays out of ``task`` after ``automated_s`` of automation."""
@@ -339,7 +351,7 @@ class Operator:
             interrupt = c.auto_switch_s
             self._interrupt_left = round(interrupt / 0.2)
             self.Wd += c.auto_switch_w
-            self.W = max(self.Wd + self.H, 0.0)
+            self.W = max(self.Wd + self.drift, 0.0)
         self._auto_prev = auto
         urg = self._urgencies(sm, trk, rm, cm, t, auto)
         focus = self._choose_focus(urg, auto == 1)
@@ -360,7 +372,7 @@ class Operator:
         if self.noticed:
             g = min(self.noticed, key=lambda k: sm.onset[k])
             load = 1.0 + c.sysmon_rt_load * max(self.W - 0.3, 0.0)
-            scale = load * (1.0 + c.vigil_rt_per_min * t / 60.0) / self.p.skill
+            scale = load * (1.0 + c.vigil_rt_per_min * t / 60.0) * (1.0 + c.bored_slow * self.bored) / self.p.skill
             rt = self.rng.lognormal(c.sysmon_rt_s * scale, c.sysmon_rt_sigma)
             self.press_at = (start + rt, g)
             self.noticed.discard(g)
@@ -447,5 +459,5 @@ class Operator:
             self.bored = min(self.bored + c.bored_per_min * self.p.boredom / 60.0, c.bored_max)
         else:
             self.bored -= self.bored / c.bored_tau_s
-        self.W = max(self.Wd + self.H, 0.0)
+        self.W = max(self.Wd + self.drift, 0.0)
         return not (self.acted or self.moved)

@@ -9,7 +9,7 @@ not a patch::
     no_decrement = dataclasses.replace(CALIBRATED, vigil_per_min=0.0, vigil_rt_per_min=0.0)
     env = MATBEnv(operator_params=no_decrement)
 
-W is the operator's latent workload (its demand-driven part plus the hidden state H); "x response-time scale" means the value is stretched by
+W is the operator's latent workload (its demand-driven part plus the hidden drift); "x response-time scale" means the value is stretched by
 ``Operator._rt_scale`` (load and skill).
 """
 
@@ -83,13 +83,14 @@ class OperatorParams:
     ool_base_s: float = 2.0  # ... and sysmon and tracking at least this long after any handback (re-acquiring the task)
     auto_switch_s: float = 1.5  # a change of automation interrupts the operator this long (mode change)
     auto_switch_w: float = 0.05  # ... and adds this to the latent workload (reorienting)
-    # hidden operator state that task demand does not drive (issue 33): W = demand-driven part + H
+    # hidden operator state that task demand does not drive (issue 33): W = demand-driven part + drift; boredom
     drift_tau_s: float = 240.0  # arousal/fatigue drift: an Ornstein-Uhlenbeck process with this time constant ...
     drift_sd: float = 0.12  # ... and this stationary sd (x the participant's drift_scale)
     bored_w: float = 0.45  # a task automated while the demand-driven workload is below this ...
-    bored_per_min: float = 0.08  # ... raises H by this per minute (x the participant's boredom) ...
-    bored_tau_s: float = 180.0  # ... and H's boredom part decays with this time constant otherwise
+    bored_per_min: float = 0.08  # ... raises boredom by this per minute (x the participant's boredom) ...
+    bored_tau_s: float = 180.0  # ... and boredom decays with this time constant otherwise
     bored_max: float = 0.35
+    bored_slow: float = 1.0  # boredom b divides sysmon noticing and stretches response times by 1 + this * b
 
 
 #: The current calibration (the fifth, 2026-12-20; docs/matb-calibration.md).

@@ -1,4 +1,7 @@
-"""Physiology at 1 Hz from the latent workload, its 30 s window summaries, and the workload estimate.
+"""Physiology at 1 Hz from the operator's arousal, its 30 s window summaries, and the workload estimate.
+
+The input is ``Operator.arousal``: the latent workload W (its demand-driven part plus the hidden
+arousal/fatigue drift) less boredom's de-arousal (issue 33); "W" below means that input.
 
 Signals (shared/FACTS.md "Physiology under workload"), each ``base + gain * W`` plus an AR(1)
 physiological fluctuation and white sensor noise, with per-participant bases and gains
