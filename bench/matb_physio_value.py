@@ -33,7 +33,13 @@ from sklearn.model_selection import GroupKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
-from rlformulate.envs.matb import FARTHEST_TASK, FEATURE_GROUPS, FEATURES, MATBEnv, rule_based_action
+from rlformulate.envs.matb import (
+    FARTHEST_TASK,
+    FEATURE_GROUPS,
+    FEATURES,
+    MATBEnv,
+    rule_based_action,
+)
 from rlformulate.envs.matb.calibration import session_seeds
 from rlformulate.envs.matb.operator import TASKS
 
@@ -74,7 +80,7 @@ def information(x, w, groups, folds=5):
     sst = float(((w - w.mean()) ** 2).sum())
     sse = {k: float(((w - p) ** 2).sum()) for k, p in pred.items()}
     return {"r2_task": 1 - sse["task"] / sst, "r2_task_physio": 1 - sse["task+physio"] / sst,
-            "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": int(len(w))}
+            "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": len(w)}
 
 
 def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05):

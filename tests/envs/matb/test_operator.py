@@ -265,7 +265,12 @@ def test_the_tank_drift_the_operator_lets_pass_is_smallest_at_moderate_workload(
 def _operator(pid=0, seed=0, **params):
     from rlformulate.envs.matb.operator import Operator
     from rlformulate.envs.matb.randomness import RandomStream
-    from rlformulate.envs.matb.tasks import Communications, ResourceManagement, SystemMonitoring, Tracking
+    from rlformulate.envs.matb.tasks import (
+        Communications,
+        ResourceManagement,
+        SystemMonitoring,
+        Tracking,
+    )
 
     rs = RandomStream(np.random.default_rng(seed))
     op = Operator(Participant.draw(pid), rs, params=replace(CALIBRATED, **params),

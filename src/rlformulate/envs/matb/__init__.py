@@ -16,14 +16,20 @@ Simplifications (what a real MATB-II session has that this one does not):
 
 - the operator acts at 1 s resolution (system-monitoring presses at sub-second times); one
   focus at a time, with peripheral noticing and peripheral tracking control standing in for
-  split attention; no learning or fatigue over a session;
+  split attention; no learning over a session (time on task acts through the vigilance
+  decrement, and a slow arousal/fatigue drift and boredom under automation are hidden state:
+  ``operator``);
 - communications run at 1 s resolution; the radio is selected in one step and tuned at a
   constant rate (a held key); prompts carry no audio content beyond own/other;
-- physiology is a linear function of one latent workload plus AR(1) and sensor noise (no
-  circadian drift, artefacts or missing data); speech features are continuous even when the
+- physiology is a linear function of one arousal signal (latent workload less boredom) plus
+  AR(1) and sensor noise (no circadian drift, artefacts or missing data), its means
+  baseline-corrected against a 30 s rest; speech features are continuous even when the
   operator is silent; ambient noise only reacts to the prompt audio;
 - the workload estimate is a calibrated formula, not a trained model;
-- the scheduling and pump-status panels are not modelled; pump failures follow our own rate.
+- the scheduling and pump-status panels are not modelled; pump failures follow our own rate;
+- automation follows OpenMATB's solvers (``tasks``: sysmon armed at a failure's onset, keys
+  disabled while automated, resman's heuristic, comms at 80 ms per action); the differences
+  that remain are listed in each task's docstring.
 """
 
 from __future__ import annotations

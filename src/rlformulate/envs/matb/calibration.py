@@ -111,7 +111,7 @@ def calibration_table(results: Iterable[SessionResult], tolerance: float = 0.25)
             sim_se = sd / math.sqrt(len(v)) if len(v) > 1 else math.nan
             paper_se = p_sd / math.sqrt(PAPER_N)
             z = (mean - p_mean) / math.sqrt(sim_se ** 2 + paper_se ** 2)
-            rows.append({"metric": metric, "condition": cond, "sim_mean": mean, "sim_sd": sd, "n": int(len(v)),
+            rows.append({"metric": metric, "condition": cond, "sim_mean": mean, "sim_sd": sd, "n": len(v),
                          "paper_mean": p_mean, "paper_sd": p_sd, "rel_error": rel,
                          "pass": bool(abs(rel) <= tolerance),
                          "sim_se": sim_se, "paper_se": paper_se, "z": z, "consistent": bool(abs(z) <= 2.0),
