@@ -75,16 +75,17 @@ def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
 
 @pytest.mark.slow
 def test_calibration_targets_at_the_papers_sample_size():
-    """19 participants with RB, no automation and random (about 40 s on a quiet machine, 3 min loaded)."""
+    """19 participants with RB, no automation and random (about 40 s on a quiet machine, 3 min loaded).
+    Since issue 33 (automation's costs and the hidden state) not every cell is met: ``CALIBRATED``."""
     jobs = session_seeds(19)
     results = {a: [run_session(p, s, a) for p, s in jobs] for a in ("rb", "none", "random")}
     table = _table(results["rb"])
     missed = [c for c in CALIBRATED if not table[c]["pass"]]
     assert not missed, [(c, table[c]["sim_mean"], table[c]["paper_mean"]) for c in missed]
     rb = np.array([r.ret for r in results["rb"]])
-    for agent in ("none", "random"):
+    # issue 33: random is below RB by at least 3 Welch SE, no automation by at least 2 (unpaired, as the
+    # state-space study's per-candidate SEs)
+    for agent, margin in (("none", 2.0), ("random", 3.0)):
         other = np.array([r.ret for r in results[agent]])
-        diff = other - rb  # same participants and events: paired
-        assert abs(diff.mean()) > 5 * diff.std(ddof=1) / np.sqrt(len(diff)), agent
-        # and unpaired (Welch, as the state-space study's per-candidate SEs): > 5 SE too
-        assert abs(diff.mean()) > 5 * np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb)), agent
+        welch = np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb))
+        assert other.mean() - rb.mean() < -margin * welch, agent

@@ -31,40 +31,40 @@ class OperatorParams:
     deadband_px: float = 5.0  # no joystick input while the cursor is this close to the centre
     rt_load: float = 2.25  # response times stretch by 1 + rt_load * max(W - 0.3, 0) (and divide by skill)
     # perception (per simulated second)
-    notice_focus: float = 0.803  # a failure on the panel in focus
-    notice_light: float = 0.65  # x peripheral: a light failure outside the focus
+    notice_focus: float = 0.8  # a failure on the panel in focus
+    notice_light: float = 0.825  # x peripheral: a light failure outside the focus
     notice_scale: float = 0.16  # x peripheral: a scale failure outside the focus
     periph_load: float = 0.21  # peripheral glances (resman) fall by this share per unit of W
     sysmon_load: float = 0.8  # peripheral noticing of sysmon failures falls by this share per unit of W
     resman_glance: float = 0.35  # x peripheral: a glance at the tanks outside the focus
-    resman_dev: float = 310.0  # tank deviation from 2500 (units) at which resman becomes urgent, at moderate W ...
+    resman_dev: float = 242.0  # tank deviation from 2500 (units) at which resman becomes urgent, at moderate W ...
     resman_dev_load: float = 1000.0  # ... plus this per unit of W above resman_dev_w0 (busy: larger drifts pass)
     resman_dev_w0: float = 0.8
-    resman_dev_under: float = 400.0  # ... plus this per unit of W below resman_dev_wu (underload: a bored operator)
+    resman_dev_under: float = 154.0  # ... plus this per unit of W below resman_dev_wu (underload: a bored operator)
     resman_dev_wu: float = 0.55
     resman_awake_w: float = 0.32  # below this W glances at the tanks thin out in proportion (0: never)
     resman_band: float = 235.0  # the operator's pump hysteresis around 2500 (units), before skill and load
-    hear: float = 0.94  # an own prompt is heard with hear - hear_load * W
+    hear: float = 0.97  # an own prompt is heard with hear - hear_load * W
     hear_load: float = 0.0
-    comm_urgency: float = 3.5  # urgency of a heard prompt once it can be answered (comm_heard_s)
+    comm_urgency: float = 5.0  # urgency of a heard prompt once it can be answered (comm_heard_s)
     comm_heard_s: float = 6.0  # the prompt's frequency has been heard this long after its onset (the audio lasts 8 s)
     comm_ready_s: float = 0.0  # reaction time after that before answering (x response-time scale)
-    slip: float = 0.04  # chance to aim at a wrong frequency: slip + slip_load * max(W - 0.5, 0)
-    slip_load: float = 0.45
+    slip: float = 0.026  # chance to aim at a wrong frequency: slip + slip_load * max(W - 0.5, 0)
+    slip_load: float = 0.227
     tune_load: float = 1.1  # tuning speed divides by 1 + tune_load * max(W - 0.5, 0)
     # tracking control
-    track_gain: float = 0.05  # joystick deflection per px of error, in focus
-    track_gain_load: float = 1.25  # the gain divides by 1 + track_gain_load * max(W - track_w0, 0)
+    track_gain: float = 0.073  # joystick deflection per px of error, in focus
+    track_gain_load: float = 1.362  # the gain divides by 1 + track_gain_load * max(W - track_w0, 0)
     track_w0: float = 0.4
     track_periph: float = 0.35  # gain share while another task is in focus
     track_noise: float = 0.045  # motor noise sd (deflection) at W = 0 ...
-    track_noise_load: float = 0.32  # ... plus this per unit of W
+    track_noise_load: float = 0.318  # ... plus this per unit of W
     track_urgent: float = 0.38  # tracking urgency = error / (target radius within the two bounds below) - track_urgent
     track_urgent_px: float = 12.0
     track_urgent_max_px: float = 40.0  # a wide target circle is not left to drift to its edge
-    sysmon_rt_s: float = 1.381  # median time from noticing a failure to the key press (x response-time scale)
+    sysmon_rt_s: float = 1.109  # median time from noticing a failure to the key press (x response-time scale)
     sysmon_rt_sigma: float = 0.35  # its log-normal spread
-    scan_sysmon: float = 0.832  # chance per second with nothing urgent to look over the gauges (focus sysmon)
+    scan_sysmon: float = 0.839  # chance per second with nothing urgent to look over the gauges (focus sysmon)
     out_of_loop_s: float = 0.0  # after automation hands a task back, the operator ignores it this long
     resman_out_of_loop_s: float = 24.265  # the same for resource management alone (the larger of the two applies)
     sysmon_rt_load: float = 0.494  # sysmon presses stretch by 1 + this * max(W - 0.3, 0)
@@ -93,5 +93,6 @@ class OperatorParams:
     bored_slow: float = 1.0  # boredom b divides sysmon noticing and stretches response times by 1 + this * b
 
 
-#: The current calibration (the fifth, 2026-12-20; docs/matb-calibration.md).
+#: The current calibration (the sixth, issue 33, 2026-12-20: 13 constants refitted after automation's
+#: costs and the hidden state; docs/matb-calibration.md and NOTES-matb-sim.md).
 CALIBRATED = OperatorParams()
