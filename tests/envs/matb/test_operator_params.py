@@ -17,31 +17,35 @@ def test_operator_params_are_frozen():
     assert variant.vigil_per_min == 0.0 and CALIBRATED.vigil_per_min == 0.065  # a new value; the record is as it was
 
 
-def test_the_default_record_is_the_calibration_the_operator_had_as_class_attributes():
-    """Values of ``Operator``'s class attributes at 77c0ee9 (the fifth calibration), a few of the 49."""
-    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 49
+def test_the_default_record_is_the_sixth_calibration():
+    """The record at the sixth calibration (issue 33): 49 constants of the fifth (the class attributes
+    at 77c0ee9, 13 of them refitted) and 14 new ones (automation's costs, the hidden state)."""
+    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 63
     assert (CALIBRATED.tau_s, CALIBRATED.automated_residual, CALIBRATED.rt_load) == (15.0, 0.2, 2.25)
-    assert (CALIBRATED.notice_focus, CALIBRATED.sysmon_rt_s, CALIBRATED.scan_sysmon) == (0.803, 1.381, 0.832)
-    assert (CALIBRATED.resman_dev, CALIBRATED.resman_dev_load, CALIBRATED.resman_dev_wu) == (310.0, 1000.0, 0.55)
+    assert (CALIBRATED.notice_focus, CALIBRATED.sysmon_rt_s, CALIBRATED.scan_sysmon) == (0.8, 1.109, 0.839)
+    assert (CALIBRATED.resman_dev, CALIBRATED.resman_dev_load, CALIBRATED.resman_dev_wu) == (242.0, 1000.0, 0.55)
+    assert (CALIBRATED.sysmon_ool_s_per_min, CALIBRATED.ool_base_s, CALIBRATED.auto_switch_s) == (6.0, 2.0, 1.5)
+    assert (CALIBRATED.drift_sd, CALIBRATED.drift_tau_s, CALIBRATED.bored_per_min) == (0.2, 240.0, 0.08)
     assert (CALIBRATED.vigil_per_min, CALIBRATED.vigil_full_w, CALIBRATED.resman_out_of_loop_s) == (0.065, 0.858, 24.265)
     assert CALIBRATED.track_urgent_max_px == 40.0 and CALIBRATED.out_of_loop_s == 0.0
     assert CALIBRATED.tune_tenths_per_s == 20 and isinstance(CALIBRATED.tune_tenths_per_s, int)
 
 
-def test_a_short_session_is_bit_for_bit_the_one_before_the_move():
-    """``run_session(3, 12345, agent, block_s=60.0)`` at 77c0ee9, when the constants were class
-    attributes: the same random draws give exactly the same numbers (``==``, not approx)."""
+def test_a_short_session_is_bit_for_bit_the_sixth_calibrations():
+    """``run_session(3, 12345, agent, block_s=60.0)`` at the sixth calibration (issue 33; the numbers
+    of 77c0ee9 changed with OpenMATB's automation, its costs, the hidden state and the new r3
+    weights): the same random draws give exactly the same numbers (``==``, not approx)."""
     rb = run_session(3, 12345, "rb", block_s=60.0)
-    assert (rb.ret, rb.discounted) == (902.1678035843977, 604.9597880310039)
-    assert rb.values[("overall", "tracking_rmse_px")] == 19.35633176691625
-    assert rb.values[("overall", "sysmon_response_s")] == 4.389473684210523
-    assert rb.values[("overall", "resman_failure_pct")] == 7.142857142857143
-    assert rb.values[("NL", "comms_response_s")] == 10.800000000000011
+    assert (rb.ret, rb.discounted) == (711.656337541085, 458.1794195988717)
+    assert rb.values[("overall", "tracking_rmse_px")] == 20.797689146349025
+    assert rb.values[("overall", "sysmon_response_s")] == 4.1
+    assert rb.values[("overall", "resman_failure_pct")] == 0.0
+    assert rb.values[("NL", "comms_response_s")] == 13.800000000000011
     rnd = run_session(3, 12345, "random", block_s=60.0)
-    assert (rnd.ret, rnd.discounted) == (880.7430514586216, 596.1437696893536)
-    assert rnd.values[("overall", "tracking_rmse_px")] == 16.96177326550716
+    assert (rnd.ret, rnd.discounted) == (478.67228949784436, 300.4540157094427)
+    assert rnd.values[("overall", "tracking_rmse_px")] == 26.38573329386117
     none = run_session(3, 12345, "none", block_s=60.0, operator_params=CALIBRATED)
-    assert (none.ret, none.discounted) == (817.0473266660557, 539.3619626165993)
+    assert (none.ret, none.discounted) == (735.0828768839599, 470.03129918962577)
 
 
 def test_the_env_and_run_session_pass_the_record_to_the_operator():
