@@ -318,8 +318,8 @@ def test_a_change_of_automation_interrupts_the_operator():
 
 
 def test_hidden_drift_is_an_ou_process_that_the_agent_does_not_move():
-    a, _ = _operator(pid=1, seed=5)
-    b, _ = _operator(pid=1, seed=5)
+    a, _ = _operator(pid=1, seed=5, drift_sd=0.12)
+    b, _ = _operator(pid=1, seed=5, drift_sd=0.12)
     z = np.random.default_rng(6).standard_normal(2)  # the same stream a and b draw from
     k = 1.0 - 1.0 / 240.0
     sd = 0.12 * a.p.drift_scale
