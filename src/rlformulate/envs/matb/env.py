@@ -12,7 +12,8 @@ return to the operator.
 
 Observation: a flat float32 Box of named features (``FEATURES``), in three groups
 (``FEATURE_GROUPS``): ``task`` (task state over the last step, the operator's engagement, the
-current automation), ``physio`` (30 s window mean/sd/slope of seven signals, 5 s stride) and
+current automation), ``physio`` (30 s window mean/sd/slope of seven signals, 5 s stride; the
+means relative to the participant's resting baseline) and
 ``wl`` (the workload estimate). Counts and shares in ``task`` are over the last step.
 
 Reward: ``r3 = p * r1 + q * r2`` with the components and weights of ``rewards.py``;
@@ -48,6 +49,7 @@ from rlformulate.envs.matb.rewards import (
     R2_WEIGHTS,
     R3_PQ,
     REWARD_COMPONENTS,
+    comm_timeout_term,
     weighted_sum,
 )
 from rlformulate.envs.matb.schedule import DEFAULT_BLOCK_S, parse_schedule, plan_session
@@ -117,9 +119,9 @@ def _feature_bounds(half_size_px: float) -> tuple[np.ndarray, np.ndarray]:
     }
     lo = [-r if n.startswith("track_cursor") else 0.0 for n in TASK_FEATURES]
     hi = [float(high.get(n, 1.0)) for n in TASK_FEATURES]
-    for s_lo, s_hi in SENSOR_RANGES.values():  # mean, sd, slope
-        lo += [s_lo, 0.0, -(s_hi - s_lo)]
-        hi += [s_hi, s_hi - s_lo, s_hi - s_lo]
+    for s_lo, s_hi in SENSOR_RANGES.values():  # mean (change from the resting baseline), sd, slope
+        lo += [-(s_hi - s_lo), 0.0, -(s_hi - s_lo)]
+        hi += [s_hi - s_lo, s_hi - s_lo, s_hi - s_lo]
     n_ch = len(WL_FEATURES) - 1
     lo += [0.0] * (n_ch + 1)
     hi += [WL_CHANNEL_MAX] * n_ch + [WL_CHANNEL_MAX * n_ch]
@@ -188,9 +190,11 @@ class MATBEnv(gymnasium.Env):
         self.trk = Tracking(self.tracking_half_size_px, first.target_proportion)
         self.rm = ResourceManagement(first.leak_per_min)
         self.cm = Communications(self.rs)
-        self.op = Operator(self.person, self.rs, params=self.operator_params)
+        # the hidden drift's own stream: one draw here, so every agent meets the same drift
+        self.op = Operator(self.person, self.rs, params=self.operator_params,
+                           drift_rng=np.random.default_rng([pid, int(rng.integers(2**31))]))
         self.physio = PhysiologySimulator(self.person, rng)
-        self.physio.prime(self.op.W)
+        self.physio.prime(self.op.arousal)
         self.estimator = WorkloadEstimator(self.rs)
         self.estimator.calibrate(self.physio.features())
         self._t, self._auto, self._cursor, self._tank_s_out = 0.0, -1, [0, 0, 0], 0.0
@@ -214,7 +218,7 @@ class MATBEnv(gymnasium.Env):
         self.sm.reset_counters()
         self.cm.reset_counters()
         comp = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-        w, audio, engaged = [], [], [0.0] * 4
+        w, arousal, audio, engaged = [], [], [], [0.0] * 4
         err2 = in_target = idle = speaking = 0.0
         demand_sum = [0.0] * 4
         self._tank_s_out = 0.0
@@ -222,6 +226,7 @@ class MATBEnv(gymnasium.Env):
             s = self._second(self._t, auto, comp)
             self._t += 1.0
             w.append(self.op.W)
+            arousal.append(self.op.arousal)
             audio.append(s["audio"])
             err2 += s["err2"]
             in_target += s["in_target"]
@@ -231,7 +236,7 @@ class MATBEnv(gymnasium.Env):
                 engaged[self.op.focus] += 1.0 / DECISION_S
             demand_sum = [a + b for a, b in zip(demand_sum, s["demand"])]
         comp["sysmon_fixes"] = float(self.sm.hits + self.sm.auto_fixes)
-        self.physio.push(self.physio.generate(np.array(w), np.array(audio)))
+        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio)))  # physiology reads arousal
         stats = {"err2": err2 / DECISION_S, "in_target": in_target / DECISION_S, "audio": sum(audio) / DECISION_S,
                  "engaged": engaged, "idle": idle / DECISION_S, "speaking": speaking / DECISION_S,
                  "demand": tuple(d / DECISION_S for d in demand_sum)}
@@ -241,6 +246,7 @@ class MATBEnv(gymnasium.Env):
         truncated = self._t >= self.plan.duration_s - 1e-9
         info = self._info(comp, stats, condition)
         info["latent_workload_mean"] = float(np.mean(w))
+        info["hidden_state"] = float(self.op.H)
         return self.last_obs.copy(), float(reward), False, truncated, info
 
     # ------------------------------------------------------------------ one simulated second
@@ -288,7 +294,8 @@ class MATBEnv(gymnasium.Env):
         comp["sysmon_lights_out"] -= sm.lights_out
         comp["track_error"] -= err
         comp["resman_out_of_range"] -= oor
-        comp["comm_timeout"] -= max(cm.elapsed(t1) - 8.0, 0.0) * ok if cm.prompt is not None else 0.0
+        comp["comm_timeout"] += comm_timeout_term(cm.elapsed(t1) if cm.prompt is not None else None,
+                                                  cm.radio_ok, cm.freq_ok)
         comp["human_idle"] -= float(idle)
         comp["automation_on"] -= float(auto >= 0)
         comp["track_bonus"] += max(trk.max_error_px / 2.0 - err, 0.0)
