@@ -33,6 +33,28 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
+# The longest test files (their tests' total time in `make test`, 2026-12-20), in that order, before every other
+# file. `make test` runs `-n 2 --dist loadfile`: xdist hands whole files to the two workers in collection order, so a
+# long file collected last (the compose-stack test, tests/flows/test_stack.py) ran alone for its last 3 minutes
+# while the other core idled. Longest first keeps both cores busy to the end; the rest keep their order.
+LONGEST_FIRST = (
+    "tests/flows/test_dask_cluster.py", "tests/flows/test_schedules.py", "tests/flows/test_stack.py",
+    "tests/flows/test_state_space_flow.py", "tests/flows/test_concurrent_studies.py",
+    "tests/flows/test_reproducibility.py", "tests/flows/test_cli_run.py", "tests/flows/test_dask.py",
+    "tests/flows/test_failures.py", "tests/flows/test_mlflow_ui.py",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Collect the files of ``LONGEST_FIRST`` first, in its order (a stable sort: each file's tests keep theirs)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+
+    def key(item):
+        return rank.get(Path(str(item.fspath)).resolve().relative_to(config.rootpath).as_posix(), len(rank))
+
+    items.sort(key=key)
+
+
 def make_frame(lengths=(3, 4), ends=("terminal", "truncated"), action_size=4, seed=0) -> pd.DataFrame:
     """A small valid logged table: episodes of the given lengths and end kinds."""
     rng = np.random.default_rng(seed)
