@@ -55,11 +55,11 @@ test: $(STAMP) browser postgres
 	$(VENV)/bin/lint-imports  # the architecture contracts in pyproject.toml
 	# two workers, one test file each at a time: the suite is about half idle on one (servers, subprocesses);
 	# -rfEs: failures, errors and every skip with its reason at the end
-	$(PY) -m pytest -q -n 2 --dist loadfile --durations=15 -rfEs
+	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder --durations=15 -rfEs
 
 test-fast: $(STAMP)
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q -n 2 --dist loadfile -m "not slow" -rfEs
+	$(PY) -m pytest -q -n 2 --dist loadfile --no-loadscope-reorder -m "not slow" -rfEs
 
 # the documentation site (mkdocs.yml, docs/) into site/; --strict: a broken link or a missing page fails
 docs: $(STAMP)

@@ -36,7 +36,9 @@ def pytest_configure(config):
 # The longest test files (their tests' total time in `make test`, 2026-12-20), in that order, before every other
 # file. `make test` runs `-n 2 --dist loadfile`: xdist hands whole files to the two workers in collection order, so a
 # long file collected last (the compose-stack test, tests/flows/test_stack.py) ran alone for its last 3 minutes
-# while the other core idled. Longest first keeps both cores busy to the end; the rest keep their order.
+# while the other core idled. Longest first keeps both cores busy to the end; the rest keep their order. (xdist's
+# own default, --loadscope-reorder, sorts files by their number of tests, which puts that one-test file last:
+# the Makefile turns it off with --no-loadscope-reorder.)
 LONGEST_FIRST = (
     "tests/flows/test_dask_cluster.py", "tests/flows/test_schedules.py", "tests/flows/test_stack.py",
     "tests/flows/test_state_space_flow.py", "tests/flows/test_concurrent_studies.py",
