@@ -5,21 +5,25 @@ VENV := .venv
 PY := $(VENV)/bin/python
 BASE := $(VENV)/.installed-base
 STAMP := $(VENV)/.installed
+UV_PIN := uv==0.13.15
+UV := $(PY) -m uv
 
 .PHONY: install browser postgres demo test test-fast docs fuzz clean
 
 # the package and what it runs on: enough for `make demo`
 $(BASE): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	# torch first: the CPU wheel of exactly this version is on local disk (FACTS.md)
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e .
+	# torch first, by pip: pip's own configuration may point at a local CPU wheel of exactly this version
+	# (FACTS.md); a looser pin would fetch a multi-GB CUDA build. uv comes from PyPI in the same call.
+	$(PY) -m pip install --quiet torch==2.13.0 $(UV_PIN)
+	# the rest by uv: the same versions pip resolves (torch already satisfied), in seconds rather than
+	# pip's 1.5-2 minutes (docs/development.md, "Installing")
+	$(UV) pip install --quiet --python $(PY) -e .
 	touch $(BASE)
 
 # and the test extra (pytest, the Dask and Minari extras, selenium, the docs tools) for `make test` and `make docs`
 $(STAMP): $(BASE)
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(UV) pip install --quiet --python $(PY) -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)
