@@ -283,6 +283,15 @@ class FQEConfig(_FitSettings):
     n_steps_per_epoch: StepsPerEpoch = Field(2_000, description="Steps per epoch; the initial-state value is logged each epoch.")
     learning_rate: LearningRate = 1e-4
     target_update_interval: TargetUpdateInterval = 100
+    loss: Literal["huber", "squared"] = Field(
+        "huber", description="FQE's regression loss: 'huber' (d3rlpy's, beta 1) or 'squared', the least-squares "
+        "regression FQE is defined by (its fixed point is Q^pi; Huber's leans to the median of rare large rewards)."
+    )
+    target_tau: float | None = Field(
+        None, gt=0, le=1, description="Soft target updates: Polyak-average the target network by this much after "
+        "every step (target_update_interval is then ignored); null: hard copies every target_update_interval steps."
+    )
+    weight_decay: float = Field(0.0, ge=0, description="L2 penalty of FQE's Adam on the Q-network's weights.")
     ensemble: int = Field(
         1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
         "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."

@@ -111,6 +111,17 @@ def test_small_ensembles_run_batched(k):
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("update", [{"loss": "squared"}, {"target_tau": 0.05}, {"weight_decay": 1e-2}])
+def test_the_regression_options_run_batched_as_sequential_fits(update):
+    """loss, target_tau and weight_decay (rlformulate.ope.fqe.regression) mean the same in the batched model."""
+    mdp, data, space, obs = _setup()
+    policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
+    out = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update=update))
+    np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
+    plain = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update={"ensemble_mode": "batched"}))
+    assert np.max(np.abs(out["batched"][2] - plain["batched"][2])) > 1e-3  # the option changed the fit
+
+
 def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch):
     """Networks other than d3rlpy's plain MLP run through torch.func.vmap; forced here on the plain MLP."""
     from rlformulate.ope.fqe import batched

@@ -14,12 +14,14 @@ What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member b
 - target ``y = r + gamma * (1 - terminal) * Q_target(s', pi(s'))`` (or, for a stochastic target
   policy, ``sum_a pi(a | s') Q_target(s', a)``: ``rlformulate.ope.fqe.expected``), with ``pi(s')``
   computed once per transition as the fast trainer does (``TargetPolicyActions``);
-- loss: Huber (beta 1) of ``Q(s, a) - y``, the mean over the member's minibatch; the K members'
+- loss: Huber (beta 1) of ``Q(s, a) - y`` (or 0.5 (Q - y)^2 with ``loss: squared``,
+  ``rlformulate.ope.fqe.regression``), the mean over the member's minibatch; the K members'
   losses are summed, so each member's gradient is its own loss's gradient;
 - Adam with d3rlpy's defaults (lr from the config, betas (0.9, 0.999), eps 1e-8), fused as in the
   fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams;
 - a hard copy of the online weights into the target weights after the step whose grad step
-  (counted from 0) is a multiple of ``target_update_interval``.
+  (counted from 0) is a multiple of ``target_update_interval``, or with ``target_tau`` d3rlpy's
+  ``soft_sync`` after every step; ``weight_decay`` is Adam's L2 penalty, as d3rlpy's ``AdamFactory``.
 
 Each member starts where its sequential fit would: a d3rlpy ``DiscreteFQE`` is built for it after
 ``d3rlpy.seed(seed_k)`` (the same initial weights), the fitter's preamble is replayed (its shape
@@ -124,8 +126,10 @@ class _Member:
 class BatchedFQE:
     """K DiscreteFQE members, stacked; ``step(indices)`` is one d3rlpy FQE update of every member."""
 
-    def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int):
+    def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int,
+                 loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0):
         self.members, self.gamma, self.interval = members, float(gamma), int(target_update_interval)
+        self.loss, self.tau = loss, tau
         modules = [_QValues(m.fqe.impl.modules.q_funcs[0]) for m in members]
         params, buffers = stack_module_state(modules)
         self.params = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
@@ -136,7 +140,7 @@ class BatchedFQE:
             base = copy.deepcopy(modules[0]).to("meta")
             self._vmapped = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)))  # (K, B, D) -> (K, B, A)
         self.optim = torch.optim.Adam(list(self.params.values()), lr=learning_rate, betas=(0.9, 0.999), eps=1e-8,
-                                      weight_decay=0.0, amsgrad=False, fused=True)
+                                      weight_decay=float(weight_decay), amsgrad=False, fused=True)
         # all members' transitions in one table; member k's rows start at offsets[k]
         self.table = torch.cat([m.sampler.table for m in members])
         self.slices = members[0].sampler._slices
@@ -165,12 +169,19 @@ class BatchedFQE:
         q = self._q(self.params, self.buffers, obs).gather(2, actions.long())  # (K, B, 1)
         y = rewards + self.gamma * v_next * (1 - terminals)
         diff = y - q
-        huber = torch.where(diff.detach().abs() < 1.0, 0.5 * diff**2, diff.abs() - 0.5)
-        losses = huber.mean(dim=(1, 2))  # (K,)
+        if self.loss == "squared":
+            per = 0.5 * diff**2
+        else:
+            per = torch.where(diff.detach().abs() < 1.0, 0.5 * diff**2, diff.abs() - 0.5)
+        losses = per.mean(dim=(1, 2))  # (K,)
         self.optim.zero_grad()
         losses.sum().backward()
         self.optim.step()
-        if self.grad_step % self.interval == 0:
+        if self.tau is not None:  # d3rlpy's soft_sync after every step (target_update_interval 1)
+            with torch.no_grad():
+                for name, p in self.params.items():
+                    self.target[name].mul_(1 - self.tau).add_(self.tau * p)
+        elif self.grad_step % self.interval == 0:
             with torch.no_grad():
                 for name, p in self.params.items():
                     self.target[name].copy_(p)
@@ -242,7 +253,8 @@ def fit_fqe_batched(
     if len(datasets) != len(seeds) or not datasets:
         raise ValueError(f"fit_fqe_batched needs one seed per dataset; got {len(datasets)} and {len(seeds)}")
     members = [_Member(make_fqe(policy, cfg, gamma), ds, s) for ds, s in zip(datasets, seeds)]
-    model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval)
+    model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval, loss=cfg.loss,
+                       tau=cfg.target_tau, weight_decay=cfg.weight_decay)
     logger = D3RLPyLogger(algo=members[0].fqe, adapter_factory=logger_adapter or NoopAdapterFactory(),
                           experiment_name="fqe", n_steps_per_epoch=cfg.n_steps_per_epoch, with_timestamp=False)
     init_obs = torch.as_tensor(np.asarray(initial_observations, dtype=np.float32))

@@ -7,25 +7,28 @@ from rlformulate.training.epochs import encoder_factory
 
 
 def make_fqe(policy, cfg: FQEConfig, gamma: float):
-    """An unfitted d3rlpy DiscreteFQE for ``policy`` under ``cfg`` (the expected-target one for a stochastic policy)."""
-    from d3rlpy.ope import DiscreteFQE
+    """An unfitted DiscreteFQE for ``policy`` under ``cfg``: d3rlpy's, extended by ``rlformulate.ope.fqe.regression``.
+
+    A stochastic policy gets the expected target; ``cfg.loss``, ``cfg.target_tau`` and ``cfg.weight_decay``
+    choose the regression loss, soft target updates and the Adam L2 penalty (the defaults are d3rlpy's FQE).
+    """
     from d3rlpy.ope import FQEConfig as D3FQEConfig
+    from d3rlpy.optimizers import AdamFactory
 
-    from rlformulate.ope.fqe.expected import (
-        ExpectedDiscreteFQE,
-        StochasticTarget,
-        is_stochastic,
-    )
+    from rlformulate.ope.fqe.expected import StochasticTarget, is_stochastic
+    from rlformulate.ope.fqe.regression import TunedDiscreteFQE
 
-    stochastic = is_stochastic(policy)
-    return (ExpectedDiscreteFQE if stochastic else DiscreteFQE)(
-        algo=StochasticTarget(policy) if stochastic else policy,
+    return TunedDiscreteFQE(
+        algo=StochasticTarget(policy) if is_stochastic(policy) else policy,
         config=D3FQEConfig(
             learning_rate=cfg.learning_rate,
             batch_size=cfg.batch_size,
             gamma=gamma,
-            target_update_interval=cfg.target_update_interval,
+            target_update_interval=1 if cfg.target_tau is not None else cfg.target_update_interval,
             encoder_factory=encoder_factory(cfg.hidden_units),
+            optim_factory=AdamFactory(weight_decay=cfg.weight_decay),
         ),
         device="cpu:0",
+        loss=cfg.loss,
+        tau=cfg.target_tau,
     )
