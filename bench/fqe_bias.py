@@ -113,11 +113,11 @@ def main() -> None:
     heur_logged = HeuristicPolicy(idx).predict(union)
 
     def cql_on(seed):
-        c, d, pl, r = (cfg, dataset, plan, rewards) if seed == args.seed else study(seed)
+        c, d, _, r = (cfg, dataset, plan, rewards) if seed == args.seed else study(seed)
         return fit_cql(to_mdp_dataset(offline_observations(space, d.frame, c.seed), d, r), c.train_for("S_orig"),
                        c.gamma, c.seed)
 
-    def make(name):  # (policy on the union space for FQE, policy on S_orig for rollouts, probs on the data or None)
+    def make(name):  # (the policy on the union space for FQE, the same policy on S_orig for rollouts)
         if name == "heuristic":
             return ProjectedPolicy(HeuristicPolicy(np.arange(8)), idx), HeuristicPolicy(np.arange(8))
         if name.startswith("heuristic_eps"):
