@@ -172,6 +172,13 @@ class CandidateConfig(StrictModel):
     )
 
 
+class FeatureGroupConfig(StrictModel):
+    """A feature group of the study's own (``candidates.groups``): base columns and derived features."""
+
+    features: list[str] = Field(default_factory=list, description="Base feature columns of the logged table.")
+    derived: list[DerivedFeatureConfig] = Field(default_factory=list, description="Derived features.")
+
+
 class GroupCandidatesConfig(StrictModel):
     """``candidates: {from_groups: ...}``: one candidate state space per combination of feature groups."""
 
@@ -181,6 +188,10 @@ class GroupCandidatesConfig(StrictModel):
         "(task+physio)."
     )
     include_random: bool = Field(False, description="Also the uniform-random baseline, named 'random'.")
+    groups: dict[str, FeatureGroupConfig] | None = Field(
+        None, description="Feature groups of the study's own, in order (e.g. {position: {features: [x, y]}, noise: "
+        "{derived: [...]}}), used instead of the dataset's groups. Default: the dataset's groups."
+    )
 
 
 class RewardConfig(StrictModel):

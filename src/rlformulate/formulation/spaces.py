@@ -152,6 +152,8 @@ def group_candidates(spec: GroupCandidatesConfig, groups: list[str]) -> list[dic
     ``all_combinations``: every non-empty combination, smaller ones first, groups in the dataset's order.
     Raises ConfigError naming an unknown or repeated group.
     """
+    if spec.groups is not None:
+        groups = list(spec.groups)
     if spec.from_groups == "all_combinations":
         combos = [list(c) for k in range(1, len(groups) + 1) for c in itertools.combinations(groups, k)]
     else:
@@ -165,7 +167,11 @@ def group_candidates(spec: GroupCandidatesConfig, groups: list[str]) -> list[dic
                                       f"has groups {groups}")
                 if g in combo[:j]:
                     raise ConfigError(f"candidates.from_groups[{i}][{j}]: group {g!r} is listed twice")
-    out = [{"name": "+".join(c), "groups": list(c)} for c in combos]
+    if spec.groups is None:
+        out = [{"name": "+".join(c), "groups": list(c)} for c in combos]
+    else:  # the study's own groups: their columns and derived features, in the groups' order
+        out = [{"name": "+".join(c), "features": [f for g in c for f in spec.groups[g].features],
+                "derived": [d.model_dump() for g in c for d in spec.groups[g].derived]} for c in combos]
     if spec.include_random:
         out.append({"name": "random", "policy": "random"})
     return out

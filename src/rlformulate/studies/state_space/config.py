@@ -15,6 +15,7 @@ from rlformulate.config.sections import (
     SelectionConfig,
     StudyBase,
 )
+from rlformulate.config.search import SearchConfig, check_search
 from rlformulate.data.schemas import dataset_groups
 from rlformulate.formulation.spaces import group_candidates
 
@@ -25,12 +26,17 @@ class StudyConfig(StudyBase):
     kind: Literal["state_space"] = Field(description="Study kind: one page per kind in the docs (docs/studies/).")
     candidates: list[CandidateConfig] = Field(
         min_length=1, description="Candidate state spaces: a list, or {from_groups: all_combinations / [[task], "
-        "[task, physio]], include_random: false}, one candidate per combination of feature groups, named after its "
-        "groups (task+physio)."
+        "[task, physio]], include_random: false, groups: {position: {features: [x, y]}, ...}}, one candidate per "
+        "combination of feature groups (the dataset's, or `groups` of the study's own), named after its groups "
+        "(task+physio)."
     )
     reward: RewardConfig = Field(default_factory=RewardConfig, description="Reward used for training and OPE.")
     train: CQLConfig = Field(default_factory=CQLConfig, description="Offline RL agent per candidate.")
     selection: SelectionConfig = Field(default_factory=SelectionConfig, description="Selection rule.")
+    search: SearchConfig = Field(
+        default_factory=SearchConfig, description="Every candidate at full budget (exhaustive), or successive halving "
+        "over them with Optuna's pruners (docs/studies/state-space.md)."
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -65,6 +71,7 @@ class StudyConfig(StudyBase):
                 first = err.errors()[0]
                 loc = ".".join(map(str, first["loc"]))
                 raise ValueError(f"candidates[{i}].train.{loc}: {first['msg']}") from None
+        check_search(self.search, self.train.n_steps, self.train.n_steps_per_epoch)
         return self
 
     def train_for(self, name: str) -> CQLConfig:
