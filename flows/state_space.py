@@ -21,6 +21,7 @@ from rlformulate.flows.runtime import (
     retry_unless_diverged,
     run_study_flow,
 )
+from rlformulate.flows.state_space_search import search_candidates
 from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.state_space import (
@@ -41,6 +42,13 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
     dataset = sources.open_dataset(config.dataset, Path(dataset_path))
     session = for_workers(config, dataset, session, artifact_root)  # on Dask: the dataset by content
 
+    plan = plan_study(config, dataset)
+    if config.search.adaptive:  # rungs of successive halving, Optuna's pruner deciding who trains on
+        entries, search = search_candidates(config, dataset_path, session, str(study_dir), plan)
+        result = build_result(config, entries, dataset, session.mlflow_info(), session.prefect_info(),
+                              plan.union.columns)
+        return record_selection({**result, "search": search}, str(study_dir)).result
+
     names = [c.name for c in config.candidates]
     keys = [session.keys[n] for n in names]
     options = dict(retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
@@ -58,7 +66,6 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
             futures[names[i]] = assess.submit(names[i], keys[i], done, config, dataset_path, session, str(study_dir))
     wait(list(futures.values()))
 
-    plan = plan_study(config, dataset)
     entries = gather(names, [futures[n] for n in names], session, config, "candidate",
                      space_of=lambda name: plan.spaces[name], study_dir=str(study_dir))
 

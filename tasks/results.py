@@ -15,6 +15,7 @@ library function returns as a dict, which ``result.json`` records unchanged:
 | ``train-candidate`` | :class:`TrainedCandidate` |
 | ``prepare-policies`` | :class:`PolicyPair` (pi+ and pi-, each a :class:`PreparedPolicy`) |
 | ``prepare-behavior`` | :class:`BehaviorProbabilities` |
+| ``train-rung`` | :class:`RungRecord` |
 | ``assess-candidate``, ``evaluate-reward``, ``evaluate-policy``, ``run-session`` | :class:`CandidateEntry` |
 | ``record-*`` | :class:`RecordedResult` |
 """
@@ -44,6 +45,14 @@ class TrainedCandidate:
     def to_dict(self) -> dict:
         """As ``state_space.assess_in_child_run`` takes it."""
         return asdict(self)
+
+
+@dataclass(frozen=True)
+class RungRecord:
+    """One rung of a search candidate: its score, checkpoint, child run and steps spent (``state_space.rungs``);
+    at the last rung also its ``result.json`` entry."""
+
+    record: dict
 
 
 @dataclass(frozen=True)

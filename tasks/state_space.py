@@ -18,7 +18,7 @@ from rlformulate.studies import state_space
 from rlformulate.studies.state_space import StudyConfig
 from rlformulate.studies.state_space.plan import open_state_space_session
 from rlformulate.tasks.context import current_flow_run, tracking_handle
-from rlformulate.tasks.results import CandidateEntry, RecordedResult, TrainedCandidate
+from rlformulate.tasks.results import CandidateEntry, RecordedResult, RungRecord, TrainedCandidate
 from rlformulate.tasks.worker import setup_worker
 
 
@@ -63,6 +63,27 @@ def assess_candidate(name: str, key: str, trained: TrainedCandidate, config: Stu
         policy = localize_policy({**policy, "status": "finished"}, worker_dir(work_dir), session.tracking_uri)
     return CandidateEntry(state_space.assess_in_child_run(config, name, dataset, tracking_handle(session), policy,
                                                           key))
+
+
+@task(name="train-rung", task_run_name="rung-{rung}-{name}", cache_policy=NO_CACHE)
+def train_rung(name: str, key: str, rung: int, config: StudyConfig, dataset_path: str, session: StudySession,
+               work_dir: str, previous: dict | None = None, run_id: str | None = None) -> RungRecord:
+    """One rung of a search: CQL from the candidate's last checkpoint up to the rung's steps, then its score.
+
+    Not cached by Prefect: the search's Optuna storage records every finished rung (``state_space.search``).
+    ``previous`` is the last rung's checkpoint as an entry (``policy_dir``, ``mlflow_run_id``): a worker that
+    does not see the flow's disk fetches it from the child run.
+    """
+    from rlformulate.studies.state_space.rungs import rung_in_child_run
+
+    setup_worker(config)
+    dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
+    previous_dir = None
+    if previous is not None:
+        previous_dir = localize_policy({**previous, "status": "finished"}, worker_dir(work_dir),
+                                       session.tracking_uri)["policy_dir"]
+    return RungRecord(rung_in_child_run(config, name, dataset, tracking_handle(session), rung, worker_dir(work_dir),
+                                        key, previous_dir, run_id))
 
 
 @task(name="record-selection", cache_policy=NO_CACHE)

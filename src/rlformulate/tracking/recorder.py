@@ -20,8 +20,9 @@ class MLflowRecorder:
     def metrics(self, metrics: Mapping[str, float], step: int = 0) -> None:
         log_metrics(self.tracking_uri, self.run_id, metrics, step=step)
 
-    def adapter(self, prefix: str) -> MLflowAdapterFactory:
-        return MLflowAdapterFactory(self.tracking_uri, self.run_id, prefix, self.timings)
+    def adapter(self, prefix: str, epoch_offset: int = 0, params: bool = True) -> MLflowAdapterFactory:
+        """d3rlpy's logger into this run; a continued fit passes the epochs logged before and ``params=False``."""
+        return MLflowAdapterFactory(self.tracking_uri, self.run_id, prefix, self.timings, epoch_offset, params)
 
     def artifact(self, local_path: str, artifact_path: str | None = None) -> None:
         log_artifact(self.tracking_uri, self.run_id, local_path, artifact_path)
@@ -40,7 +41,7 @@ class NullRecorder:
 
     def metrics(self, metrics, step: int = 0) -> None: ...
 
-    def adapter(self, prefix: str):
+    def adapter(self, prefix: str, epoch_offset: int = 0, params: bool = True):
         import d3rlpy
 
         return d3rlpy.logging.NoopAdapterFactory()
