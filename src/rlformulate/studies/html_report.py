@@ -54,6 +54,11 @@ def html_report(result: dict, plots_dir: Path) -> str:
                   f"{mlflow.get('parent_run_id')})",
         "Prefect": ", ".join(f"{k} {v}" for k, v in (result.get("prefect") or {}).items() if v),
     }
+    if result.get("search"):
+        from rlformulate.studies.state_space.report import search_budget_text
+
+        facts["search"] = f"{result['search']['strategy']}, rungs at {result['search']['rungs']} CQL steps; " \
+                          + search_budget_text(result["search"])
     chances = p_best_of(result)
     if chances:
         replicates = result.get("p_best_replicates")

@@ -60,6 +60,7 @@ def render_state_space(result: dict, console: Console | None = None) -> None:
                           f"{100 * conv['drift']:.0f}% over its last {conv['window']} epochs; tolerance "
                           f"{100 * conv['tolerance']:.0f}%)")
     _render_utilization(rows, console)
+    _render_search(result, console)
     for e in rows:
         if e["status"] == "failed":
             console.print(f"[red]{e['name']} failed:[/red] {e['error']}")
@@ -93,3 +94,33 @@ def _render_utilization(rows: list[dict], console: Console) -> None:
         table.add_row(name, *[("undefined" if su[g] is None or su[g] != su[g] else f"{su[g]:.1%}")
                               if g in su else "-" for g in groups])  # undefined: the agent uses no feature
     console.print(table)
+
+
+def search_budget_text(search: dict) -> str:
+    """One line: the steps a search spent against an exhaustive search's."""
+    b = search["budget"]
+    return (f"budget: {b['steps']:,} steps (CQL {b['cql_steps']:,}, FQE {b['fqe_steps']:,}) of an exhaustive "
+            f"search's {b['exhaustive_steps']:,} ({100 * b['fraction']:.0f}%)")
+
+
+def _render_search(result: dict, console: Console) -> None:
+    """The rungs of a search (``search:`` successive_halving or hyperband): each candidate's score per rung."""
+    search = result.get("search")
+    if not search:
+        return
+    rungs = search["rungs"]
+    table = Table(title=f"search: {search['strategy']} (reduction factor {search['reduction_factor']}), "
+                        f"FQE score after each rung")
+    table.add_column("candidate")
+    for k, steps in enumerate(rungs):
+        table.add_column(f"rung {k} ({steps:,} steps)", justify="right")
+    table.add_column("outcome")
+    by_best = sorted(search["candidates"].items(), key=lambda kv: (-len(kv[1]["rungs"]),
+                                                                   -(kv[1]["rungs"] or [{"score": 0}])[-1]["score"]))
+    for name, c in by_best:
+        scores = {r["rung"]: r["score"] for r in c["rungs"]}
+        outcome = (f"pruned after rung {c['pruned_at_rung']}" if c["state"] == "pruned"
+                   else "through every rung" if c["state"] == "complete" else "not finished")
+        table.add_row(name, *[_fmt(scores.get(k), 3) for k in range(len(rungs))], outcome)
+    console.print(table)
+    console.print(search_budget_text(search))
