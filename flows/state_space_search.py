@@ -54,8 +54,10 @@ def search_candidates(config, dataset_path: str, session, study_dir: str, plan) 
             failed[name] = failed_entry(name, error, run_id, plan.spaces[name])
         decisions = book.decide(rung)
         close_decided(book, decisions, session.tracking_uri)
-        kept = len(book.alive(rung + 1)) if rung + 1 < len(book.steps) else len(decisions)
-        print(f"rung {rung} ({book.steps[rung]} steps): {len(todo)} trained, {kept} go on")
+        if rung + 1 < len(book.steps):
+            print(f"rung {rung} ({book.steps[rung]} steps): {len(todo)} trained, {len(book.alive(rung + 1))} go on")
+        else:
+            print(f"rung {rung} ({book.steps[rung]} steps, the last): {len(todo)} trained and assessed")
     end_stale_children(session)  # runs a killed execution left RUNNING (a rung it never finished)
     entries = [_entry(book, name, failed, session, config, plan) for name in book.names]
     log_budget(book, session.tracking_uri, session.parent_run_id)
