@@ -98,7 +98,7 @@ def _reports(db: Path) -> dict[str, dict[int, float]]:
 
 @pytest.mark.slow
 def test_sigkill_mid_rung_then_rerun_trains_nothing_that_had_finished(tmp_path, shared_api):
-    sets = [a for s in TINY + SEARCH + ["name=search-crash", "runtime.max_workers=1"] for a in ("--set", s)]
+    sets = [a for s in TINY + SEARCH + ["name=search-crash", "runtime.task_runner=thread"] for a in ("--set", s)]
     proc = _cli("run", str(QUICK), *sets, cwd=tmp_path)
     study_dir = tmp_path / "outputs/search-crash"
     deadline, before = time.time() + 400, {}
