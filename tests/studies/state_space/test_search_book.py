@@ -104,3 +104,18 @@ def test_hyperband_decides_with_its_own_pruner(tmp_path):
         book.record(n, record(n, 0, SCORES[n], book.steps))
     decisions = book.decide(0)
     assert len(decisions) == 9 and decisions["c1"] == "promoted"
+
+
+def test_the_search_configs_have_31_and_63_candidates():
+    root = QUICK.parents[2]
+    lunar = load_config(root / "configs/lunarlander/state_space.search.yaml")
+    assert len(lunar.candidates) == 31 and lunar.search.strategy == "successive_halving"
+    full = next(c for c in lunar.candidates if c.name == "position+velocity+angle+legs+noise")
+    assert full.features == ["x", "y", "vx", "vy", "angle", "angular_velocity", "left_leg", "right_leg"]
+    assert [d.name for d in full.derived] == ["noise_0", "noise_1"]
+    assert next(c for c in lunar.candidates if c.name == "noise").features == []
+    assert rung_steps(lunar) == [2000, 6000, 18000]
+    matb = load_config(root / "configs/matb/state_space.search.yaml")
+    assert len(matb.candidates) == 63
+    every = next(c for c in matb.candidates if c.name == "sysmon+tracking+resman+comm+physio+wl")
+    assert len(every.features) == len(set(every.features)) == 33 + 21 + 6  # every MATB feature once
