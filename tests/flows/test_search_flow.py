@@ -12,8 +12,11 @@ import jsonschema
 import optuna
 import pytest
 from mlflow import MlflowClient
+from rich.console import Console
 
 from rlformulate.flows.state_space import run_state_space_study
+from rlformulate.studies.html_report import html_report
+from rlformulate.studies.state_space.report import render_state_space
 from rlformulate.studies.state_space.search import PRUNED_TAG
 from tests.flows.tiny import QUICK, TINY, tiny_config
 
@@ -75,6 +78,16 @@ def test_rung_scores_pruned_tags_and_the_budget_are_in_mlflow(tmp_path, monkeypa
     assert parent.metrics["search.fraction"] == pytest.approx(budget["steps"] / 2400, abs=1e-4)
     assert budget["fraction"] < 1
     assert parent.tags["rlformulate.search"] == "successive_halving"
+
+    console = Console(record=True, width=200)  # what `rlformulate report` prints, and the HTML report
+    render_state_space(result, console)
+    text = console.export_text()
+    assert "rung 2 (400 steps)" in text and f"{budget['steps']:,} steps" in text and "2,400" in text
+    for name, c in by.items():
+        if c["status"] == "pruned":
+            assert f"pruned after rung {c['search']['pruned_at_rung']}" in text
+    page = html_report(result, out / cfg.name)
+    assert "successive_halving, rungs at [100, 200, 400]" in page and "rung 1 (200 steps)" in page
 
 
 def _cli(*args, cwd):
