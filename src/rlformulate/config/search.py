@@ -41,7 +41,7 @@ class SearchConfig(StrictModel):
         "always the full assessment."
     )
     storage: str | None = Field(
-        None, description="Optuna RDB storage URL (e.g. postgresql://user:pass@host/optuna on the team stack). "
+        None, description="Optuna RDB storage URL (e.g. postgresql+psycopg://user:pass@host/optuna on the team stack). "
         f"Default: ${STORAGE_ENV}, else sqlite:///<output_dir>/<study>/optuna.db beside the MLflow store."
     )
 
