@@ -98,4 +98,4 @@ def execute(cfg, out: Path, uri: str, parent_run_id: str | None = None) -> int:
     result = state.result()
     render(result)
     print(f"result: {out / cfg.name / 'result.json'}\nmlflow: {uri}  (rlformulate ui --output-dir {out})")
-    return EXIT_OK if all(e["status"] in ("finished", "pruned") for e in result["candidates"]) else EXIT_FAILED
+    return EXIT_OK if all(e["status"] == "finished" for e in result["candidates"]) else EXIT_FAILED

@@ -19,7 +19,6 @@ from rlformulate.studies.state_space.search import (
     SearchBook,
     close_decided,
     log_budget,
-    pruned_entry,
 )
 from rlformulate.tasks.state_space import train_rung
 
@@ -59,16 +58,19 @@ def search_candidates(config, dataset_path: str, session, study_dir: str, plan) 
         else:
             print(f"rung {rung} ({book.steps[rung]} steps, the last): {len(todo)} trained and assessed")
     end_stale_children(session)  # runs a killed execution left RUNNING (a rung it never finished)
-    entries = [_entry(book, name, failed, session, config, plan) for name in book.names]
+    # result.json's candidates are those the search finished (or that failed): a pruned one has no estimate of
+    # its own, and the search section records its rungs and where it stopped (the result's shared contract
+    # knows only finished and failed candidates)
+    entries = [e for name in book.names if (e := _entry(book, name, failed, session, config, plan)) is not None]
     log_budget(book, session.tracking_uri, session.parent_run_id)
     return entries, book.summary()
 
 
-def _entry(book: SearchBook, name: str, failed: dict, session, config, plan) -> dict:
+def _entry(book: SearchBook, name: str, failed: dict, session, config, plan) -> dict | None:
     if name in failed:
         return failed[name]
     if book.state(name) == "PRUNED":
-        return pruned_entry(book, name, plan.spaces[name].columns)
+        return None
     entry = book.entry(name)
     if entry is None:  # neither pruned nor through the last rung: a rung before failed in an earlier execution
         return failed_entry(name, "the search did not finish this candidate; rerun continues it",

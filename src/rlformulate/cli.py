@@ -36,7 +36,7 @@ examples:
   rlformulate report outputs/lunarlander-state-space-quick        # the ranked table again
   rlformulate ui                                                  # browse the runs in MLflow
 
-exit codes: 0 every candidate finished (or a search pruned it); 1 at least one failed (partial results written);
+exit codes: 0 every candidate finished (a search's pruned candidates are in result.json's search section); 1 at least one failed (partial results written);
 2 the config or dataset was rejected before any training.
 "rlformulate COMMAND --help" says more about each command."""
 

@@ -51,14 +51,15 @@ def test_rung_scores_pruned_tags_and_the_budget_are_in_mlflow(tmp_path, monkeypa
     client = MlflowClient(uri)
     kids = children(client, result)
     assert set(kids) == {"pos", "vel", "rest", "pos+vel+rest"} and {r.info.status for r in kids.values()} == {"FINISHED"}
-    by = {c["name"]: c for c in result["candidates"]}
+    by = {c["name"]: c for c in result["candidates"]}  # the candidates through every rung; no pruned one
     for name, run in kids.items():
         rungs = search["candidates"][name]["rungs"]
         history = client.get_metric_history(run.info.run_id, "search.rung_score")
         assert [(m.step, m.value) for m in sorted(history, key=lambda m: m.step)] == \
             [(r["steps"], pytest.approx(r["score"])) for r in rungs]  # one point per rung it trained, at its steps
-        if by[name]["status"] == "pruned":
-            k = by[name]["search"]["pruned_at_rung"]
+        if search["candidates"][name]["state"] == "pruned":
+            assert name not in by
+            k = search["candidates"][name]["pruned_at_rung"]
             assert run.data.tags[PRUNED_TAG] == str(k) and len(rungs) == k + 1 and k < 2
             assert run.data.tags["rlformulate.pruned_at_steps"] == str(search["rungs"][k])
         else:
@@ -66,8 +67,9 @@ def test_rung_scores_pruned_tags_and_the_budget_are_in_mlflow(tmp_path, monkeypa
             assert by[name]["ope"]["fqe"]["value"] == pytest.approx(rungs[-1]["score"])  # the last rung: the full FQE
             # CQL continued across rungs: its epochs run on from one rung to the next (1..4 of 100 steps)
             assert sorted(m.step for m in client.get_metric_history(run.info.run_id, "cql.loss")) == [1, 2, 3, 4]
-    statuses = [c["status"] for c in result["candidates"]]
-    assert "pruned" in statuses and "finished" in statuses and result["selected"] in by
+    states = [c["state"] for c in search["candidates"].values()]
+    assert "pruned" in states and "complete" in states and result["selected"] in by
+    assert {c["status"] for c in result["candidates"]} == {"finished"}
     reached = {n: len(c["rungs"]) for n, c in search["candidates"].items()}
     budget = search["budget"]
     assert budget["cql_steps"] == sum(search["rungs"][k - 1] for k in reached.values())
@@ -83,9 +85,9 @@ def test_rung_scores_pruned_tags_and_the_budget_are_in_mlflow(tmp_path, monkeypa
     render_state_space(result, console)
     text = console.export_text()
     assert "rung 2 (400 steps)" in text and f"{budget['steps']:,} steps" in text and "2,400" in text
-    for name, c in by.items():
-        if c["status"] == "pruned":
-            assert f"pruned after rung {c['search']['pruned_at_rung']}" in text
+    for name, c in search["candidates"].items():
+        if c["state"] == "pruned":
+            assert f"pruned after rung {c['pruned_at_rung']}" in text
     page = html_report(result, out / cfg.name)
     assert "successive_halving, rungs at [100, 200, 400]" in page and "rung 1 (200 steps)" in page
 
@@ -133,7 +135,7 @@ def test_sigkill_mid_rung_then_rerun_trains_nothing_that_had_finished(tmp_path, 
     for path, mtime in done.items():  # no checkpoint written before the kill was written again
         assert path.stat().st_mtime_ns == mtime, f"{path.parent.name} was trained again"
     result = json.loads((study_dir / "result.json").read_text())
-    assert {c["status"] for c in result["candidates"]} <= {"finished", "pruned"}
+    assert {c["status"] for c in result["candidates"]} == {"finished"}
     kids = children(MlflowClient(f"sqlite:///{tmp_path / 'outputs/mlflow.db'}"), result)
     assert "RUNNING" not in {r.info.status for r in kids.values()}
 
@@ -148,7 +150,7 @@ def test_the_search_runs_on_a_local_dask_cluster(tmp_path):
     assert "LocalCluster" in proc.stdout + proc.stderr
     result = json.loads((tmp_path / "outputs/search-dask/result.json").read_text())
     assert result["search"]["rungs"] == [100, 200, 400]
-    assert {c["status"] for c in result["candidates"]} <= {"finished", "pruned"} and result["selected"]
+    assert {c["status"] for c in result["candidates"]} == {"finished"} and result["selected"]
     kids = children(MlflowClient(f"sqlite:///{tmp_path / 'outputs/mlflow.db'}"), result)
     assert all(r.data.tags["rlformulate.worker"].startswith("tcp://127.0.0.1:") for r in kids.values())
     for name, c in result["search"]["candidates"].items():  # every rung after the first continued a checkpoint

@@ -215,13 +215,6 @@ def close_decided(book: SearchBook, decisions: dict[str, str], tracking_uri: str
         tracking.end_run(tracking_uri, run_id, "FINISHED")
 
 
-def pruned_entry(book: SearchBook, name: str, features: list[str]) -> dict:
-    """``result.json``'s entry of a candidate the pruner stopped: no estimate of its own, its rung scores."""
-    return {"name": name, "status": "pruned", "reused": False, "mlflow_run_id": book.run_id(name),
-            "features": features, "ope": {}, "ground_truth": None, "error": None,
-            "search": {"rungs": book.rungs_of(name), "pruned_at_rung": book.attrs(name)["pruned_at_rung"]}}
-
-
 def log_budget(book: SearchBook, tracking_uri: str, parent_run_id: str) -> dict:
     """The parent run's record of the search: its settings as params, the steps spent against an exhaustive search's."""
     from rlformulate import tracking

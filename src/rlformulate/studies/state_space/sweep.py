@@ -90,7 +90,7 @@ def dope_metrics(result: dict) -> dict:
 def seed_entry(seed: int, result: dict) -> dict:
     """One seed's row of ``sweep.json`` from its study's ``result.json``."""
     verdict = result.get("verdict") or {}
-    finished = all(c["status"] in ("finished", "pruned") for c in result["candidates"])
+    finished = all(c["status"] == "finished" for c in result["candidates"])
     return {
         "seed": seed, "status": "finished" if finished else "incomplete",
         "parent_run_id": result["mlflow"]["parent_run_id"], "pick": result.get("selected"),
