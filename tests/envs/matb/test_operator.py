@@ -347,3 +347,29 @@ def test_automation_in_underload_builds_boredom_that_decays_in_manual_work():
     op.W = 0.2
     assert op._rt_scale() == pytest.approx((1.0 + 1.0 * b) / op.p.skill)
     assert op.arousal == pytest.approx(op.W - b)  # and physiology shows lower arousal
+
+
+def test_past_the_workload_red_line_seconds_are_lost_to_overload():
+    """OperatorParams.overload_*: P(lost second) = min(gain * max(W - red line, 0), max), on its own stream."""
+    op, tasks = _operator(seed=3, overload_w=1.2, overload_gain=1.0, overload_max=0.6, drift_sd=0.0)
+    for w, p in ((1.0, 0.0), (1.2, 0.0), (1.5, 0.3), (1.6, 0.4), (2.5, 0.6)):  # 1.0 * (W - 1.2), capped at 0.6
+        op.W = w
+        assert op.overload_p() == pytest.approx(p)
+    # the lapse uniforms: a child of the drift stream's seed (seed + 1 in _operator), one per second
+    u = np.random.default_rng(np.random.default_rng(4).bit_generator.seed_seq.spawn(1)[0]).random(40)
+    trk = tasks[1]
+    lost = []
+    for t in range(40):
+        op.W = 1.5  # p = 0.3
+        trk.x, trk.y = 60.0, 0.0
+        op.begin_second(float(t), *tasks, auto=-1)
+        lost.append(op.lapsed)
+        if op.lapsed:
+            assert op.joystick(trk, False) == (0.0, 0.0) and not op.acted
+    assert lost == [bool(x < 0.3) for x in u]
+    assert 0 < sum(lost) < 40
+    calm, tasks2 = _operator(seed=3, overload_w=1.2, overload_gain=1.0, drift_sd=0.0)
+    for t in range(40):  # below the red line no second is lost
+        calm.W = 1.2
+        calm.begin_second(float(t), *tasks2, auto=-1)
+        assert not calm.lapsed

@@ -45,6 +45,22 @@ issue 33) scales
 the demand-driven part: the same task state loads people differently, which physiology shows
 and task features do not.
 
+**Overload beyond the red line** (issue 33): above a workload ``overload_w`` the operator's
+resources are exhausted and performance does not degrade gracefully but breaks down: each
+second is *lost* (no key press is scheduled, no pump toggled, no radio action, no joystick
+input; perception and the focus go on) with probability
+``min(overload_gain * max(W - overload_w, 0), overload_max)``. Beyond the zone of adaptability
+performance collapses (Hancock & Warm 1989, the extended-U); once demand exceeds the resources
+available, performance falls steeply rather than linearly (Wickens 2008, multiple resources and
+mental workload; Grier et al. 2008, "The red-line of workload"; Young, Brookhuis, Wickens &
+Hancock 2015). This is why adaptive automation is invoked at high workload (Parasuraman,
+Sheridan & Wickens 2000) and why, without automation, overload is costly. Because the hidden
+drift is part of W, whether the operator is past the red line is partly visible only in
+physiology, which is why psychophysiological triggers of adaptive automation were built
+(Byrne & Parasuraman 1996; Prinzel, Freeman, Scerbo, Mikulka & Pope 2000, on MATB). The lapse
+draws come from their own stream, split from the drift's, so every agent meets the same
+uniforms in a session and the operator's other draws are those of the code before.
+
 **Automation's costs to the operator** (issue 33):
 
 - *return to manual* (out of the loop): when automation hands a task back after ``d``
@@ -77,11 +93,11 @@ docs/matb-calibration.md gives each changed constant's values and why.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
 from rlformulate.envs.matb.operator_params import CALIBRATED, OperatorParams
+from rlformulate.envs.matb.participant import TASKS, Participant, task_demand
 from rlformulate.envs.matb.randomness import RandomStream
 from rlformulate.envs.matb.tasks import (
     Communications,
@@ -92,81 +108,6 @@ from rlformulate.envs.matb.tasks import (
 
 __all__ = ["TASKS", "Operator", "Participant", "task_demand"]
 
-#: Task order used by actions (1 + index), engagement features and demands.
-TASKS: tuple[str, ...] = ("sysmon", "tracking", "resman", "comm")
-
-
-@dataclass(frozen=True)
-class Participant:
-    """Individual differences of one simulated participant (drawn from its id alone).
-
-    Physiological numbers follow shared/FACTS.md: heart rate 78-86 bpm with 7-11 bpm between
-    people, RMSSD 45-59 ms falling with workload (more reliably than heart rate rises),
-    respiration 17-19 breaths/min; gains are per unit of latent workload.
-    """
-
-    pid: int
-    skill: float  # 1 = average: control gain and response speed
-    wl_sensitivity: float  # multiplies task demand in the latent workload
-    rest_tendency: float  # chance per free second to rest rather than track
-    peripheral: float  # chance per second to notice a light failure outside the focus
-    hr_base: float  # bpm
-    hr_gain: float  # bpm per unit W (some people ~0)
-    hrv_base: float  # RMSSD, ms
-    hrv_gain: float  # ms per unit W (negative)
-    resp_base: float  # breaths/min
-    resp_gain: float
-    posture_base: float  # forward trunk inclination, degrees
-    posture_gain: float
-    pitch_base: float  # speech F0, Hz
-    pitch_gain: float
-    intensity_base: float  # speech intensity, dB
-    intensity_gain: float
-    noise_base: float  # ambient noise at the microphone, dB(A)
-    drift_scale: float = 1.0  # x drift_sd: the amplitude of the hidden arousal/fatigue drift
-    boredom: float = 1.0  # x bored_per_min: how fast automation in underload erodes attention
-
-    @classmethod
-    def draw(cls, pid: int) -> Participant:
-        r = np.random.default_rng([int(pid), 0x4D415442])
-        n = r.normal
-        return cls(
-            pid=int(pid),
-            skill=float(np.clip(n(1.0, 0.15), 0.6, 1.4)),
-            wl_sensitivity=float(np.clip(math.exp(n(0.0, 0.2)), 0.6, 1.6)),
-            rest_tendency=float(r.uniform(0.05, 0.3)),
-            peripheral=float(np.clip(n(0.55, 0.1), 0.3, 0.8)),
-            hr_base=float(n(78.0, 9.0)),
-            hr_gain=float(max(n(7.0, 3.0), 0.0)),
-            hrv_base=float(max(n(65.0, 12.0), 25.0)),
-            hrv_gain=float(min(n(-20.0, 5.0), -5.0)),
-            resp_base=float(n(16.3, 1.5)),
-            resp_gain=float(max(n(2.5, 0.8), 0.3)),
-            posture_base=float(n(8.0, 4.0)),
-            posture_gain=float(n(3.0, 1.5)),
-            pitch_base=float((120.0 if r.uniform() < 0.5 else 210.0) + n(0.0, 15.0)),
-            pitch_gain=float(max(n(10.0, 4.0), 0.0)),
-            intensity_base=float(n(62.0, 3.0)),
-            intensity_gain=float(max(n(2.0, 1.0), 0.0)),
-            noise_base=float(n(45.0, 2.0)),
-            drift_scale=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
-            boredom=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
-        )
-
-
-def task_demand(
-    sysmon: SystemMonitoring, tracking: Tracking, resman: ResourceManagement, comm: Communications, t: float
-) -> tuple[float, float, float, float]:
-    """Momentary demand of each task (before automation), in latent-workload units."""
-    d_sys = 0.08 + 0.18 * len(sysmon.failing)
-    err = min(tracking.error_px / (0.5 * tracking.half_size_px), 1.0)
-    d_trk = 0.10 + 0.25 * (1.0 - tracking.target_proportion) + 0.15 * err
-    dev = min((resman.out_of_range(0) + resman.out_of_range(1)) / 500.0, 1.0)
-    failed = sum(1 for s in resman.pump if s < 0)
-    d_res = 0.05 + 0.20 * resman.leak_per_min / 1200.0 + 0.15 * dev + 0.05 * failed
-    busy = comm.prompt is not None or comm.audio_playing(t)
-    d_com = 0.02 + 0.30 * busy
-    return d_sys, d_trk, d_res, d_com
 
 
 class Operator:
@@ -183,6 +124,9 @@ class Operator:
         # the hidden drift's own stream (default: from the participant), apart from ``rng`` so it
         # does not depend on what the agent does
         self._drift_rng = drift_rng if drift_rng is not None else np.random.default_rng([person.pid, 0xD21F])
+        # the overload lapses' uniforms: a child of the drift's seed (its state is untouched)
+        self._lapse_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])
+        self.lapsed = False  # the last second was lost to overload
         self.W = self.Wd = w0  # latent workload, and its demand-driven part
         self.drift = self.bored = 0.0  # the hidden state H = drift + bored
         self._auto_start = 0.0
@@ -358,12 +302,20 @@ class Operator:
         start = t + max(0.0 if focus == self.focus else c.switch_s, interrupt)
         self.dwell = self.dwell + 1 if focus == self.focus else 0
         self.focus = focus
+        self.lapsed = float(self._lapse_rng.random()) < self.overload_p()
+        if self.lapsed:  # past the red line: this second is lost
+            return
         if focus == 0:
             self._act_sysmon(t, start, sm)
         elif focus == 2:
             self._act_resman(rm)
         elif focus == 3:
             self._act_comm(t, start, cm)
+
+    def overload_p(self) -> float:
+        """The chance that the coming second is lost to overload (at the current W)."""
+        c = self.params
+        return min(c.overload_gain * max(self.W - c.overload_w, 0.0), c.overload_max)
 
     def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:
         c = self.params
@@ -431,7 +383,7 @@ class Operator:
         if self._interrupt_left > 0:
             self._interrupt_left -= 1
             return 0.0, 0.0
-        if tracking_automated or self.focus == -1 or self._trk_out:
+        if tracking_automated or self.focus == -1 or self._trk_out or self.lapsed:
             return 0.0, 0.0
         c = self.params
         gain = c.track_gain * self.p.skill / (1.0 + c.track_gain_load * max(self.W - c.track_w0, 0.0))

@@ -91,8 +91,14 @@ class OperatorParams:
     bored_tau_s: float = 180.0  # ... and boredom decays with this time constant otherwise
     bored_max: float = 0.35
     bored_slow: float = 1.0  # boredom b divides sysmon noticing and stretches response times by 1 + this * b
+    # overload beyond the workload red line (issue 33, margins): a second is lost (no key press, toggle, radio
+    # action or joystick input) with probability min(overload_gain * max(W - overload_w, 0), overload_max)
+    # (chosen on the README's 19 among 6 settings, 2026-12-21; 0 gain = the sixth calibration's operator)
+    overload_w: float = 1.2
+    overload_gain: float = 1.0
+    overload_max: float = 0.6
 
 
-#: The current calibration (the sixth, issue 33, 2026-12-20: 13 constants refitted after automation's
-#: costs and the hidden state; docs/matb-calibration.md and NOTES-matb-sim.md).
+#: The current calibration (the seventh, issue 33, 2026-12-21: the sixth's 13 constants refitted after
+#: automation's costs and the hidden state, plus overload beyond the red line; docs/matb-calibration.md).
 CALIBRATED = OperatorParams()
