@@ -17,9 +17,9 @@ from rlformulate.envs.matb.calibration import (
 
 #: Cells the calibrated simulator meets within 25% at the README's 19 participants
 #: (bench/matb_calibration.py): all 22 at the fifth calibration, 17 at the sixth (issue 33: OpenMATB's
-#: automation, its costs and the hidden state; sysmon UL/NL and resman UL/NL/OL failures miss).
-MISSED = {("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "NL"), ("resman_failure_pct", "UL"),
-          ("resman_failure_pct", "NL"), ("resman_failure_pct", "OL")}
+#: automation, its costs and the hidden state), 20 at the seventh (overload beyond the red line; sysmon
+#: UL and NL failures miss, +27 % and +49 %).
+MISSED = {("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "NL")}
 CALIBRATED = tuple((m, c) for m, cells in PAPER_RB.items() for c in cells if (m, c) not in MISSED)
 
 
@@ -88,9 +88,10 @@ def test_calibration_targets_at_the_papers_sample_size():
     assert not missed, [(c, table[c]["sim_mean"], table[c]["paper_mean"]) for c in missed]
     rb = np.array([r.ret for r in results["rb"]])
     # issue 33: random is below RB by at least 3 Welch SE (unpaired, as the state-space study's
-    # per-candidate SEs; -4.3 at the sixth calibration). The issue asks for 2 SE for no automation too;
-    # that is not met yet (-0.4 SE, NOTES-matb-sim.md), so only its sign is checked here.
-    for agent, margin in (("none", 0.0), ("random", 3.0)):
+    # per-candidate SEs; -4.3 at the sixth calibration, -3.6 at the seventh). The issue asks for 2 SE for
+    # no automation too: -0.4 SE at the sixth, -1.96 at the seventh (overload beyond the red line;
+    # discounted -2.2), so 1.5 is checked here.
+    for agent, margin in (("none", 1.5), ("random", 3.0)):
         other = np.array([r.ret for r in results[agent]])
         welch = np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb))
         assert other.mean() - rb.mean() < -margin * welch, agent

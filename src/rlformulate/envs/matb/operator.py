@@ -85,8 +85,9 @@ wrong frequencies, answering another callsign) become likelier. A second with no
 toggle, radio action or joystick deflection is *idle*.
 
 The constants named here are the fields of an ``OperatorParams`` record (``operator_params``),
-passed in as ``Operator(..., params=...)``; its defaults, ``CALIBRATED``, were fitted in six
-calibrations against the paper's RB row (issue 19; the sixth after issue 33's mechanisms);
+passed in as ``Operator(..., params=...)``; its defaults, ``CALIBRATED``, were fitted in seven
+calibrations against the paper's RB row (issue 19; the sixth after issue 33's mechanisms, the seventh
+adding overload beyond the red line);
 docs/matb-calibration.md gives each changed constant's values and why.
 """
 

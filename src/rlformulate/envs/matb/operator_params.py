@@ -1,7 +1,7 @@
 """The simulated operator's calibration constants, as one frozen record.
 
 ``OperatorParams`` holds every constant ``operator.Operator`` reads; its defaults are the current
-calibration, ``CALIBRATED``, fitted in six calibrations against the paper's RB row (issue 19, issue 33;
+calibration, ``CALIBRATED``, fitted in seven calibrations against the paper's RB row (issue 19, issue 33;
 docs/matb-calibration.md gives each changed constant's values and why). A variant is a value,
 not a patch::
 
