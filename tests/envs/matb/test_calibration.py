@@ -72,8 +72,9 @@ def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
     rt = [table[("sysmon_response_s", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
     assert rt[0] < rt[2] < rt[1]  # as in the paper, NL's responses are the slowest (vigilance decrement)
     track = [table[("tracking_rmse_px", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
-    # tracking is worst under load, as in the paper; unlike the paper (24.3 / 31.9 px) NL and OL are about
-    # equal here (26.1 / 26.3 px at 19 participants): RB automates tracking and comms more in OL
+    # tracking is worst under load, as in the paper; at the sixth calibration NL and OL were about equal
+    # (26.1 / 26.3 px at 19 participants), at the seventh (the red line) they have the paper's order
+    # (30.1 / 33.9 px; the paper 24.3 / 31.9)
     assert track[0] < min(track[1], track[2])
 
 
