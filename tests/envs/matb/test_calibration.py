@@ -64,8 +64,9 @@ def _table(results):
 def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
     """Four RB sessions: cells with little between-participant spread stay within 25% of the paper."""
     table = _table([run_session(p, s, "rb") for p, s in session_seeds(4)])
-    for cell in [("tracking_rmse_px", c) for c in ("NL", "overall")] + [
-            ("sysmon_response_s", c) for c in ("UL", "OL", "overall")] + [
+    # (tracking left out since the seventh calibration: NL 34.6 and overall 34.3 px at these 4, 30.1 and 29.5
+    # at the README's 19 (+24 %, +13 %): the red line spreads tracking, sd 5.0 -> 8.8 px in NL)
+    for cell in [("sysmon_response_s", c) for c in ("UL", "OL", "overall")] + [
             ("comms_response_s", c) for c in ("NL", "OL", "overall")]:
         # (resman overall left out since issue 33: 8.0 % at these 4, 5.3 % at the README's 19, paper 5.4 %)
         assert table[cell]["pass"], (cell, table[cell]["sim_mean"], table[cell]["paper_mean"])

@@ -17,10 +17,12 @@ def test_operator_params_are_frozen():
     assert variant.vigil_per_min == 0.0 and CALIBRATED.vigil_per_min == 0.065  # a new value; the record is as it was
 
 
-def test_the_default_record_is_the_sixth_calibration():
-    """The record at the sixth calibration (issue 33): 49 constants of the fifth (the class attributes
-    at 77c0ee9, 13 of them refitted) and 14 new ones (automation's costs, the hidden state)."""
-    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 63
+def test_the_default_record_is_the_seventh_calibration():
+    """The record at the seventh calibration (issue 33): 49 constants of the fifth (the class attributes
+    at 77c0ee9, 13 of them refitted in the sixth), 14 new in the sixth (automation's costs, the hidden
+    state) and 3 in the seventh (overload beyond the red line)."""
+    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 66
+    assert (CALIBRATED.overload_w, CALIBRATED.overload_gain, CALIBRATED.overload_max) == (1.2, 1.0, 0.6)
     assert (CALIBRATED.tau_s, CALIBRATED.automated_residual, CALIBRATED.rt_load) == (15.0, 0.2, 2.25)
     assert (CALIBRATED.notice_focus, CALIBRATED.sysmon_rt_s, CALIBRATED.scan_sysmon) == (0.8, 1.109, 0.839)
     assert (CALIBRATED.resman_dev, CALIBRATED.resman_dev_load, CALIBRATED.resman_dev_wu) == (242.0, 1000.0, 0.55)
