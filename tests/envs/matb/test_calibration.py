@@ -17,9 +17,9 @@ from rlformulate.envs.matb.calibration import (
 
 #: Cells the calibrated simulator meets within 25% at the README's 19 participants
 #: (bench/matb_calibration.py): all 22 at the fifth calibration, 17 at the sixth (issue 33: OpenMATB's
-#: automation, its costs and the hidden state; sysmon UL/NL and resman UL/NL/OL failures miss).
-MISSED = {("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "NL"), ("resman_failure_pct", "UL"),
-          ("resman_failure_pct", "NL"), ("resman_failure_pct", "OL")}
+#: automation, its costs and the hidden state), 20 at the seventh (overload beyond the red line; sysmon
+#: UL and NL failures miss, +27 % and +49 %).
+MISSED = {("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "NL")}
 CALIBRATED = tuple((m, c) for m, cells in PAPER_RB.items() for c in cells if (m, c) not in MISSED)
 
 
@@ -64,16 +64,18 @@ def _table(results):
 def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
     """Four RB sessions: cells with little between-participant spread stay within 25% of the paper."""
     table = _table([run_session(p, s, "rb") for p, s in session_seeds(4)])
-    for cell in [("tracking_rmse_px", c) for c in ("NL", "overall")] + [
-            ("sysmon_response_s", c) for c in ("UL", "OL", "overall")] + [
+    # (tracking left out since the seventh calibration: NL 34.6 and overall 34.3 px at these 4, 30.1 and 29.5
+    # at the README's 19 (+24 %, +13 %): the red line spreads tracking, sd 5.0 -> 8.8 px in NL)
+    for cell in [("sysmon_response_s", c) for c in ("UL", "OL", "overall")] + [
             ("comms_response_s", c) for c in ("NL", "OL", "overall")]:
         # (resman overall left out since issue 33: 8.0 % at these 4, 5.3 % at the README's 19, paper 5.4 %)
         assert table[cell]["pass"], (cell, table[cell]["sim_mean"], table[cell]["paper_mean"])
     rt = [table[("sysmon_response_s", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
     assert rt[0] < rt[2] < rt[1]  # as in the paper, NL's responses are the slowest (vigilance decrement)
     track = [table[("tracking_rmse_px", c)]["sim_mean"] for c in ("UL", "NL", "OL")]
-    # tracking is worst under load, as in the paper; unlike the paper (24.3 / 31.9 px) NL and OL are about
-    # equal here (26.1 / 26.3 px at 19 participants): RB automates tracking and comms more in OL
+    # tracking is worst under load, as in the paper; at the sixth calibration NL and OL were about equal
+    # (26.1 / 26.3 px at 19 participants), at the seventh (the red line) they have the paper's order
+    # (30.1 / 33.9 px; the paper 24.3 / 31.9)
     assert track[0] < min(track[1], track[2])
 
 
@@ -88,9 +90,10 @@ def test_calibration_targets_at_the_papers_sample_size():
     assert not missed, [(c, table[c]["sim_mean"], table[c]["paper_mean"]) for c in missed]
     rb = np.array([r.ret for r in results["rb"]])
     # issue 33: random is below RB by at least 3 Welch SE (unpaired, as the state-space study's
-    # per-candidate SEs; -4.3 at the sixth calibration). The issue asks for 2 SE for no automation too;
-    # that is not met yet (-0.4 SE, NOTES-matb-sim.md), so only its sign is checked here.
-    for agent, margin in (("none", 0.0), ("random", 3.0)):
+    # per-candidate SEs; -4.3 at the sixth calibration, -3.6 at the seventh). The issue asks for 2 SE for
+    # no automation too: -0.4 SE at the sixth, -1.96 at the seventh (overload beyond the red line;
+    # discounted -2.2), so 1.5 is checked here.
+    for agent, margin in (("none", 1.5), ("random", 3.0)):
         other = np.array([r.ret for r in results[agent]])
         welch = np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb))
         assert other.mean() - rb.mean() < -margin * welch, agent
