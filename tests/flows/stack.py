@@ -17,8 +17,10 @@ import sys
 import tempfile
 import time
 import urllib.request
+from collections.abc import Callable
 from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 import yaml
 
@@ -84,14 +86,68 @@ def wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 180)
 @contextmanager
 def service(cmd: list[str], env: dict[str, str], log: Path, cwd: Path | None = None):
     """A server process from ``cmd`` (its executable taken from this venv), stopped on exit."""
-    exe = BIN / cmd[0] if (BIN / cmd[0]).exists() else shutil.which(cmd[0])
-    with open(log, "ab") as fh:
-        proc = subprocess.Popen([str(exe), *cmd[1:]], env={**os.environ, **env}, stdout=fh, stderr=subprocess.STDOUT,
-                                cwd=cwd, start_new_session=True)
-    try:
-        yield proc
-    finally:
-        _stop_group(proc)
+    with Server(cmd, env, log, cwd) as server:
+        yield server.proc
+
+
+class Server:
+    """A server process that a test can kill and start again (same command, environment, port and log)."""
+
+    def __init__(self, cmd: list[str], env: dict[str, str], log: Path, cwd: Path | None = None):
+        self.cmd, self.env, self.log, self.cwd = cmd, env, log, cwd
+        self.proc: subprocess.Popen | None = None
+
+    def start(self) -> subprocess.Popen:
+        exe = BIN / self.cmd[0] if (BIN / self.cmd[0]).exists() else shutil.which(self.cmd[0])
+        with open(self.log, "ab") as fh:
+            self.proc = subprocess.Popen([str(exe), *self.cmd[1:]], env={**os.environ, **self.env}, stdout=fh,
+                                         stderr=subprocess.STDOUT, cwd=self.cwd, start_new_session=True)
+        return self.proc
+
+    def kill(self) -> None:
+        """SIGKILL to the server and every process it started (its session), as when its container dies."""
+        try:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        self.proc.wait()
+
+    def stop(self) -> None:
+        """SIGTERM, then SIGKILL what is left after 30 s (``docker stop``)."""
+        _stop_group(self.proc)
+
+    def __enter__(self) -> Server:
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def session_usage(leader: int) -> tuple[int, int, float]:
+    """``(RSS, PSS, CPU seconds)``, summed over the live processes of ``leader``'s session (a server and its workers).
+
+    PSS shares each shared page among the processes that map it, so it does not count PostgreSQL's
+    shared buffers once per backend as the RSS sum does. CPU is user + system time so far.
+    """
+    rss = pss = 0
+    cpu = 0.0
+    tick = os.sysconf("SC_CLK_TCK")
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[3]) != leader:  # field 6 of /proc/<pid>/stat: the session id
+                continue
+            rollup = (stat.parent / "smaps_rollup").read_text().splitlines()
+            cpu += (int(fields[11]) + int(fields[12])) / tick  # fields 14 and 15: utime, stime
+        except (OSError, IndexError, ValueError):
+            continue  # the process exited meanwhile
+        for line in rollup:
+            key, _, value = line.partition(":")
+            if key in ("Rss", "Pss"):
+                kb = int(value.split()[0]) * 1024
+                rss, pss = (rss + kb, pss) if key == "Rss" else (rss, pss + kb)
+    return rss, pss, cpu
 
 
 def _stop_group(proc: subprocess.Popen) -> None:
@@ -126,11 +182,21 @@ def prefect_server(home: Path, env: dict[str, str] | None = None):
         yield url
 
 
+class Cluster(NamedTuple):
+    """What ``postgres_cluster`` yields."""
+
+    port: int
+    password: str
+    sql: Callable[..., str]  # sql(statement, db="postgres") -> psql's unaligned output
+    restart: Callable[[], None]  # pg_ctl restart -m fast: every connection is closed
+    postmaster: Callable[[], int]  # the server's pid (its session holds every backend)
+
+
 @contextmanager
 def postgres_cluster():
     """A throwaway PostgreSQL cluster on 127.0.0.1, run as the `postgres` user when we are root.
 
-    Yields ``(port, password, run_sql)``; the databases are made as the compose file's postgres
+    Yields a :class:`Cluster`; the databases are made as the compose file's postgres
     service makes them (``POSTGRES_DB=prefect`` and ``docker/postgres-init.sql``).
     """
     bindir = postgres_bindir()  # skips, or fails under CI=true, naming PostgreSQL when it is missing
@@ -148,11 +214,17 @@ def postgres_cluster():
     def run(*cmd: str, check: bool = True) -> subprocess.CompletedProcess:
         return subprocess.run([*as_user, *cmd], capture_output=True, text=True, check=check, cwd=base)
 
+    def pg_ctl(action: str, *extra: str) -> None:
+        run(str(bindir / "pg_ctl"), "-D", str(data), "-l", str(base / "postgres.log"), "-w", "-t", "60", "-o",
+            f"-p {port} -k {base} -c listen_addresses=127.0.0.1", *extra, action)
+
+    def postmaster() -> int:
+        return int((data / "postmaster.pid").read_text().split()[0])
+
     try:
         run(str(bindir / "initdb"), "-D", str(data), "-U", "postgres", "--auth=scram-sha-256",
             f"--pwfile={pwfile}", "-E", "UTF8")
-        run(str(bindir / "pg_ctl"), "-D", str(data), "-l", str(base / "postgres.log"), "-w", "-t", "60", "-o",
-            f"-p {port} -k {base} -c listen_addresses=127.0.0.1", "start")
+        pg_ctl("start")
         env = {"PGPASSWORD": password}
 
         def sql(statement: str, db: str = "postgres") -> str:
@@ -168,7 +240,7 @@ def postgres_cluster():
             body = "\n".join(line for line in statement.splitlines() if not line.strip().startswith("--")).strip()
             if body:
                 sql(body)
-        yield port, password, sql
+        yield Cluster(port, password, sql, lambda: pg_ctl("restart", "-m", "fast"), postmaster)
     finally:
         run(str(bindir / "pg_ctl"), "-D", str(data), "-m", "immediate", "stop", check=False)
         shutil.rmtree(base, ignore_errors=True)
