@@ -74,10 +74,15 @@ services:
       MLFLOW_FLASK_SERVER_SECRET_KEY: "${MLFLOW_FLASK_SERVER_SECRET_KEY:?set MLFLOW_FLASK_SERVER_SECRET_KEY in .env}"
       MLFLOW_AUTH_ADMIN_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
       MLFLOW_AUTH_ADMIN_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
+      MLFLOW_AUTH_CONFIG_PATH: "${MLFLOW_AUTH_CONFIG:-/etc/mlflow/auth.ini}"  # caches credential checks (see the file)
+      # no job runner: its eight huey consumers (GenAI scorers, trace archival; nothing rlformulate uses)
+      # held 2.1 GiB (PSS) of the server's 2.2 and slowed every restart
+      MLFLOW_SERVER_ENABLE_JOB_EXECUTION: "false"
     working_dir: ${MLFLOW_AUTH_DIR:-/mlflow-auth}  # basic-auth's user store: sqlite:///basic_auth.db, relative
     volumes:
       - mlflow-artifacts:/mlartifacts
       - mlflow-auth:/mlflow-auth
+      - ./docker/mlflow-auth.ini:/etc/mlflow/auth.ini:ro
     user: root  # the named volumes are created root-owned
     ports:
       - "127.0.0.1:${MLFLOW_PORT:-5000}:${MLFLOW_PORT:-5000}"
@@ -99,6 +104,11 @@ services:
       MLFLOW_TRACKING_URI: "http://${MLFLOW_HOST:-mlflow}:${MLFLOW_PORT:-5000}"
       MLFLOW_TRACKING_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
       MLFLOW_TRACKING_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
+      # the clients' own retries, so a study waits out a server restart (docs/guides/scheduling.md):
+      # MLflow's backoff waits about 4, 8, 16, 32, 64, 120 s; Prefect's 2, 4, ... 128 s
+      MLFLOW_HTTP_REQUEST_MAX_RETRIES: "7"
+      MLFLOW_HTTP_REQUEST_BACKOFF_FACTOR: "2"
+      PREFECT_CLIENT_MAX_RETRIES: "7"
     volumes:
       - outputs:/app/outputs  # collected datasets, run.json and Prefect's persisted results
     depends_on:

@@ -40,7 +40,7 @@ def pytest_configure(config):
 # own default, --loadscope-reorder, sorts files by their number of tests, which puts that one-test file last:
 # the Makefile turns it off with --no-loadscope-reorder.)
 LONGEST_FIRST = (
-    "tests/flows/test_dask_cluster.py", "tests/flows/test_schedules.py", "tests/flows/test_stack.py",
+    "tests/flows/test_stack.py", "tests/flows/test_dask_cluster.py", "tests/flows/test_schedules.py",
     "tests/flows/test_state_space_flow.py", "tests/flows/test_concurrent_studies.py",
     "tests/flows/test_reproducibility.py", "tests/flows/test_cli_run.py", "tests/flows/test_dask.py",
     "tests/flows/test_failures.py", "tests/flows/test_mlflow_ui.py",
