@@ -125,7 +125,8 @@ class Server:
 
 
 def session_usage(leader: int) -> tuple[int, int, float]:
-    """``(RSS, PSS, CPU seconds)``, summed over the live processes of ``leader``'s session (a server and its workers).
+    """``(RSS, PSS, CPU seconds)``, summed over the live processes of ``leader``'s session (a server and its workers)
+    and its children (PostgreSQL's backends each start a session of their own).
 
     PSS shares each shared page among the processes that map it, so it does not count PostgreSQL's
     shared buffers once per backend as the RSS sum does. CPU is user + system time so far.
@@ -136,7 +137,7 @@ def session_usage(leader: int) -> tuple[int, int, float]:
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
-            if int(fields[3]) != leader:  # field 6 of /proc/<pid>/stat: the session id
+            if leader not in (int(fields[3]), int(fields[1])):  # fields 6 and 4 of /proc/<pid>/stat: session, parent
                 continue
             rollup = (stat.parent / "smaps_rollup").read_text().splitlines()
             cpu += (int(fields[11]) + int(fields[12])) / tick  # fields 14 and 15: utime, stime

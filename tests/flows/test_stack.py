@@ -294,7 +294,8 @@ def test_six_studies_at_once_under_a_pool_limit_of_two(stack, record_property):
 def _whole(stack: Stack, study: str, kept: dict[str, str] | None = None) -> str:
     """The study's record is whole: one FINISHED parent run, one FINISHED child per candidate (the ones
     result.json names), nothing RUNNING; candidates in ``kept`` (name -> run id, finished before a fault)
-    were not trained again. Runs an interrupted attempt left are KILLED. Returns the parent run's id."""
+    were not trained again. An attempt a fault interrupted is KILLED, one it failed FAILED (with its error), beside
+    the candidate's FINISHED run. Returns the parent run's id."""
     runs = stack.mlflow_runs(study)
     assert not [r for r in runs if r["status"] == "RUNNING"], runs
     parents = [r for r in runs if not r["parent"]]
@@ -303,7 +304,7 @@ def _whole(stack: Stack, study: str, kept: dict[str, str] | None = None) -> str:
     assert {r["parent"] for r in children} == {parents[0]["id"]}, runs
     finished = {r["candidate"]: r["id"] for r in children if r["status"] == "FINISHED"}
     assert Counter(r["candidate"] for r in children if r["status"] == "FINISHED") == Counter(CANDIDATES), runs
-    assert {r["status"] for r in children} <= {"FINISHED", "KILLED"}, runs
+    assert {r["status"] for r in children} <= {"FINISHED", "KILLED", "FAILED"}, runs  # attempts a fault ended
     result = json.loads((stack.out / study / "result.json").read_text())
     assert result["mlflow"]["parent_run_id"] == parents[0]["id"]
     assert {c["name"]: c["mlflow_run_id"] for c in result["candidates"]} == finished
@@ -329,6 +330,18 @@ def _finished_children(runs: list[dict]) -> dict[str, str]:
     return {r["candidate"]: r["id"] for r in runs if r["parent"] and r["status"] == "FINISHED"}
 
 
+def _clear(stack: Stack, study: str, run_id: str, state) -> None:
+    """The deployment run ended Completed with every task run Completed, or Failed with StudyIncomplete naming the
+    candidates that failed, each with MLflow's error in result.json."""
+    if state.type.value == "COMPLETED":
+        _prefect_whole(stack, run_id)
+        return
+    assert state.type.value == "FAILED" and "StudyIncomplete" in state.message, f"{state}\n{stack.logs()}"
+    result = json.loads((stack.out / study / "result.json").read_text())
+    failed = [c for c in result["candidates"] if c["status"] != "finished"]
+    assert failed and all(c["name"] in state.message and "Exception" in c["error"] for c in failed), result
+
+
 def _completes(stack: Stack, study: str, state) -> dict[str, str]:
     """The study completes: it did by itself, or `rlformulate rerun` completes it. Returns the candidates that had
     finished when it ended (so must not be trained again)."""
@@ -340,7 +353,10 @@ def _completes(stack: Stack, study: str, state) -> dict[str, str]:
 
 
 def test_mlflow_killed_and_back_30_s_later(stack):
-    """The clients wait it out (MLFLOW_HTTP_REQUEST_MAX_RETRIES / _BACKOFF_FACTOR): the study completes."""
+    """A call that finds the server gone waits for it (MLFLOW_HTTP_REQUEST_MAX_RETRIES / _BACKOFF_FACTOR on the
+    worker), and the study completes. A request the kill cut off in flight is not sent again when the server may
+    have processed it (MLflow's client does not repeat such a POST): that candidate fails, the study ends Failed
+    with StudyIncomplete naming it (result.json written), and `rlformulate rerun` computes it."""
     run_id = stack.submit("fault-mlflow", seed=11)
     stack.when_training("fault-mlflow")
     stack.mlflow.kill()
@@ -348,9 +364,8 @@ def test_mlflow_killed_and_back_30_s_later(stack):
     stack.mlflow.start()
     wait_http(f"{stack.tracking}/health", stack.mlflow.proc, stack.mlflow.log)
     state = stack.wait(run_id)
-    assert state.type.value == "COMPLETED", f"{state}\n{stack.logs()}"
+    _clear(stack, "fault-mlflow", run_id, state)
     _whole(stack, "fault-mlflow", _completes(stack, "fault-mlflow", state))
-    _prefect_whole(stack, run_id)
 
 
 def test_prefect_server_restarts(stack):
@@ -367,14 +382,15 @@ def test_prefect_server_restarts(stack):
 
 
 def test_postgres_restarts(stack):
-    """Both servers reconnect (their pools ping a connection before use); the clients retry what failed meanwhile."""
+    """Both servers reconnect (their pools ping a connection before use); the clients retry what failed meanwhile,
+    and the study completes. A write MLflow's client does not repeat (it may have been applied), cut off by the
+    restart, fails its candidate instead: as when MLflow is killed, the study ends Failed and `rerun` completes it."""
     run_id = stack.submit("fault-postgres", seed=13)
     stack.when_training("fault-postgres")
     stack.cluster.restart()
     state = stack.wait(run_id)
-    assert state.type.value == "COMPLETED", f"{state}\n{stack.logs()}"
+    _clear(stack, "fault-postgres", run_id, state)
     _whole(stack, "fault-postgres", _completes(stack, "fault-postgres", state))
-    _prefect_whole(stack, run_id)
 
 
 def test_worker_killed_mid_candidate(stack):
