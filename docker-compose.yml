@@ -75,8 +75,8 @@ services:
       MLFLOW_AUTH_ADMIN_USERNAME: "${MLFLOW_TRACKING_USERNAME:-admin}"
       MLFLOW_AUTH_ADMIN_PASSWORD: "${MLFLOW_TRACKING_PASSWORD:?set MLFLOW_TRACKING_PASSWORD in .env}"
       MLFLOW_AUTH_CONFIG_PATH: "${MLFLOW_AUTH_CONFIG:-/etc/mlflow/auth.ini}"  # caches credential checks (see the file)
-      # no job runner: its eight huey consumers (GenAI scorers, trace archival; nothing rlformulate uses)
-      # held 2.1 GiB (PSS) of the server's 2.2 and slowed every restart
+      # no job runner: it and its eight huey consumers (GenAI scorers, trace archival; nothing rlformulate
+      # uses) are nine more processes; without them the server's peak PSS under load fell from 2.1 to 0.45 GiB
       MLFLOW_SERVER_ENABLE_JOB_EXECUTION: "false"
     working_dir: ${MLFLOW_AUTH_DIR:-/mlflow-auth}  # basic-auth's user store: sqlite:///basic_auth.db, relative
     volumes:

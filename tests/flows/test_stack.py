@@ -16,8 +16,8 @@ One stack serves every test of this file (a module fixture: starting it takes ab
 - faults, each during a study of three candidates: MLflow killed and back 30 s later, the Prefect
   server restarted, PostgreSQL restarted, the worker killed mid-candidate. Each study completes
   (or `rlformulate rerun` completes it), with one FINISHED child run per candidate, nothing left
-  RUNNING, and nothing that had finished trained again. docs/guides/team-stack.md says what a
-  user sees in each case.
+  RUNNING, and nothing that had finished trained again. docs/guides/scheduling.md ("When a server
+  or the worker fails") says what a user sees in each case.
 """
 
 import base64
@@ -394,9 +394,9 @@ def test_postgres_restarts(stack):
 
 
 def test_worker_killed_mid_candidate(stack):
-    """SIGKILL to the worker process while a candidate trains, and a new worker started. The flow run it had
-    started runs in a session of its own and goes on without it; the study completes (had it ended otherwise,
-    `rlformulate rerun` would complete it: ``_completes``)."""
+    """SIGKILL to the worker process while a candidate trains, and a new worker started. In our runs the flow run
+    it had started ended with it, not Completed, and `rlformulate rerun` completes the study (a flow run that
+    outlived its worker would complete by itself: ``_completes`` takes either)."""
     run_id = stack.submit("fault-worker", seed=14)
     stack.when_training("fault-worker")
     os.kill(stack.worker.proc.pid, signal.SIGKILL)
