@@ -9,8 +9,10 @@ applies the Bellman operator T^pi and the fixed point is Q^pi. The Huber minimis
 conditional mean once |y - Q| exceeds beta: it is pulled toward the conditional *median* (Huber
 1964, *Robust Estimation of a Location Parameter*). In Lunar Lander a crash is a single -100
 reward (a landing +100, a leg contact +10) against per-step rewards of a few units, so those
-rare, large targets are down-weighted and the fixed point moves away from Q^pi; rare large
-*negative* outcomes (crashes) are what a poor policy has more of, so its value is biased up.
+rare, large targets are down-weighted and the fixed point moves away from Q^pi. Measured on the
+quick Lunar Lander data (docs/results/fqe-trust.md, "Where the bias comes from"), the squared loss
+raises every value, so Huber damps FQE's bias there rather than causing it: the option exists so
+that FQE can be run as defined, not as a fix.
 
 ``loss: squared`` fits the mean (0.5 (Q - y)^2, whose gradient is Huber's inside |Q - y| < 1).
 ``target_tau``: Polyak averaging of the target network after every step (Lillicrap et al. 2016,
