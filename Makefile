@@ -18,12 +18,12 @@ $(BASE): pyproject.toml
 	$(PY) -m pip install --quiet torch==2.13.0 $(UV_PIN)
 	# the rest by uv: the same versions pip resolves (torch already satisfied), in seconds rather than
 	# pip's 1.5-2 minutes (docs/development.md, "Installing")
-	$(UV) pip install --quiet --python $(PY) -e .
+	$(UV) pip install --quiet --compile-bytecode --python $(PY) -e .
 	touch $(BASE)
 
 # and the test extra (pytest, the Dask and Minari extras, selenium, the docs tools) for `make test` and `make docs`
 $(STAMP): $(BASE)
-	$(UV) pip install --quiet --python $(PY) -e '.[test]'
+	$(UV) pip install --quiet --compile-bytecode --python $(PY) -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)

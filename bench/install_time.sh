@@ -19,7 +19,7 @@ case "$mode" in
   uv)
     .venv/bin/python -m pip install --quiet torch==2.13.0 uv==0.13.15 2>/dev/null
     t2=$(now)
-    .venv/bin/python -m uv pip install --quiet --python .venv/bin/python -e .
+    .venv/bin/python -m uv pip install --quiet --compile-bytecode --python .venv/bin/python -e .
     ;;
   pip)
     .venv/bin/python -m pip install --quiet --upgrade pip 2>/dev/null
