@@ -48,6 +48,15 @@ deployments:
     work_pool: *work_pool
     tags: [rlformulate, lunarlander, state_space]
 
+  - name: lunarlander-state-space-search
+    description: The Lunar Lander state-space search, 31 candidates from five feature groups, by successive halving.
+    entrypoint: flows/scheduled.py:scheduled_study
+    parameters: {config: configs/lunarlander/state_space.search.yaml, overrides: [], <<: *output}
+    concurrency_limit: 1
+    # schedules:  # not active by default
+    work_pool: *work_pool
+    tags: [rlformulate, lunarlander, state_space, search]
+
   - name: lunarlander-reward
     description: The paper's Lunar Lander reward study (f, f_r1, f_r2, f_r3).
     entrypoint: flows/scheduled.py:scheduled_study
@@ -80,6 +89,15 @@ deployments:
     #     timezone: UTC
     work_pool: *work_pool
     tags: [rlformulate, matb, state_space]
+
+  - name: matb-state-space-search
+    description: The MATB-II state-space search, 63 candidates from six feature groups, by successive halving.
+    entrypoint: flows/scheduled.py:scheduled_study
+    parameters: {config: configs/matb/state_space.search.yaml, overrides: [], <<: *output}
+    concurrency_limit: 1
+    # schedules:  # not active by default
+    work_pool: *work_pool
+    tags: [rlformulate, matb, state_space, search]
 
   - name: matb-reward
     description: The paper's MATB-II reward study (r1, r2, r3).

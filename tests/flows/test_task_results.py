@@ -24,6 +24,7 @@ from rlformulate.tasks.results import (
     DatasetFile,
     PolicyPair,
     RecordedResult,
+    RungRecord,
     TrainedCandidate,
 )
 
@@ -91,6 +92,8 @@ EXAMPLES = [
     CandidateEntry({"name": "S_orig", "status": "finished", "reused": False, "mlflow_run_id": "run-1",
                     "ope": {"fqe": {"value": 1.0, "ci_low": 0.5, "ci_high": 1.5}}, "error": None}),
     RecordedResult({"study": "s", "candidates": [], "selected": None}, "/flow/outputs/s"),
+    RungRecord({"rung": 1, "steps": 600, "score": 12.5, "policy_dir": "/flow/outputs/s/policies/S_orig-0123",
+                "cql_steps": 400, "fqe_steps": 1000, "seconds": 3.5, "mlflow_run_id": "run-1"}),
 ]
 
 
