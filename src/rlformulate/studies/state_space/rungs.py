@@ -72,9 +72,11 @@ def train_rung(
 ) -> dict:
     """Train the candidate up to rung ``rung``'s steps from ``previous_dir`` and score it.
 
-    Returns ``{"rung", "steps", "score", "policy_dir", "cql_steps", "fqe_steps", "seconds"}`` and, at the
-    last rung, ``"entry"``: the candidate's ``result.json`` entry. ``cql_steps`` and ``fqe_steps`` are
-    what this rung spent (FQE counted once per ensemble fit). Pure library work.
+    Returns ``{"rung", "steps", "score", "policy_dir", "cql_steps", "fqe_steps", "reused_checkpoint",
+    "seconds"}`` and, at the last rung, ``"entry"``: the candidate's ``result.json`` entry. ``cql_steps``
+    and ``fqe_steps`` are what the rung costs (FQE counted once per ensemble fit). A rung whose
+    checkpoint a killed run had already saved is scored from it, not trained again
+    (``reused_checkpoint``). Pure library work.
     """
     rec = recorder or NullRecorder()
     steps = rung_steps(cfg)
@@ -86,8 +88,12 @@ def train_rung(
     delta = steps[rung] - (steps[rung - 1] if rung else 0)
     if rung == 0:
         rec.params({**_candidate_params(cfg, space, dataset, base_cfg), "search.rungs": ",".join(map(str, steps))})
+    policy_dir = checkpoint_dir(work_dir, name, key, rung)
+    reused = not is_baseline(cfg, name) and (policy_dir / "policy.json").is_file()
     if is_baseline(cfg, name):
         algo, delta = RandomPolicy(dataset.schema.action_size, cfg.seed), 0
+    elif reused:  # trained and saved before a crash, not yet scored: a rerun scores it, training nothing again
+        _, algo = load_checked_policy(policy_dir)
     else:
         train_cfg = base_cfg.model_copy(update={"n_steps": delta,
                                                 "n_steps_per_epoch": min(base_cfg.n_steps_per_epoch, delta)})
@@ -105,12 +111,12 @@ def train_rung(
             d3rlpy.seed(cfg.seed + rung)  # this rung's batches: not a replay of the first rung's
             cql_log = rec.adapter("cql", epoch_offset=steps[rung - 1] // base_cfg.n_steps_per_epoch, params=False)
             algo = continue_cql(algo, mdp, train_cfg, logger_adapter=cql_log, show_progress=_bars(cfg), label=label)
-    policy_dir = checkpoint_dir(work_dir, name, key, rung)
-    save_policy(algo, space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
+    if not reused:  # written as one unit (save_policy): a policy.json there means the rung's training finished
+        save_policy(algo, space, dataset.schema.action_size, policy_dir, dataset.schema.action_labels)
     trained = {"policy_dir": str(policy_dir), "train_seconds": round(time.perf_counter() - started, 2)}
     fqe_steps = fqe_steps_at(cfg, rung) * cfg.ope.fqe.ensemble
     out = {"rung": rung, "steps": steps[rung], "policy_dir": str(policy_dir), "cql_steps": delta,
-           "fqe_steps": fqe_steps}
+           "fqe_steps": fqe_steps, "reused_checkpoint": reused}
     rec.artifact(str(policy_dir), artifact_path="policy")  # the latest checkpoint: where another machine continues
     if last:
         entry = assess_candidate(cfg, name, dataset, trained, rec)
