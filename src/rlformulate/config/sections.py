@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, ValidationInfo, field_validator, model_validator
 
 from rlformulate.config.collect import CollectConfig, MATBCollectConfig
 
@@ -311,6 +311,11 @@ class FQEConfig(_FitSettings):
         "batched", description="How ensemble > 1 fits train: 'batched', all K in one stacked model (torch.func "
         "vmap; about the cost of 1-2 fits), or 'sequential', one d3rlpy fit after another. They agree to float rounding."
     )
+    pessimism: float = Field(
+        0.0, ge=0, description="Pessimistic target from the ensemble's spread (beta): every member regresses on "
+        "r + gamma (mean - beta std) of the K target networks' values at its s' (ensemble-based pessimism, as MSG, "
+        "Ghasemipour et al. 2022); needs ensemble >= 2 and ensemble_mode batched. 0: each member's own target."
+    )
     select: FQESelectConfig | None = Field(
         None, description="Choose these settings per policy from a grid, scored on held-out episodes (BVFT or TD "
         "error; no ground truth); null: use them as set."
@@ -322,6 +327,15 @@ class FQEConfig(_FitSettings):
         0.05, gt=0, description="Largest relative movement of mean V(s0) over the last `convergence_window` "
         "epochs, (max - min) / max(|last|, 1), for FQE to count as converged; otherwise a warning."
     )
+
+    @field_validator("pessimism")
+    @classmethod
+    def _pessimism_needs_batched_ensemble(cls, value: float, info: ValidationInfo) -> float:
+        if value > 0 and (info.data.get("ensemble", 1) < 2 or info.data.get("ensemble_mode") != "batched"):
+            raise ValueError(f"pessimism {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched (the spread "
+                             f"is over the batched ensemble's members); got ensemble {info.data.get('ensemble')}, "
+                             f"ensemble_mode {info.data.get('ensemble_mode')}")
+        return value
 
 
 class BootstrapConfig(StrictModel):

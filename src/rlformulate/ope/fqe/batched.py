@@ -17,11 +17,27 @@ What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member b
 - loss: Huber (beta 1) of ``Q(s, a) - y`` (or 0.5 (Q - y)^2 with ``loss: squared``,
   ``rlformulate.ope.fqe.regression``), the mean over the member's minibatch; the K members'
   losses are summed, so each member's gradient is its own loss's gradient;
+- with ``ope.fqe.pessimism: beta > 0`` (this model only), the pessimistic target of the next section;
 - Adam with d3rlpy's defaults (lr from the config, betas (0.9, 0.999), eps 1e-8), fused as in the
   fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams;
 - a hard copy of the online weights into the target weights after the step whose grad step
   (counted from 0) is a multiple of ``target_update_interval``, or with ``target_tau`` d3rlpy's
   ``soft_sync`` after every step; ``weight_decay`` is Adam's L2 penalty, as d3rlpy's ``AdamFactory``.
+
+A pessimistic target from the ensemble's spread (``pessimism: beta > 0``): every member k regresses on
+
+    y_k = r + gamma * (1 - terminal) * (mean_j V_j(s') - beta * std_j V_j(s')),   V_j(s') = Q_target_j(s', pi(s'))
+
+(or ``sum_a pi(a | s') Q_target_j(s', a)``), the mean and the (population) standard deviation over the K
+members' *target* networks, all K evaluated on member k's own bootstrap minibatch of s' (a (K, K, B)
+computation); each member still samples its own minibatch. This is the lower-confidence-bound backup
+of pessimistic value iteration (Jin, Yang & Wang 2021, "Is Pessimism Provably Efficient for Offline
+RL?", with the ensemble's spread as the uncertainty, as in An et al. 2021, "Uncertainty-Based Offline
+RL with Diversified Q-Ensemble" (SAC-N / EDAC, which take the ensemble's minimum), and Ghasemipour et
+al. 2022, "Why So Pessimistic? Estimating Uncertainties for Offline RL through Ensembles" (MSG, whose
+shared target is this mean - beta std). Here it is applied to evaluation: where the members disagree
+about an action the data rarely shows, the backup is lowered. With ``beta = 0`` the step is today's,
+member by member (its own target network only), bit for bit.
 
 Each member starts where its sequential fit would: a d3rlpy ``DiscreteFQE`` is built for it after
 ``d3rlpy.seed(seed_k)`` (the same initial weights), the fitter's preamble is replayed (its shape
@@ -127,9 +143,11 @@ class BatchedFQE:
     """K DiscreteFQE members, stacked; ``step(indices)`` is one d3rlpy FQE update of every member."""
 
     def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int,
-                 loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0):
+                 loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0, pessimism: float = 0.0):
         self.members, self.gamma, self.interval = members, float(gamma), int(target_update_interval)
-        self.loss, self.tau = loss, tau
+        self.loss, self.tau, self.pessimism = loss, tau, float(pessimism)
+        if self.pessimism < 0 or (self.pessimism > 0 and len(members) < 2):
+            raise ValueError(f"pessimism {pessimism} needs to be >= 0, and > 0 needs at least 2 members")
         modules = [_QValues(m.fqe.impl.modules.q_funcs[0]) for m in members]
         params, buffers = stack_module_state(modules)
         self.params = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
@@ -161,11 +179,14 @@ class BatchedFQE:
         obs, next_obs, actions, _, rewards, terminals = (rows[:, s].reshape(k, b, -1) for s in self.slices)
         served = self.next_target.index_select(0, flat)
         with torch.no_grad():
-            q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
-            if served.dim() == 1:  # a deterministic policy's actions
-                v_next = q_next.gather(2, served.reshape(k, b, 1).long())
-            else:  # pi(a | s'): the expected target
-                v_next = (q_next * served.reshape(k, b, -1)).sum(dim=2, keepdim=True)
+            if self.pessimism > 0:
+                v_next = self._pessimistic_next_values(next_obs, served)
+            else:
+                q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
+                if served.dim() == 1:  # a deterministic policy's actions
+                    v_next = q_next.gather(2, served.reshape(k, b, 1).long())
+                else:  # pi(a | s'): the expected target
+                    v_next = (q_next * served.reshape(k, b, -1)).sum(dim=2, keepdim=True)
         q = self._q(self.params, self.buffers, obs).gather(2, actions.long())  # (K, B, 1)
         y = rewards + self.gamma * v_next * (1 - terminals)
         diff = y - q
@@ -187,6 +208,21 @@ class BatchedFQE:
                     self.target[name].copy_(p)
         self.grad_step += 1
         return losses.detach()
+
+    def next_values(self, next_obs: torch.Tensor, served: torch.Tensor) -> torch.Tensor:  # -> (J nets, K, B)
+        """V_j(s') of every target network j on every member k's s' batch: ``next_obs`` (K, B, D); ``served``
+        pi(s') as in ``step``, (K * B,) actions or (K * B, A) probabilities."""
+        k, b = next_obs.shape[:2]
+        flat = next_obs.reshape(1, k * b, -1).expand(self.k, -1, -1)  # every net sees every member's batch
+        q = self._q(self.target, self.buffers, flat).reshape(self.k, k, b, -1)  # (J, K, B, A)
+        if served.dim() == 1:  # a deterministic policy's actions
+            return q.gather(3, served.reshape(1, k, b, 1).long().expand(self.k, -1, -1, 1)).squeeze(3)
+        return (q * served.reshape(1, k, b, -1)).sum(dim=3)  # sum_a pi(a | s') Q_j(s', a)
+
+    def _pessimistic_next_values(self, next_obs: torch.Tensor, served: torch.Tensor) -> torch.Tensor:  # (K, B, 1)
+        v = self.next_values(next_obs, served)  # (J, K, B)
+        mean, std = v.mean(dim=0), v.std(dim=0, correction=0)
+        return (mean - self.pessimism * std).unsqueeze(2)
 
     def _q(self, params: dict, buffers: dict, x: torch.Tensor) -> torch.Tensor:  # (K, B, D) -> (K, B, A)
         if self._layers is None:
@@ -254,7 +290,7 @@ def fit_fqe_batched(
         raise ValueError(f"fit_fqe_batched needs one seed per dataset; got {len(datasets)} and {len(seeds)}")
     members = [_Member(make_fqe(policy, cfg, gamma), ds, s) for ds, s in zip(datasets, seeds)]
     model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval, loss=cfg.loss,
-                       tau=cfg.target_tau, weight_decay=cfg.weight_decay)
+                       tau=cfg.target_tau, weight_decay=cfg.weight_decay, pessimism=cfg.pessimism)
     logger = D3RLPyLogger(algo=members[0].fqe, adapter_factory=logger_adapter or NoopAdapterFactory(),
                           experiment_name="fqe", n_steps_per_epoch=cfg.n_steps_per_epoch, with_timestamp=False)
     init_obs = torch.as_tensor(np.asarray(initial_observations, dtype=np.float32))
