@@ -173,22 +173,8 @@ class BatchedFQE:
 
     def step(self, indices: torch.Tensor) -> torch.Tensor:
         """One update of every member; ``indices`` (K, B) index each member's own transitions. Returns (K,) losses."""
-        k, b = indices.shape
-        flat = (indices + self.offsets).reshape(-1)
-        rows = self.table.index_select(0, flat)
-        obs, next_obs, actions, _, rewards, terminals = (rows[:, s].reshape(k, b, -1) for s in self.slices)
-        served = self.next_target.index_select(0, flat)
-        with torch.no_grad():
-            if self.pessimism > 0:
-                v_next = self._pessimistic_next_values(next_obs, served)
-            else:
-                q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
-                if served.dim() == 1:  # a deterministic policy's actions
-                    v_next = q_next.gather(2, served.reshape(k, b, 1).long())
-                else:  # pi(a | s'): the expected target
-                    v_next = (q_next * served.reshape(k, b, -1)).sum(dim=2, keepdim=True)
+        obs, actions, y = self.regression_targets(indices)
         q = self._q(self.params, self.buffers, obs).gather(2, actions.long())  # (K, B, 1)
-        y = rewards + self.gamma * v_next * (1 - terminals)
         diff = y - q
         if self.loss == "squared":
             per = 0.5 * diff**2
@@ -208,6 +194,24 @@ class BatchedFQE:
                     self.target[name].copy_(p)
         self.grad_step += 1
         return losses.detach()
+
+    def regression_targets(self, indices: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Each member's minibatch (``indices`` (K, B)) and its regression target: (obs, actions, y (K, B, 1))."""
+        k, b = indices.shape
+        flat = (indices + self.offsets).reshape(-1)
+        rows = self.table.index_select(0, flat)
+        obs, next_obs, actions, _, rewards, terminals = (rows[:, s].reshape(k, b, -1) for s in self.slices)
+        served = self.next_target.index_select(0, flat)
+        with torch.no_grad():
+            if self.pessimism > 0:
+                v_next = self._pessimistic_next_values(next_obs, served)
+            else:
+                q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
+                if served.dim() == 1:  # a deterministic policy's actions
+                    v_next = q_next.gather(2, served.reshape(k, b, 1).long())
+                else:  # pi(a | s'): the expected target
+                    v_next = (q_next * served.reshape(k, b, -1)).sum(dim=2, keepdim=True)
+        return obs, actions, rewards + self.gamma * v_next * (1 - terminals)
 
     def next_values(self, next_obs: torch.Tensor, served: torch.Tensor) -> torch.Tensor:  # -> (J nets, K, B)
         """V_j(s') of every target network j on every member k's s' batch: ``next_obs`` (K, B, D); ``served``
