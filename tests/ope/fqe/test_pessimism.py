@@ -17,7 +17,11 @@ import pytest
 import torch
 
 from rlformulate.config.sections import CandidateConfig, FQEConfig
-from rlformulate.formulation.spaces import build_space, offline_observations, projection_indices
+from rlformulate.formulation.spaces import (
+    build_space,
+    offline_observations,
+    projection_indices,
+)
 from rlformulate.policies.wrappers import ProjectedPolicy
 from tests.mdp import COVERAGE_TABLE, OneHotTablePolicy, logged_dataset
 
@@ -76,7 +80,7 @@ def _model(policy_kind: str, pessimism: float, cfg=CFG):
 def _set_constant(stacked: dict, q_per_member) -> None:
     """Every weight 0 and the last bias = member k's constant Q-values: Q_k(s, a) = q_per_member[k][a]."""
     with torch.no_grad():
-        for name, p in stacked.items():
+        for p in stacked.values():
             p.zero_()
         stacked["q._fc.bias"].copy_(torch.as_tensor(q_per_member, dtype=torch.float32))
 
@@ -146,9 +150,9 @@ def test_every_target_network_is_evaluated_on_every_members_own_next_states():
 
 
 def test_beta_zero_is_todays_fit_bit_for_bit_and_beta_lowers_the_values():
+    from rlformulate.ope.fqe.fit import fit_fqe_ensemble
     from tests.ope.fqe.test_batched import CFG as BATCHED_CFG
     from tests.ope.fqe.test_batched import _setup
-    from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 
     mdp, data, space, obs = _setup()
     policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
