@@ -14,7 +14,9 @@ is valued by FQE on the union space exactly as the study does (the demo's FQE se
 
 Per policy: the share of logged states where its greedy action differs from the logged action
 (``mismatch``, 1 - E pi(a_logged | s) for a stochastic policy) and from the heuristic's action, FQE's
-mean V(s0) per epoch, its final value and the error against the truth.
+mean V(s0) per epoch, its final value and the error against the truth (with ``ensemble=K``, the mean of the K
+fits; each fit's mean V(s0) is in the JSON line's ``v0_members``). ``--set`` takes any ``ope.fqe`` field, e.g.
+``--set ensemble=5 --set pessimism=1`` for the pessimistic target from the ensemble's spread.
 
     OMP_NUM_THREADS=1 python bench/fqe_bias.py [--seed 0] [--policies heuristic,cql] [--set n_steps=30000 ...]
 """
@@ -148,6 +150,7 @@ def main() -> None:
         rows.append({"policy": name, "truth": gt.discounted_mean, "truth_se": gt.discounted_se,
                      "return": gt.return_mean, "v0": v0, "error": v0 - gt.discounted_mean, "mismatch": mismatch,
                      "greedy_vs_heuristic": vs_heur, "curve": [round(float(c), 2) for c in curve],
+                     "v0_members": [round(float(v), 2) for v in fits.mean(axis=1)],
                      "wall_s": round(time.perf_counter() - t, 1)})
         r = rows[-1]
         print(f"{name}: truth {r['truth']:.2f} ± {r['truth_se']:.2f}, FQE {v0:.2f} (error {r['error']:+.2f}), "
