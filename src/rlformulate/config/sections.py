@@ -322,7 +322,7 @@ class FQEConfig(_FitSettings):
     )
     pessimism: float = Field(
         0.0, ge=0, description="Pessimistic target from the ensemble's spread (beta): every member regresses on "
-        "r + gamma (mean - beta std) of the K target networks' values at its s' (ensemble-based pessimism, as MSG, "
+        "r + gamma (mean - beta std) of the K target networks' values at its s' (a shared pessimistic target, "
         "Ghasemipour et al. 2022); needs ensemble >= 2 and ensemble_mode batched. 0: each member's own target."
     )
     select: FQESelectConfig | None = Field(

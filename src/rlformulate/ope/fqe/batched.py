@@ -32,12 +32,14 @@ A pessimistic target from the ensemble's spread (``pessimism: beta > 0``): every
 members' *target* networks, all K evaluated on member k's own bootstrap minibatch of s' (a (K, K, B)
 computation); each member still samples its own minibatch. This is the lower-confidence-bound backup
 of pessimistic value iteration (Jin, Yang & Wang 2021, "Is Pessimism Provably Efficient for Offline
-RL?", with the ensemble's spread as the uncertainty, as in An et al. 2021, "Uncertainty-Based Offline
-RL with Diversified Q-Ensemble" (SAC-N / EDAC, which take the ensemble's minimum), and Ghasemipour et
-al. 2022, "Why So Pessimistic? Estimating Uncertainties for Offline RL through Ensembles" (MSG, whose
-shared target is this mean - beta std). Here it is applied to evaluation: where the members disagree
-about an action the data rarely shows, the backup is lowered. With ``beta = 0`` the step is today's,
-member by member (its own target network only), bit for bit.
+RL?") with the ensemble's spread as the uncertainty (as An et al. 2021, "Uncertainty-Based Offline RL
+with Diversified Q-Ensemble", SAC-N / EDAC, use the ensemble's minimum), applied to evaluation: where
+the members disagree about s', the backup is lowered. It is the *shared* pessimistic target that
+Ghasemipour et al. 2022 ("Why So Pessimistic? Estimating Uncertainties for Offline RL through
+Ensembles", MSG) compare with independent targets: members that share one target collapse towards
+each other, so their spread, and the penalty with it, shrinks (measured here too:
+docs/results/fqe-trust.md). With ``beta = 0`` the step is today's, member by member (its own target
+network only), bit for bit.
 
 Each member starts where its sequential fit would: a d3rlpy ``DiscreteFQE`` is built for it after
 ``d3rlpy.seed(seed_k)`` (the same initial weights), the fitter's preamble is replayed (its shape
