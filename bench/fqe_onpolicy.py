@@ -84,8 +84,7 @@ def main() -> None:
             continue
         keep = np.isin(episodes, mine)
         sub = dataclasses.replace(dataset, frame=frame[keep].reset_index(drop=True))
-        start = np.flatnonzero(keep & (frame[schema.step].to_numpy() == frame.groupby(schema.episode)[schema.step]
-                                       .transform("min").to_numpy()))  # (n_episodes,) first rows, episode order
+        start = np.intersect1d(dataset.initial_rows(), np.flatnonzero(keep))  # (n_episodes,) their first rows
         policy = EpsilonSoftPolicy(HeuristicPolicy(index), schema.action_size, eps, seed=args.seed)
         t = time.perf_counter()
         _, curve, fits = fit_fqe_ensemble(policy, obs[keep], sub, rewards[keep], fqe_cfg, cfg.gamma, cfg.seed,
