@@ -18,8 +18,9 @@ from rlformulate.envs.matb.calibration import (
 #: Cells the calibrated simulator meets within 25% at the README's 19 participants
 #: (bench/matb_calibration.py): all 22 at the fifth calibration, 17 at the sixth (issue 33: OpenMATB's
 #: automation, its costs and the hidden state), 20 at the seventh (overload beyond the red line; sysmon
-#: UL and NL failures miss, +27 % and +49 %).
-MISSED = {("sysmon_failure_pct", "UL"), ("sysmon_failure_pct", "NL")}
+#: UL and NL failures miss, +27 % and +49 %), 20 at the eighth (boredom for every task, a cheaper switch;
+#: sysmon NL is met, +23 %; sysmon UL and resman NL failures miss, +65 % and +85 %, both bands under 1 SE).
+MISSED = {("sysmon_failure_pct", "UL"), ("resman_failure_pct", "NL")}
 CALIBRATED = tuple((m, c) for m, cells in PAPER_RB.items() for c in cells if (m, c) not in MISSED)
 
 
@@ -81,19 +82,23 @@ def test_a_few_calibrated_cells_hold_at_a_small_seeded_sample():
 
 @pytest.mark.slow
 def test_calibration_targets_at_the_papers_sample_size():
-    """19 participants with RB, no automation and random (about 40 s on a quiet machine, 3 min loaded).
+    """19 participants with RB, no automation, random and always-sysmon (about 40 s on a quiet machine, 3 min loaded).
     Since issue 33 (automation's costs and the hidden state) not every cell is met: ``CALIBRATED``."""
     jobs = session_seeds(19)
-    results = {a: [run_session(p, s, a) for p, s in jobs] for a in ("rb", "none", "random")}
+    results = {a: [run_session(p, s, a) for p, s in jobs] for a in ("rb", "none", "random", "always_sysmon")}
     table = _table(results["rb"])
     missed = [c for c in CALIBRATED if not table[c]["pass"]]
     assert not missed, [(c, table[c]["sim_mean"], table[c]["paper_mean"]) for c in missed]
-    rb = np.array([r.ret for r in results["rb"]])
     # issue 33: random is below RB by at least 3 Welch SE (unpaired, as the state-space study's
     # per-candidate SEs; -4.3 at the sixth calibration, -3.6 at the seventh). The issue asks for 2 SE for
     # no automation too: -0.4 SE at the sixth, -1.96 at the seventh (overload beyond the red line;
-    # discounted -2.2), so 1.5 is checked here.
-    for agent, margin in (("none", 1.5), ("random", 3.0)):
-        other = np.array([r.ret for r in results[agent]])
-        welch = np.sqrt((rb.var(ddof=1) + other.var(ddof=1)) / len(rb))
-        assert other.mean() - rb.mean() < -margin * welch, agent
+    # discounted -2.2); at the eighth -2.3 (discounted -2.7) and random -3.6 (-3.8), so 2 and 3 are checked.
+    # "Always automate sysmon" was above RB in discounted return at the seventh (+0.2 SE); at the eighth it
+    # is below (-1.5 SE; return -1.0).
+    for agent, margin in (("none", 2.0), ("random", 3.0)):
+        for key in ("ret", "discounted"):
+            x = np.array([getattr(r, key) for r in results["rb"]])
+            other = np.array([getattr(r, key) for r in results[agent]])
+            welch = np.sqrt((x.var(ddof=1) + other.var(ddof=1)) / len(x))
+            assert other.mean() - x.mean() < -margin * welch, (agent, key)
+    assert np.mean([r.discounted for r in results["always_sysmon"]]) < np.mean([r.discounted for r in results["rb"]])

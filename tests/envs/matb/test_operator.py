@@ -335,10 +335,10 @@ def test_automation_in_underload_builds_boredom_that_decays_in_manual_work():
     op, _ = _operator(pid=2, drift_sd=0.0)
     for _ in range(60):  # a minute with tracking automated and next to no demand
         op.end_second((0.0, 0.0, 0.0, 0.0), auto=1)
-    assert op.bored == pytest.approx(0.08 * op.p.boredom)
-    for _ in range(180):  # three minutes without automation: decays with tau 180 s
+    assert op.bored == pytest.approx(0.12 * op.p.boredom)  # bored_per_min 0.12 (eighth calibration)
+    for _ in range(180):  # three minutes without automation: decays with tau 480 s
         op.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
-    assert op.bored == pytest.approx(0.08 * op.p.boredom * (1 - 1 / 180) ** 180)
+    assert op.bored == pytest.approx(0.12 * op.p.boredom * (1 - 1 / 480) ** 180)
     busy, _ = _operator(pid=2, drift_sd=0.0, bored_w=0.0)  # never underloaded: no boredom
     for _ in range(60):
         busy.end_second((0.0, 0.0, 0.0, 0.0), auto=1)
@@ -373,3 +373,30 @@ def test_past_the_workload_red_line_seconds_are_lost_to_overload():
         calm.W = 1.2
         calm.begin_second(float(t), *tasks2, auto=-1)
         assert not calm.lapsed
+
+
+def test_boredom_shrinks_the_resources_for_tracking_and_the_tanks_too():
+    """OperatorParams.bored_all (eighth calibration): underarousal divides tracking's control gain
+    (and the chance of a glance at the tanks) by 1 + bored_all * boredom (Young & Stanton 2002).
+    Hand-computed: cursor 30 px right, W = 0 (no load term), no motor noise, gain 0.05 x skill;
+    boredom 0.25 and bored_all 2 divide it by 1.5, so the deflection is -0.05 * skill * 30 / 1.5."""
+    for bored_all, expect_div in ((2.0, 1.5), (0.0, 1.0)):
+        op, tasks = _operator(pid=4, track_gain=0.05, track_noise=0.0, track_noise_load=0.0, bored_all=bored_all,
+                              auto_switch_s=0.0, drift_sd=0.0)
+        trk = tasks[1]
+        trk.x, trk.y = 30.0, 0.0
+        op.focus, op.W, op.bored = 1, 0.0, 0.25
+        jx, jy = op.joystick(trk, False)
+        assert jx == pytest.approx(-0.05 * op.p.skill * 30.0 / expect_div) and jy == 0.0
+    # the tank glance: resman_glance 1, every other factor 1 (W = 0, no shedding, awake); boredom 0.5 with
+    # bored_all 2 halves it, so over many seconds about half of them are glances
+    op, tasks = _operator(pid=4, resman_glance=1.0, periph_load=0.0, resman_awake_w=0.0, resman_shed=0.0,
+                          bored_all=2.0, drift_sd=0.0)
+    sm, trk, rm, cm = tasks
+    rm.level[0] = 3500.0  # 1000 units off target: a glance makes resman urgent
+    seen = 0
+    for t in range(2000):
+        op.focus, op.W, op.Wd, op.bored, op._resman_seen = 1, 0.0, 0.5, 0.5, 0.0
+        op._urgencies(sm, trk, rm, cm, float(t), -1)
+        seen += op._resman_seen > 0
+    assert abs(seen / 2000 - 0.5 * op.p.peripheral) < 0.04

@@ -17,35 +17,38 @@ def test_operator_params_are_frozen():
     assert variant.vigil_per_min == 0.0 and CALIBRATED.vigil_per_min == 0.065  # a new value; the record is as it was
 
 
-def test_the_default_record_is_the_seventh_calibration():
-    """The record at the seventh calibration (issue 33): 49 constants of the fifth (the class attributes
+def test_the_default_record_is_the_eighth_calibration():
+    """The record at the eighth calibration (issue 33): 49 constants of the fifth (the class attributes
     at 77c0ee9, 13 of them refitted in the sixth), 14 new in the sixth (automation's costs, the hidden
-    state) and 3 in the seventh (overload beyond the red line)."""
-    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 66
+    state), 3 in the seventh (overload beyond the red line) and 1 in the eighth (``bored_all``; the
+    eighth also refitted auto_switch_s, auto_switch_w, bored_per_min, bored_tau_s and bored_max)."""
+    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 67
     assert (CALIBRATED.overload_w, CALIBRATED.overload_gain, CALIBRATED.overload_max) == (1.2, 1.0, 0.6)
     assert (CALIBRATED.tau_s, CALIBRATED.automated_residual, CALIBRATED.rt_load) == (15.0, 0.2, 2.25)
     assert (CALIBRATED.notice_focus, CALIBRATED.sysmon_rt_s, CALIBRATED.scan_sysmon) == (0.8, 1.109, 0.839)
     assert (CALIBRATED.resman_dev, CALIBRATED.resman_dev_load, CALIBRATED.resman_dev_wu) == (242.0, 1000.0, 0.55)
-    assert (CALIBRATED.sysmon_ool_s_per_min, CALIBRATED.ool_base_s, CALIBRATED.auto_switch_s) == (6.0, 2.0, 1.5)
-    assert (CALIBRATED.drift_sd, CALIBRATED.drift_tau_s, CALIBRATED.bored_per_min) == (0.2, 240.0, 0.08)
+    assert (CALIBRATED.sysmon_ool_s_per_min, CALIBRATED.ool_base_s, CALIBRATED.auto_switch_s) == (6.0, 2.0, 1.0)
+    assert (CALIBRATED.drift_sd, CALIBRATED.drift_tau_s, CALIBRATED.bored_per_min) == (0.2, 240.0, 0.12)
+    assert (CALIBRATED.auto_switch_w, CALIBRATED.bored_tau_s, CALIBRATED.bored_max, CALIBRATED.bored_all) == (0.0, 480.0, 0.5, 2.0)
     assert (CALIBRATED.vigil_per_min, CALIBRATED.vigil_full_w, CALIBRATED.resman_out_of_loop_s) == (0.065, 0.858, 24.265)
     assert CALIBRATED.track_urgent_max_px == 40.0 and CALIBRATED.out_of_loop_s == 0.0
     assert CALIBRATED.tune_tenths_per_s == 20 and isinstance(CALIBRATED.tune_tenths_per_s, int)
 
 
-def test_a_short_session_is_bit_for_bit_the_sixth_calibrations():
-    """``run_session(3, 12345, agent, block_s=60.0)`` at the sixth calibration (issue 33; the numbers
+def test_a_short_session_is_bit_for_bit_the_eighth_calibrations():
+    """``run_session(3, 12345, agent, block_s=60.0)`` at the eighth calibration (issue 33; the numbers
     of 77c0ee9 changed with OpenMATB's automation, its costs, the hidden state and the new r3
-    weights): the same random draws give exactly the same numbers (``==``, not approx)."""
+    weights, and RB's and random's again with the eighth's cheaper switch and boredom; no
+    automation's are the sixth's): the same random draws give exactly the same numbers (``==``)."""
     rb = run_session(3, 12345, "rb", block_s=60.0)
-    assert (rb.ret, rb.discounted) == (711.656337541085, 458.1794195988717)
-    assert rb.values[("overall", "tracking_rmse_px")] == 20.797689146349025
-    assert rb.values[("overall", "sysmon_response_s")] == 4.1
+    assert (rb.ret, rb.discounted) == (692.2252653488794, 448.3686685430882)
+    assert rb.values[("overall", "tracking_rmse_px")] == 19.340512494995576
+    assert rb.values[("overall", "sysmon_response_s")] == 4.109999999999998
     assert rb.values[("overall", "resman_failure_pct")] == 0.0
-    assert rb.values[("NL", "comms_response_s")] == 13.800000000000011
+    assert rb.values[("NL", "comms_response_s")] == 12.300000000000011
     rnd = run_session(3, 12345, "random", block_s=60.0)
-    assert (rnd.ret, rnd.discounted) == (478.67228949784436, 300.4540157094427)
-    assert rnd.values[("overall", "tracking_rmse_px")] == 26.38573329386117
+    assert (rnd.ret, rnd.discounted) == (477.87336515068216, 303.0983163367038)
+    assert rnd.values[("overall", "tracking_rmse_px")] == 26.807392716458686
     none = run_session(3, 12345, "none", block_s=60.0, operator_params=CALIBRATED)
     assert (none.ret, none.discounted) == (735.0828768839599, 470.03129918962577)
 

@@ -36,9 +36,15 @@ lowers HRV, underarousal does the opposite while performance falls.
   resources, Young & Stanton 2002; automation-induced complacency and the vigilance cost of
   monitoring automation, Parasuraman, Molloy & Singh 1993). It is a vigilance decrement, not
   load: noticing of sysmon failures divides, and response times (sysmon presses, the comms
-  answer) stretch, by ``1 + bored_slow * boredom``; physiology shows lower arousal. So
-  automating in underload costs later performance, and what automation is worth depends on
-  a state the task features do not show.
+  answer) stretch, by ``1 + bored_slow * boredom``; physiology shows lower arousal. The
+  shrunken resources serve every task, not only the monitored ones (eighth calibration):
+  tracking's control gain and the chance of a glance at the tanks divide by
+  ``1 + bored_all * boredom``, and boredom recovers slowly (``bored_tau_s`` = 8 min), so the
+  cost is paid when demand comes back (Young & Stanton 2002: attentional capacity shrinks under
+  mental underload and is not restored at once when demand rises, which is why underload
+  impairs the response to a sudden increase in demand; Warm, Parasuraman & Matthews 2008,
+  vigilance requires hard mental work). So automating in underload costs later performance,
+  and what automation is worth depends on a state the task features do not show.
 
 Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
 issue 33) scales
@@ -77,7 +83,12 @@ uniforms in a session and the operator's other draws are those of the code befor
 - *a cost per switch*: each change of automation interrupts the operator for
   ``auto_switch_s`` (presses and joystick wait) and adds ``auto_switch_w`` to the workload:
   reorienting to a mode change (Sarter & Woods 1995, mode awareness; task-switch costs,
-  Monsell 2003); the paper analyses the rate of change of actions for this reason.
+  Monsell 2003); the paper analyses the rate of change of actions for this reason. The eighth
+  calibration set them to 1.0 s and 0 (before 1.5 s and 0.05): with 1.5 s the paper's RB,
+  which changes its automation in about two of three decisions in overload, lost a fifth of
+  each overload block to interruptions, so its sysmon misses in NL ran 42-49 % above the
+  paper's and "always automate sysmon" beat it in discounted return; Monsell's switch costs
+  are a few hundred ms, so 1 s with reorientation is still generous.
 
 Performance degrades with ``W``: response times stretch by ``1 + rt_load * max(W - 0.3, 0)``,
 peripheral noticing drops, control gain falls and motor noise grows, and slips (false alarms,
@@ -85,9 +96,9 @@ wrong frequencies, answering another callsign) become likelier. A second with no
 toggle, radio action or joystick deflection is *idle*.
 
 The constants named here are the fields of an ``OperatorParams`` record (``operator_params``),
-passed in as ``Operator(..., params=...)``; its defaults, ``CALIBRATED``, were fitted in seven
+passed in as ``Operator(..., params=...)``; its defaults, ``CALIBRATED``, were fitted in eight
 calibrations against the paper's RB row (issue 19; the sixth after issue 33's mechanisms, the seventh
-adding overload beyond the red line);
+adding overload beyond the red line, the eighth boredom for every task and a cheaper switch);
 docs/matb-calibration.md gives each changed constant's values and why.
 """
 
@@ -177,7 +188,8 @@ class Operator:
         self.noticed &= set(sm.failing)
         awake = min(self.Wd / c.resman_awake_w, 1.0) if c.resman_awake_w > 0 else 1.0  # underload: drowsy
         shed = 1.0 - c.resman_shed * min(max((load - c.resman_shed_w0) / (c.resman_shed_w1 - c.resman_shed_w0), 0.0), 1.0)
-        if self.focus == 2 or u() < c.resman_glance * periph * awake * shed:  # a glance at the tanks
+        flat = 1.0 + c.bored_all * self.bored  # underarousal shrinks the resources for every task
+        if self.focus == 2 or u() < c.resman_glance * periph * awake * shed / flat:  # a glance at the tanks
             dev = max(abs(rm.level[0] - 2500.0), abs(rm.level[1] - 2500.0))
             self._resman_seen = max((dev - self._tank_tolerance(load)) / 300.0, 0.0) + 0.3 * any(s < 0 for s in rm.pump)
         urg = [
@@ -388,6 +400,7 @@ class Operator:
             return 0.0, 0.0
         c = self.params
         gain = c.track_gain * self.p.skill / (1.0 + c.track_gain_load * max(self.W - c.track_w0, 0.0))
+        gain /= 1.0 + c.bored_all * self.bored  # underarousal: the malleable resources shrink for tracking too
         if self.focus != 1:
             gain *= c.track_periph
         x, y = trk.x, trk.y

@@ -1,7 +1,7 @@
 """The simulated operator's calibration constants, as one frozen record.
 
 ``OperatorParams`` holds every constant ``operator.Operator`` reads; its defaults are the current
-calibration, ``CALIBRATED``, fitted in seven calibrations against the paper's RB row (issue 19, issue 33;
+calibration, ``CALIBRATED``, fitted in eight calibrations against the paper's RB row (issue 19, issue 33;
 docs/matb-calibration.md gives each changed constant's values and why). A variant is a value,
 not a patch::
 
@@ -81,16 +81,17 @@ class OperatorParams:
     resman_ool_s_per_min: float = 0.0  # ... (resman keeps its fixed resman_out_of_loop_s)
     ool_max_s: float = 20.0  # ... at most this long, ...
     ool_base_s: float = 2.0  # ... and sysmon and tracking at least this long after any handback (re-acquiring the task)
-    auto_switch_s: float = 1.5  # a change of automation interrupts the operator this long (mode change)
-    auto_switch_w: float = 0.05  # ... and adds this to the latent workload (reorienting)
+    auto_switch_s: float = 1.0  # a change of automation interrupts the operator this long (mode change)
+    auto_switch_w: float = 0.0  # ... and adds this to the latent workload (reorienting; 0.05 until the eighth calibration)
     # hidden operator state that task demand does not drive (issue 33): W = demand-driven part + drift; boredom
     drift_tau_s: float = 240.0  # arousal/fatigue drift: an Ornstein-Uhlenbeck process with this time constant ...
     drift_sd: float = 0.2  # ... and this stationary sd (x the participant's drift_scale)
     bored_w: float = 0.45  # a task automated while the demand-driven workload is below this ...
-    bored_per_min: float = 0.08  # ... raises boredom by this per minute (x the participant's boredom) ...
-    bored_tau_s: float = 180.0  # ... and boredom decays with this time constant otherwise
-    bored_max: float = 0.35
+    bored_per_min: float = 0.12  # ... raises boredom by this per minute (x the participant's boredom) ...
+    bored_tau_s: float = 480.0  # ... and boredom decays with this time constant otherwise
+    bored_max: float = 0.5  # (the eighth calibration; 0.08, 180 s and 0.35 before)
     bored_slow: float = 1.0  # boredom b divides sysmon noticing and stretches response times by 1 + this * b
+    bored_all: float = 2.0  # ... and divides tracking's control gain and the glances at the tanks by 1 + this * b
     # overload beyond the workload red line (issue 33, margins): a second is lost (no key press, toggle, radio
     # action or joystick input) with probability min(overload_gain * max(W - overload_w, 0), overload_max)
     # (chosen on the README's 19 among 6 settings, 2026-12-21; 0 gain = the sixth calibration's operator)
@@ -99,6 +100,7 @@ class OperatorParams:
     overload_max: float = 0.6
 
 
-#: The current calibration (the seventh, issue 33, 2026-12-21: the sixth's 13 constants refitted after
-#: automation's costs and the hidden state, plus overload beyond the red line; docs/matb-calibration.md).
+#: The current calibration (the eighth, issue 33, 2026-12-21: the sixth's 13 constants refitted after
+#: automation's costs and the hidden state, the seventh's overload beyond the red line, and the eighth's
+#: boredom for every task (bored_all) with a cheaper switch; docs/matb-calibration.md).
 CALIBRATED = OperatorParams()
