@@ -67,3 +67,15 @@ def test_the_env_and_run_session_pass_the_record_to_the_operator():
     base = run_session(3, 12345, "none", block_s=60.0)
     varied = run_session(3, 12345, "none", block_s=60.0, operator_params=replace(CALIBRATED, tau_s=5.0))
     assert varied.ret != base.ret
+
+
+def test_the_seventh_calibration_is_the_eighth_with_its_old_values():
+    """The eighth calibration only adds ``bored_all`` and changes five values: with ``bored_all=0`` and the
+    seventh's ``auto_switch_s``, ``auto_switch_w``, ``bored_per_min``, ``bored_tau_s`` and ``bored_max`` the
+    session is the seventh calibration's bit for bit (its pinned numbers, ``==``)."""
+    seventh = replace(CALIBRATED, auto_switch_s=1.5, auto_switch_w=0.05, bored_per_min=0.08, bored_tau_s=180.0,
+                      bored_max=0.35, bored_all=0.0)
+    rb = run_session(3, 12345, "rb", block_s=60.0, operator_params=seventh)
+    assert (rb.ret, rb.discounted) == (711.656337541085, 458.1794195988717)
+    rnd = run_session(3, 12345, "random", block_s=60.0, operator_params=seventh)
+    assert (rnd.ret, rnd.discounted) == (478.67228949784436, 300.4540157094427)
