@@ -15,7 +15,7 @@ numbers). Prints
    state-space study's ground truth is) and the differences none - RB and random - RB with
    their standard errors (Welch, unpaired; the paired SE beside it), pass if |diff| > 5 SE.
 
-    python bench/matb_calibration.py [--participants 19] [--seed 0] [--first-id 100] [--jobs 2] [--json out.json]
+    python bench/matb_calibration.py [--participants 19] [--seed 0] [--first-id 100] [--jobs 2] [--json out.json] [--set NAME=VALUE ...]
 """
 
 from __future__ import annotations
@@ -37,11 +37,12 @@ from rlformulate.envs.matb.calibration import (
     session_seeds,
 )
 from rlformulate.envs.matb.metrics import METRICS
+from rlformulate.envs.matb.operator_params import with_settings
 
 
 def _run(job):
-    pid, seed, agent = job
-    return run_session(pid, seed, agent)
+    pid, seed, agent, params = job
+    return run_session(pid, seed, agent, operator_params=params)
 
 
 def compare(results, base="rb", others=("none", "random"), key="ret"):
@@ -68,7 +69,14 @@ def main(argv=None) -> int:
     ap.add_argument("--agents", default=",".join(AGENTS), help="comma-separated: rb, none, random and the constant policies always_sysmon, always_tracking, "
                          "always_resman, always_comm")
     ap.add_argument("--json", default=None, help="write the results as JSON here ('-' = stdout only)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="an operator constant (OperatorParams field) other than the calibrated one; repeatable")
     args = ap.parse_args(argv)
+    try:
+        params = with_settings(args.set)
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
     agents = [a.strip() for a in args.agents.split(",") if a.strip()]
     bad = [a for a in agents if a not in AGENTS + CONSTANT_AGENTS]
     if bad:
@@ -76,6 +84,7 @@ def main(argv=None) -> int:
         return 2
     started = time.perf_counter()
     jobs = [(pid, s, a) for pid, s in session_seeds(args.participants, args.seed, args.first_id) for a in agents]
+    jobs = [(*j, params) for j in jobs]
     if args.jobs > 1:
         with Pool(args.jobs) as pool:
             results = pool.map(_run, jobs, chunksize=4)

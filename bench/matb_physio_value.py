@@ -17,6 +17,10 @@
    with its paired SE (undiscounted and discounted, gamma 0.99).
 
     python bench/matb_physio_value.py [--fit 19 --fit-seed 3 --fit-first-id 500] [--participants 19 --seed 0 --first-id 100]
+        [--target workload|strain] [--set NAME=VALUE ...]
+
+``--target strain`` (ninth calibration) makes both rules threshold W + max(F, 0), F the hidden
+drowsiness (``OperatorParams.fatigue_*``), the operator's need of automation rather than its load.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from rlformulate.envs.matb import (
 )
 from rlformulate.envs.matb.calibration import session_seeds
 from rlformulate.envs.matb.operator import TASKS
+from rlformulate.envs.matb.operator_params import CALIBRATED, with_settings
 
 TASK_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["task"]]
 PHYSIO_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["physio"]]
@@ -49,11 +54,17 @@ ENGAGED_IDX = [FEATURES.index(f"engaged_{k}") for k in TASKS]
 AUTO_IDX = [FEATURES.index(f"auto_{k}") for k in TASKS]
 
 
-def log_sessions(seeds, epsilon=0.2):
-    """(X (n, features), W (n,), participant (n,)) of epsilon-greedy RB sessions."""
+def target_of(info, target="workload"):
+    """What the rules predict: the latent workload, or ``strain`` = W + max(drowsiness, 0)."""
+    w = info["latent_workload"]
+    return w + max(info["fatigue"], 0.0) if target == "strain" else w
+
+
+def log_sessions(seeds, epsilon=0.2, params=CALIBRATED, target="workload"):
+    """(X (n, features), target (n,), participant (n,)) of epsilon-greedy RB sessions."""
     xs, ws, ps = [], [], []
     for pid, seed in seeds:
-        env = MATBEnv(participant=pid)
+        env = MATBEnv(participant=pid, operator_params=params)
         obs, _ = env.reset(seed=seed)
         rng = np.random.default_rng([seed, 0xE95])
         trunc = False
@@ -61,7 +72,7 @@ def log_sessions(seeds, epsilon=0.2):
             a = int(rng.integers(5)) if rng.random() < epsilon else rule_based_action(obs)
             obs, _, _, trunc, info = env.step(a)
             xs.append(obs.astype(np.float64))
-            ws.append(info["latent_workload"])
+            ws.append(target_of(info, target))
             ps.append(pid)
     return np.array(xs), np.array(ws), np.array(ps)
 
@@ -83,10 +94,10 @@ def information(x, w, groups, folds=5):
             "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": len(w)}
 
 
-def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05):
+def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
     """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
     an active automation stays on down to ``theta - release``."""
-    env = MATBEnv(participant=pid)
+    env = MATBEnv(participant=pid, operator_params=params)
     obs, _ = env.reset(seed=seed)
     ret = disc = 0.0
     k, trunc = 0, False
@@ -118,12 +129,21 @@ def main(argv=None) -> int:
     ap.add_argument("--first-id", type=int, default=100)
     ap.add_argument("--quantiles", default="0.3,0.45,0.55,0.65,0.75,0.85,0.95")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--target", default="workload", choices=("workload", "strain"),
+                    help="what the rules predict: the latent workload W, or W + max(drowsiness, 0)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="an operator constant (OperatorParams field) other than the calibrated one; repeatable")
     args = ap.parse_args(argv)
+    try:
+        params = with_settings(args.set)
+    except ValueError as e:
+        print(e, file=sys.stderr)
+        return 2
     started = time.perf_counter()
     fit_seeds = session_seeds(args.fit, args.fit_seed, args.fit_first_id)
-    x, w, groups = log_sessions(fit_seeds)
+    x, w, groups = log_sessions(fit_seeds, params=params, target=args.target)
     info = information(x, w, groups)
-    print(f"latent workload from features, {info['n']} logged steps of {args.fit} participants, "
+    print(f"{args.target} from features, {info['n']} logged steps of {args.fit} participants, "
           f"participant-grouped 5-fold CV: R2 task {info['r2_task']:.3f}, task+physio {info['r2_task_physio']:.3f}; "
           f"physio explains {info['physio_share_of_task_residual']:.3f} of the variance the task model leaves")
     out = {"information": info, "rules": {}}
@@ -133,9 +153,9 @@ def main(argv=None) -> int:
     for name, cols in (("task", TASK_IDX), ("task+physio", TASK_IDX + PHYSIO_IDX)):
         model = _model().fit(x[:, cols], w)
         thetas = np.quantile(model.predict(x[:, cols]), qs)
-        scores = [float(np.mean([play_rule(model, cols, th, p, s)[0] for p, s in fit_seeds])) for th in thetas]
+        scores = [float(np.mean([play_rule(model, cols, th, p, s, params=params)[0] for p, s in fit_seeds])) for th in thetas]
         best = int(np.argmax(scores))
-        res = np.array([play_rule(model, cols, thetas[best], p, s) for p, s in evals])
+        res = np.array([play_rule(model, cols, thetas[best], p, s, params=params) for p, s in evals])
         per[name] = res
         out["rules"][name] = {"theta": float(thetas[best]), "quantile": qs[best],
                               "fit_scores": dict(zip(map(str, qs), scores)),

@@ -1,5 +1,6 @@
 """The simulated operator: individual differences, workload monotonicity, physiology, RB agent."""
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -400,3 +401,45 @@ def test_boredom_shrinks_the_resources_for_tracking_and_the_tanks_too():
         op._urgencies(sm, trk, rm, cm, float(t), -1)
         seen += op._resman_seen > 0
     assert abs(seen / 2000 - 0.5 * op.p.peripheral) < 0.04
+
+
+def test_drowsiness_is_its_own_ou_process_and_adds_lapses_below_the_red_line():
+    """OperatorParams.fatigue_* (ninth calibration): the hidden drowsiness F is an OU process on the
+    drift seed's second child stream, not part of W, and adds fatigue_lapse * max(F, 0) to the chance
+    of a lost second. Hand-computed: tau 600 s, sd 0.3 x fatigue_scale, so after one second from 0
+    F = 0.3 * scale * sqrt(1 - (599/600)^2) * z1; at W 0.5 (below the red line 1.2) F 0.5 with
+    fatigue_lapse 0.6 gives p 0.3, F -0.5 gives 0, and F 2 is capped at overload_max 0.6."""
+    op, _ = _operator(seed=3, fatigue_sd=0.3, fatigue_tau_s=600.0, fatigue_lapse=0.6, drift_sd=0.0)
+    z = np.random.default_rng(np.random.default_rng(4).bit_generator.seed_seq.spawn(2)[1]).standard_normal(2)
+    w_before = op.W
+    op.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
+    f1 = 0.3 * op.p.fatigue_scale * math.sqrt(1.0 - (599.0 / 600.0) ** 2) * z[0]
+    assert op.fatigue == pytest.approx(f1)
+    assert op.W == pytest.approx(max(w_before + (0.05 - w_before) / 15.0, 0.0))  # W does not carry F
+    op.end_second((0.0, 0.0, 0.0, 0.0), auto=-1)
+    assert op.fatigue == pytest.approx((599.0 / 600.0) * f1 + 0.3 * op.p.fatigue_scale
+                                       * math.sqrt(1.0 - (599.0 / 600.0) ** 2) * z[1])
+    for f, p in ((0.5, 0.3), (-0.5, 0.0), (0.0, 0.0), (2.0, 0.6)):
+        op.W, op.fatigue = 0.5, f
+        assert op.overload_p() == pytest.approx(p)
+    op.W, op.fatigue = 1.5, 0.25  # both: 1.0 * 0.3 + 0.6 * 0.25
+    assert op.overload_p() == pytest.approx(0.45)
+    off, _ = _operator(seed=3, fatigue_lapse=0.0)
+    off.W, off.fatigue = 0.5, 1.0
+    assert off.overload_p() == 0.0
+
+
+def test_physiology_shows_drowsiness_apart_from_workload():
+    """physiology.FATIGUE_GAIN: with the same random draws, drowsiness 0.5 moves each sample by half the
+    gain (HR -2 bpm, RMSSD +10 ms, posture +4 deg, speech -1 dB; respiration, pitch and noise 0), and
+    no drowsiness (None or zeros) gives the samples of before."""
+    from rlformulate.envs.matb.physiology import FATIGUE_GAIN, PhysiologySimulator
+
+    person = Participant.draw(7)
+    w, audio = np.full(5, 0.6), np.zeros(5)
+    plain = PhysiologySimulator(person, np.random.default_rng(1)).generate(w, audio)
+    zeros = PhysiologySimulator(person, np.random.default_rng(1)).generate(w, audio, np.zeros(5))
+    tired = PhysiologySimulator(person, np.random.default_rng(1)).generate(w, audio, np.full(5, 0.5))
+    assert np.array_equal(plain, zeros)
+    assert np.allclose(tired - plain, [-2.0, 10.0, 0.0, 4.0, 0.0, -1.0, 0.0])
+    assert np.allclose(FATIGUE_GAIN * 0.5, [-2.0, 10.0, 0.0, 4.0, 0.0, -1.0, 0.0])

@@ -79,3 +79,14 @@ def test_the_seventh_calibration_is_the_eighth_with_its_old_values():
     assert (rb.ret, rb.discounted) == (711.656337541085, 458.1794195988717)
     rnd = run_session(3, 12345, "random", block_s=60.0, operator_params=seventh)
     assert (rnd.ret, rnd.discounted) == (478.67228949784436, 300.4540157094427)
+
+
+def test_with_settings_builds_a_variant_and_names_a_bad_field():
+    from rlformulate.envs.matb.operator_params import with_settings
+
+    v = with_settings(["fatigue_sd=0.3", "tune_tenths_per_s=10"])
+    assert v == replace(CALIBRATED, fatigue_sd=0.3, tune_tenths_per_s=10) and isinstance(v.tune_tenths_per_s, int)
+    with pytest.raises(ValueError, match="no_such"):
+        with_settings(["no_such=1"])
+    with pytest.raises(ValueError, match="fatigue_sd"):
+        with_settings(["fatigue_sd=abc"])

@@ -218,7 +218,7 @@ class MATBEnv(gymnasium.Env):
         self.sm.reset_counters()
         self.cm.reset_counters()
         comp = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-        w, arousal, audio, engaged = [], [], [], [0.0] * 4
+        w, arousal, audio, fatigue, engaged = [], [], [], [], [0.0] * 4
         err2 = in_target = idle = speaking = 0.0
         demand_sum = [0.0] * 4
         self._tank_s_out = 0.0
@@ -227,6 +227,7 @@ class MATBEnv(gymnasium.Env):
             self._t += 1.0
             w.append(self.op.W)
             arousal.append(self.op.arousal)
+            fatigue.append(self.op.fatigue)
             audio.append(s["audio"])
             err2 += s["err2"]
             in_target += s["in_target"]
@@ -236,7 +237,7 @@ class MATBEnv(gymnasium.Env):
                 engaged[self.op.focus] += 1.0 / DECISION_S
             demand_sum = [a + b for a, b in zip(demand_sum, s["demand"])]
         comp["sysmon_fixes"] = float(self.sm.hits + self.sm.auto_fixes)
-        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio)))  # physiology reads arousal
+        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio), np.array(fatigue)))  # physiology reads arousal
         stats = {"err2": err2 / DECISION_S, "in_target": in_target / DECISION_S, "audio": sum(audio) / DECISION_S,
                  "engaged": engaged, "idle": idle / DECISION_S, "speaking": speaking / DECISION_S,
                  "demand": tuple(d / DECISION_S for d in demand_sum)}
@@ -330,6 +331,7 @@ class MATBEnv(gymnasium.Env):
             "condition": condition,
             "participant": self.person.pid,
             "latent_workload": float(op.W),
+            "fatigue": float(op.fatigue),
             "engaged_task": TASKS[op.focus] if op.focus >= 0 else "none",
             "performance": {
                 "track_rmse_px": float(st["err2"] ** 0.5),

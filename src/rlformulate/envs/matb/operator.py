@@ -138,6 +138,8 @@ class Operator:
         self._drift_rng = drift_rng if drift_rng is not None else np.random.default_rng([person.pid, 0xD21F])
         # the overload lapses' uniforms: a child of the drift's seed (its state is untouched)
         self._lapse_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])
+        self._fatigue_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])  # child 1
+        self.fatigue = 0.0  # the hidden drowsiness F (ninth calibration): lapses, seen in HRV and posture
         self.lapsed = False  # the last second was lost to overload
         self.W = self.Wd = w0  # latent workload, and its demand-driven part
         self.drift = self.bored = 0.0  # the hidden state H = drift + bored
@@ -326,9 +328,10 @@ class Operator:
             self._act_comm(t, start, cm)
 
     def overload_p(self) -> float:
-        """The chance that the coming second is lost to overload (at the current W)."""
+        """The chance that the coming second is lost: to overload (at the current W) or to drowsiness."""
         c = self.params
-        return min(c.overload_gain * max(self.W - c.overload_w, 0.0), c.overload_max)
+        return min(c.overload_gain * max(self.W - c.overload_w, 0.0) + c.fatigue_lapse * max(self.fatigue, 0.0),
+                   c.overload_max)
 
     def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:
         c = self.params
@@ -421,6 +424,10 @@ class Operator:
         a = 1.0 / c.drift_tau_s  # OU: exact one-second update with stationary sd drift_sd * drift_scale
         sd = c.drift_sd * self.p.drift_scale
         self.drift = (1.0 - a) * self.drift + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(self._drift_rng.standard_normal())
+        a = 1.0 / c.fatigue_tau_s  # drowsiness: an OU process of its own, sd fatigue_sd x fatigue_scale
+        sd = c.fatigue_sd * self.p.fatigue_scale
+        self.fatigue = (1.0 - a) * self.fatigue + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(
+            self._fatigue_rng.standard_normal())
         if auto >= 0 and self.Wd < c.bored_w:
             self.bored = min(self.bored + c.bored_per_min * self.p.boredom / 60.0, c.bored_max)
         else:

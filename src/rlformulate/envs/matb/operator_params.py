@@ -15,9 +15,9 @@ W is the operator's latent workload (its demand-driven part plus the hidden drif
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
-__all__ = ["CALIBRATED", "OperatorParams"]
+__all__ = ["CALIBRATED", "OperatorParams", "with_settings"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -98,9 +98,29 @@ class OperatorParams:
     overload_w: float = 1.2
     overload_gain: float = 1.0
     overload_max: float = 0.6
+    # drowsiness (ninth calibration, issue 33): a hidden OU process F, neither driven by demand nor part of W,
+    # adds fatigue_lapse * max(F, 0) to the chance of a lost second (same cap); physiology shows it
+    fatigue_tau_s: float = 600.0
+    fatigue_sd: float = 0.0  # x the participant's fatigue_scale (0: the eighth calibration's operator)
+    fatigue_lapse: float = 0.0
 
 
 #: The current calibration (the eighth, issue 33, 2026-12-21: the sixth's 13 constants refitted after
 #: automation's costs and the hidden state, the seventh's overload beyond the red line, and the eighth's
 #: boredom for every task (bored_all) with a cheaper switch; docs/matb-calibration.md).
 CALIBRATED = OperatorParams()
+
+
+def with_settings(settings: list[str], base: OperatorParams = CALIBRATED) -> OperatorParams:
+    """``base`` with ``name=value`` settings (a bench's ``--set``); ValueError naming a bad one."""
+    fields = OperatorParams.__dataclass_fields__
+    changes = {}
+    for item in settings:
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields:
+            raise ValueError(f"--set {item!r}: expected name=value with name an OperatorParams field")
+        try:
+            changes[name] = float(value) if fields[name].type in (float, "float") else int(value)
+        except ValueError:
+            raise ValueError(f"--set {name}: {value!r} is not a number") from None
+    return replace(base, **changes)

@@ -52,6 +52,7 @@ class Participant:
     noise_base: float  # ambient noise at the microphone, dB(A)
     drift_scale: float = 1.0  # x drift_sd: the amplitude of the hidden arousal/fatigue drift
     boredom: float = 1.0  # x bored_per_min: how fast automation in underload erodes attention
+    fatigue_scale: float = 1.0  # x fatigue_sd: the amplitude of the hidden drowsiness (ninth calibration)
 
     @classmethod
     def draw(cls, pid: int) -> Participant:
@@ -78,6 +79,7 @@ class Participant:
             noise_base=float(n(45.0, 2.0)),
             drift_scale=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
             boredom=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
+            fatigue_scale=float(np.clip(math.exp(n(0.0, 0.4)), 0.4, 2.5)),
         )
 
 

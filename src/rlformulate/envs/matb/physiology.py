@@ -67,6 +67,12 @@ WINDOW_S = 30
 _PHI = np.array([0.95, 0.90, 0.90, 0.98, 0.80, 0.80, 0.0])
 _AR_SD = np.array([2.5, 5.0, 1.0, 2.0, 5.0, 1.5, 0.0])
 _SENSOR_SD = np.array([1.0, 4.0, 0.8, 0.5, 6.0, 1.5, 1.5])
+#: Per unit of the operator's hidden drowsiness (ninth calibration): heart rate falls and RMSSD rises
+#: (vagal dominance grows with mental fatigue and time on task: Matuz et al. 2021, Frontiers in
+#: Physiology 12:610811), the trunk slumps forward and the voice gets quieter (sleepiness in speech:
+#: Krajewski et al. 2009, Behavior Research Methods 41:795); respiration and pitch are unmoved. Unlike
+#: workload (HR, respiration up, HRV down together) this pattern separates the two.
+FATIGUE_GAIN = np.array([-4.0, 20.0, 0.0, 8.0, 0.0, -2.0, 0.0])
 _INNOV_SD = _AR_SD * np.sqrt(1.0 - _PHI ** 2)
 _T = np.arange(WINDOW_S, dtype=np.float64) - (WINDOW_S - 1) / 2.0
 _T_SS = float((_T ** 2).sum())
@@ -86,8 +92,10 @@ class PhysiologySimulator:
         self.window = np.zeros((WINDOW_S, len(SIGNALS)))
         self.rest: np.ndarray | None = None  # the resting baseline's means (``prime``)
 
-    def generate(self, w: np.ndarray, audio: np.ndarray) -> np.ndarray:
-        """Samples for seconds with latent workloads ``w`` (n,) and audio flags (n,): (n, 7)."""
+    def generate(self, w: np.ndarray, audio: np.ndarray, fatigue: np.ndarray | None = None) -> np.ndarray:
+        """Samples for seconds with latent workloads ``w`` (n,), audio flags (n,) and the hidden
+        drowsiness (n,; ``FATIGUE_GAIN`` per unit, none if None): (n, 7)."""
+        f = np.zeros(len(w)) if fatigue is None else fatigue
         n = len(w)
         innov = self.rng.standard_normal((n, len(SIGNALS))) * _INNOV_SD
         sensor = self.rng.standard_normal((n, len(SIGNALS))) * _SENSOR_SD
@@ -95,7 +103,7 @@ class PhysiologySimulator:
         ar = self.ar
         for i in range(n):
             ar = _PHI * ar + innov[i]
-            out[i] = self.base + self.gain * w[i] + ar + sensor[i]
+            out[i] = self.base + self.gain * w[i] + FATIGUE_GAIN * f[i] + ar + sensor[i]
         self.ar = ar
         out[:, 6] += 8.0 * audio
         return np.clip(out, _LO, _HI, out=out)
