@@ -408,7 +408,8 @@ def test_drowsiness_is_its_own_ou_process_and_adds_lapses_below_the_red_line():
     drift seed's second child stream, not part of W, and adds fatigue_lapse * max(F, 0) to the chance
     of a lost second. Hand-computed: tau 600 s, sd 0.3 x fatigue_scale, so after one second from 0
     F = 0.3 * scale * sqrt(1 - (599/600)^2) * z1; at W 0.5 (below the red line 1.2) F 0.5 with
-    fatigue_lapse 0.6 gives p 0.3, F -0.5 gives 0, and F 2 is capped at overload_max 0.6."""
+    fatigue_lapse 0.6 gives p 0.3, F -0.5 gives 0, and F 2 is capped at overload_max 0.6; with
+    fatigue_redline 1 instead, F 0.2 moves the red line to 1.0, so W 1.3 loses 0.3 of its seconds."""
     op, _ = _operator(seed=3, fatigue_sd=0.3, fatigue_tau_s=600.0, fatigue_lapse=0.6, drift_sd=0.0)
     z = np.random.default_rng(np.random.default_rng(4).bit_generator.seed_seq.spawn(2)[1]).standard_normal(2)
     w_before = op.W
@@ -424,6 +425,11 @@ def test_drowsiness_is_its_own_ou_process_and_adds_lapses_below_the_red_line():
         assert op.overload_p() == pytest.approx(p)
     op.W, op.fatigue = 1.5, 0.25  # both: 1.0 * 0.3 + 0.6 * 0.25
     assert op.overload_p() == pytest.approx(0.45)
+    red, _ = _operator(seed=3, fatigue_redline=1.0, fatigue_lapse=0.0)  # F lowers the red line: 1.2 - 0.2 = 1.0
+    red.W, red.fatigue = 1.3, 0.2
+    assert red.overload_p() == pytest.approx(0.3)  # 1.0 * (1.3 - 1.0)
+    red.fatigue = -0.2  # alert: the red line is 1.4, so nothing is lost at W 1.3
+    assert red.overload_p() == 0.0
     off, _ = _operator(seed=3, fatigue_lapse=0.0)
     off.W, off.fatigue = 0.5, 1.0
     assert off.overload_p() == 0.0

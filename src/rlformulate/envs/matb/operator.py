@@ -46,6 +46,15 @@ lowers HRV, underarousal does the opposite while performance falls.
   vigilance requires hard mental work). So automating in underload costs later performance,
   and what automation is worth depends on a state the task features do not show.
 
+*Drowsiness* F (ninth calibration; off: ``fatigue_sd`` 0): an OU process of its own stream (the
+drift seed's second child; ``fatigue_tau_s``, sd ``fatigue_sd`` x ``Participant.fatigue_scale``),
+not part of W, that adds ``fatigue_lapse * max(F, 0)`` to the lost-second chance and lowers the red
+line by ``fatigue_redline * F``: lapses of sustained attention grow with sleepiness and time on task
+(Dinges & Powell 1985, the PVT; Van Dongen et al. 2003) and fatigue narrows the zone of
+adaptability (Hancock & Warm 1989). Physiology shows it apart from W (``physiology.FATIGUE_GAIN``:
+HR down, RMSSD up, Matuz et al. 2021; slump, quieter speech). Tried and not adopted: with the
+threshold rules of bench/matb_physio_value.py knowing F is worth nothing (docs/matb-calibration.md).
+
 Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
 issue 33) scales
 the demand-driven part: the same task state loads people differently, which physiology shows
@@ -330,7 +339,8 @@ class Operator:
     def overload_p(self) -> float:
         """The chance that the coming second is lost: to overload (at the current W) or to drowsiness."""
         c = self.params
-        return min(c.overload_gain * max(self.W - c.overload_w, 0.0) + c.fatigue_lapse * max(self.fatigue, 0.0),
+        red_line = c.overload_w - c.fatigue_redline * self.fatigue  # drowsiness narrows the zone of adaptability
+        return min(c.overload_gain * max(self.W - red_line, 0.0) + c.fatigue_lapse * max(self.fatigue, 0.0),
                    c.overload_max)
 
     def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:

@@ -103,6 +103,7 @@ class OperatorParams:
     fatigue_tau_s: float = 600.0
     fatigue_sd: float = 0.0  # x the participant's fatigue_scale (0: the eighth calibration's operator)
     fatigue_lapse: float = 0.0
+    fatigue_redline: float = 0.0  # ... and lowers the red line overload_w by this x F (Hancock & Warm 1989)
 
 
 #: The current calibration (the eighth, issue 33, 2026-12-21: the sixth's 13 constants refitted after
