@@ -108,7 +108,8 @@ class OperatorParams:
 
 #: The current calibration (the eighth, issue 33, 2026-12-21: the sixth's 13 constants refitted after
 #: automation's costs and the hidden state, the seventh's overload beyond the red line, and the eighth's
-#: boredom for every task (bored_all) with a cheaper switch; docs/matb-calibration.md).
+#: boredom for every task (bored_all) with a cheaper switch; docs/matb-calibration.md). The ninth's
+#: drowsiness (``fatigue_*``) is off: tried and not adopted.
 CALIBRATED = OperatorParams()
 
 
