@@ -21,8 +21,10 @@ def test_the_default_record_is_the_eighth_calibration():
     """The record at the eighth calibration (issue 33): 49 constants of the fifth (the class attributes
     at 77c0ee9, 13 of them refitted in the sixth), 14 new in the sixth (automation's costs, the hidden
     state), 3 in the seventh (overload beyond the red line) and 1 in the eighth (``bored_all``; the
-    eighth also refitted auto_switch_s, auto_switch_w, bored_per_min, bored_tau_s and bored_max)."""
-    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 67
+    eighth also refitted auto_switch_s, auto_switch_w, bored_per_min, bored_tau_s and bored_max). The
+    ninth (2026-12-21) added the hidden drowsiness's 4 (``fatigue_*``), off (``fatigue_sd`` 0): not adopted."""
+    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 71
+    assert (CALIBRATED.fatigue_sd, CALIBRATED.fatigue_lapse, CALIBRATED.fatigue_redline) == (0.0, 0.0, 0.0)
     assert (CALIBRATED.overload_w, CALIBRATED.overload_gain, CALIBRATED.overload_max) == (1.2, 1.0, 0.6)
     assert (CALIBRATED.tau_s, CALIBRATED.automated_residual, CALIBRATED.rt_load) == (15.0, 0.2, 2.25)
     assert (CALIBRATED.notice_focus, CALIBRATED.sysmon_rt_s, CALIBRATED.scan_sysmon) == (0.8, 1.109, 0.839)
@@ -79,3 +81,14 @@ def test_the_seventh_calibration_is_the_eighth_with_its_old_values():
     assert (rb.ret, rb.discounted) == (711.656337541085, 458.1794195988717)
     rnd = run_session(3, 12345, "random", block_s=60.0, operator_params=seventh)
     assert (rnd.ret, rnd.discounted) == (478.67228949784436, 300.4540157094427)
+
+
+def test_with_settings_builds_a_variant_and_names_a_bad_field():
+    from rlformulate.envs.matb.operator_params import with_settings
+
+    v = with_settings(["fatigue_sd=0.3", "tune_tenths_per_s=10"])
+    assert v == replace(CALIBRATED, fatigue_sd=0.3, tune_tenths_per_s=10) and isinstance(v.tune_tenths_per_s, int)
+    with pytest.raises(ValueError, match="no_such"):
+        with_settings(["no_such=1"])
+    with pytest.raises(ValueError, match="fatigue_sd"):
+        with_settings(["fatigue_sd=abc"])

@@ -46,6 +46,15 @@ lowers HRV, underarousal does the opposite while performance falls.
   vigilance requires hard mental work). So automating in underload costs later performance,
   and what automation is worth depends on a state the task features do not show.
 
+*Drowsiness* F (ninth calibration; off: ``fatigue_sd`` 0): an OU process of its own stream (the
+drift seed's second child; ``fatigue_tau_s``, sd ``fatigue_sd`` x ``Participant.fatigue_scale``),
+not part of W, that adds ``fatigue_lapse * max(F, 0)`` to the lost-second chance and lowers the red
+line by ``fatigue_redline * F``: lapses of sustained attention grow with sleepiness and time on task
+(Dinges & Powell 1985, the PVT; Van Dongen et al. 2003) and fatigue narrows the zone of
+adaptability (Hancock & Warm 1989). Physiology shows it apart from W (``physiology.FATIGUE_GAIN``:
+HR down, RMSSD up, Matuz et al. 2021; slump, quieter speech). Tried and not adopted: with the
+threshold rules of bench/matb_physio_value.py knowing F is worth nothing (docs/matb-calibration.md).
+
 Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
 issue 33) scales
 the demand-driven part: the same task state loads people differently, which physiology shows
@@ -138,6 +147,8 @@ class Operator:
         self._drift_rng = drift_rng if drift_rng is not None else np.random.default_rng([person.pid, 0xD21F])
         # the overload lapses' uniforms: a child of the drift's seed (its state is untouched)
         self._lapse_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])
+        self._fatigue_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])  # child 1
+        self.fatigue = 0.0  # the hidden drowsiness F (ninth calibration): lapses, seen in HRV and posture
         self.lapsed = False  # the last second was lost to overload
         self.W = self.Wd = w0  # latent workload, and its demand-driven part
         self.drift = self.bored = 0.0  # the hidden state H = drift + bored
@@ -326,9 +337,11 @@ class Operator:
             self._act_comm(t, start, cm)
 
     def overload_p(self) -> float:
-        """The chance that the coming second is lost to overload (at the current W)."""
+        """The chance that the coming second is lost: to overload (at the current W) or to drowsiness."""
         c = self.params
-        return min(c.overload_gain * max(self.W - c.overload_w, 0.0), c.overload_max)
+        red_line = c.overload_w - c.fatigue_redline * self.fatigue  # drowsiness narrows the zone of adaptability
+        return min(c.overload_gain * max(self.W - red_line, 0.0) + c.fatigue_lapse * max(self.fatigue, 0.0),
+                   c.overload_max)
 
     def _act_sysmon(self, t: float, start: float, sm: SystemMonitoring) -> None:
         c = self.params
@@ -421,6 +434,10 @@ class Operator:
         a = 1.0 / c.drift_tau_s  # OU: exact one-second update with stationary sd drift_sd * drift_scale
         sd = c.drift_sd * self.p.drift_scale
         self.drift = (1.0 - a) * self.drift + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(self._drift_rng.standard_normal())
+        a = 1.0 / c.fatigue_tau_s  # drowsiness: an OU process of its own, sd fatigue_sd x fatigue_scale
+        sd = c.fatigue_sd * self.p.fatigue_scale
+        self.fatigue = (1.0 - a) * self.fatigue + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(
+            self._fatigue_rng.standard_normal())
         if auto >= 0 and self.Wd < c.bored_w:
             self.bored = min(self.bored + c.bored_per_min * self.p.boredom / 60.0, c.bored_max)
         else:
