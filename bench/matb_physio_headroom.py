@@ -22,7 +22,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import matb_physio_value as b
 
-from rlformulate.envs.matb import FARTHEST_TASK, MATBEnv
 from rlformulate.envs.matb.calibration import session_seeds
 from rlformulate.envs.matb.operator_params import with_settings
 
@@ -31,26 +30,7 @@ QS = (0.3, 0.45, 0.55, 0.65, 0.75, 0.85, 0.95)
 
 def play_true(theta, pid, seed, params, target, gamma=0.99, release=0.05):
     """(return, discounted) of the threshold rule on the true target (hysteresis as the bench's)."""
-    env = MATBEnv(participant=pid, operator_params=params)
-    obs, info = env.reset(seed=seed)
-    ret = disc = 0.0
-    k, trunc = 0, False
-    while not trunc:
-        wl = b.target_of(info, target)
-        if wl < (theta - release if obs[b.AUTO_IDX].max() > 0.5 else theta):
-            a = 0
-        else:
-            engaged = obs[b.ENGAGED_IDX]
-            if engaged.max() <= 0:
-                auto = obs[b.AUTO_IDX]
-                a = 1 + (int(np.argmax(auto)) if auto.max() > 0.5 else b.TASKS.index("tracking"))
-            else:
-                a = 1 + b.TASKS.index(FARTHEST_TASK[b.TASKS[int(np.argmax(engaged))]])
-        obs, r, _, trunc, info = env.step(a)
-        ret += r
-        disc += gamma ** k * r
-        k += 1
-    return ret, disc
+    return b.play_threshold(lambda _obs, info: b.target_of(info, target), theta, pid, seed, gamma, release, params)
 
 
 def main(argv=None) -> int:

@@ -97,12 +97,20 @@ def information(x, w, groups, folds=5):
 def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
     """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
     an active automation stays on down to ``theta - release``."""
+    def estimate(obs, _info):
+        return float(model.predict(obs[cols].astype(np.float64)[None, :])[0])
+
+    return play_threshold(estimate, theta, pid, seed, gamma, release, params)
+
+
+def play_threshold(estimate, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
+    """The threshold rule of ``play_rule`` on any workload estimate ``estimate(obs, info) -> float``."""
     env = MATBEnv(participant=pid, operator_params=params)
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     ret = disc = 0.0
     k, trunc = 0, False
     while not trunc:
-        wl = float(model.predict(obs[cols].astype(np.float64)[None, :])[0])
+        wl = estimate(obs, info)
         if wl < (theta - release if obs[AUTO_IDX].max() > 0.5 else theta):
             a = 0
         else:
@@ -112,7 +120,7 @@ def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CA
                 a = 1 + (int(np.argmax(auto)) if auto.max() > 0.5 else TASKS.index("tracking"))
             else:
                 a = 1 + TASKS.index(FARTHEST_TASK[TASKS[int(np.argmax(engaged))]])
-        obs, r, _, trunc, _ = env.step(a)
+        obs, r, _, trunc, info = env.step(a)
         ret += r
         disc += gamma ** k * r
         k += 1
