@@ -312,6 +312,10 @@ class FQEConfig(_FitSettings):
         "every step (target_update_interval is then ignored); null: hard copies every target_update_interval steps."
     )
     weight_decay: float = Field(0.0, ge=0, description="L2 penalty of FQE's Adam on the Q-network's weights.")
+    layer_norm: bool = Field(
+        False, description="LayerNorm after each hidden layer of FQE's Q-network (d3rlpy's use_layer_norm), which "
+        "keeps TD regression from diverging off-policy (Yue et al. 2023; Gallici et al. 2024). false: d3rlpy's MLP."
+    )
     ensemble: int = Field(
         1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
         "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."

@@ -64,7 +64,7 @@ def fit_epochs(algo, dataset, cfg: CQLConfig | FQEConfig, **fitter_kwargs):
     return algo.fitter(dataset, **fitter_kwargs)
 
 
-def encoder_factory(hidden_units: list[int]):
+def encoder_factory(hidden_units: list[int], layer_norm: bool = False):
     from d3rlpy.models.encoders import VectorEncoderFactory
 
-    return VectorEncoderFactory(hidden_units=list(hidden_units), activation="relu")
+    return VectorEncoderFactory(hidden_units=list(hidden_units), activation="relu", use_layer_norm=layer_norm)

@@ -111,9 +111,11 @@ def test_small_ensembles_run_batched(k):
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("update", [{"loss": "squared"}, {"target_tau": 0.05}, {"weight_decay": 1e-2}])
+@pytest.mark.parametrize("update", [{"loss": "squared"}, {"target_tau": 0.05}, {"weight_decay": 1e-2},
+                                    {"layer_norm": True}])
 def test_the_regression_options_run_batched_as_sequential_fits(update):
-    """loss, target_tau and weight_decay (rlformulate.ope.fqe.regression) mean the same in the batched model."""
+    """loss, target_tau, weight_decay (rlformulate.ope.fqe.regression) and layer_norm (a network that runs through
+    vmap, not the plain-MLP matmuls) mean the same in the batched model."""
     mdp, data, space, obs = _setup()
     policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
     out = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update=update))
@@ -132,3 +134,16 @@ def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch):
     out = _both(policy, data, obs, mdp.gamma)
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(out["batched"][1], out["sequential"][1], rtol=1e-5, atol=1e-5)
+
+
+def test_layer_norm_puts_a_layernorm_after_each_hidden_layer():
+    from rlformulate.ope.fqe.build import make_fqe
+
+    policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(*(_setup()[2],) * 2))
+    kinds = {}
+    for flag in (False, True):
+        fqe = make_fqe(policy, CFG.model_copy(update={"layer_norm": flag}), 0.9)
+        fqe.create_impl((5,), 3)
+        kinds[flag] = [type(m).__name__ for m in fqe.impl.modules.q_funcs[0].modules()]
+    assert kinds[True].count("LayerNorm") == 2 and kinds[True].count("Linear") == 3
+    assert "LayerNorm" not in kinds[False]  # the default stays d3rlpy's plain MLP

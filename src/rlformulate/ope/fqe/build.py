@@ -9,8 +9,8 @@ from rlformulate.training.epochs import encoder_factory
 def make_fqe(policy, cfg: FQEConfig, gamma: float):
     """An unfitted DiscreteFQE for ``policy`` under ``cfg``: d3rlpy's, extended by ``rlformulate.ope.fqe.regression``.
 
-    A stochastic policy gets the expected target; ``cfg.loss``, ``cfg.target_tau`` and ``cfg.weight_decay``
-    choose the regression loss, soft target updates and the Adam L2 penalty (the defaults are d3rlpy's FQE).
+    A stochastic policy gets the expected target; ``cfg.loss``, ``cfg.target_tau``, ``cfg.weight_decay`` and
+    ``cfg.layer_norm`` choose the regression loss, soft target updates, the Adam L2 penalty and LayerNorm (the defaults are d3rlpy's FQE).
     """
     from d3rlpy.ope import FQEConfig as D3FQEConfig
     from d3rlpy.optimizers import AdamFactory
@@ -25,7 +25,7 @@ def make_fqe(policy, cfg: FQEConfig, gamma: float):
             batch_size=cfg.batch_size,
             gamma=gamma,
             target_update_interval=1 if cfg.target_tau is not None else cfg.target_update_interval,
-            encoder_factory=encoder_factory(cfg.hidden_units),
+            encoder_factory=encoder_factory(cfg.hidden_units, cfg.layer_norm),
             optim_factory=AdamFactory(weight_decay=cfg.weight_decay),
         ),
         device="cpu:0",
