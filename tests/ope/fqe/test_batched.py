@@ -124,14 +124,15 @@ def test_the_regression_options_run_batched_as_sequential_fits(update):
     assert np.max(np.abs(out["batched"][2] - plain["batched"][2])) > 1e-3  # the option changed the fit
 
 
-def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch):
-    """Networks other than d3rlpy's plain MLP run through torch.func.vmap; forced here on the plain MLP."""
+@pytest.mark.parametrize("layer_norm", [False, True])
+def test_the_vmap_path_equals_the_sequential_fits_too(monkeypatch, layer_norm):
+    """Networks other than d3rlpy's MLP run through torch.func.vmap; forced here on the MLP."""
     from rlformulate.ope.fqe import batched
 
     monkeypatch.setattr(batched, "_linear_relu_layers", lambda module: None)
     mdp, data, space, obs = _setup()
     policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
-    out = _both(policy, data, obs, mdp.gamma)
+    out = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update={"layer_norm": layer_norm}))
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(out["batched"][1], out["sequential"][1], rtol=1e-5, atol=1e-5)
 
@@ -147,3 +148,15 @@ def test_layer_norm_puts_a_layernorm_after_each_hidden_layer():
         kinds[flag] = [type(m).__name__ for m in fqe.impl.modules.q_funcs[0].modules()]
     assert kinds[True].count("LayerNorm") == 2 and kinds[True].count("Linear") == 3
     assert "LayerNorm" not in kinds[False]  # the default stays d3rlpy's plain MLP
+
+
+def test_layer_norm_runs_on_the_batched_matmuls():
+    """The LayerNorm MLP takes the baddbmm path, not vmap (test_the_regression_options_... checks its numbers)."""
+    from rlformulate.ope.fqe import batched
+    from rlformulate.ope.fqe.build import make_fqe
+
+    policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(*(_setup()[2],) * 2))
+    fqe = make_fqe(policy, CFG.model_copy(update={"layer_norm": True}), 0.9)
+    fqe.create_impl((5,), 3)
+    layers = batched._linear_relu_layers(batched._QValues(fqe.impl.modules.q_funcs[0]))
+    assert [after for _, _, after in layers] == ["relu+ln:q._encoder._layers.2", "relu+ln:q._encoder._layers.5", None]

@@ -5,8 +5,8 @@ its own bootstrap resample of the episodes with seed ``seed + k``. Run one after
 times the cost of one fit, although each step of each fit is a small matrix product on 128 rows that
 leaves most of a core idle. Here the K Q-networks are stacked (``torch.func.stack_module_state``)
 and each step runs all K at once (``torch.func.vmap`` of ``functional_call``): one forward, one
-backward and one Adam step for the K members. d3rlpy's plain MLP (Linear and ReLU layers, what
-``hidden_units`` builds) runs as batched matrix products (``torch.baddbmm`` on the stacked weights);
+backward and one Adam step for the K members. d3rlpy's MLP (Linear and ReLU layers, what
+``hidden_units`` builds, with a LayerNorm after each under ``layer_norm``) runs as batched matrix products (``torch.baddbmm`` on the stacked weights);
 any other network through ``vmap``.
 
 What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member by member:
@@ -63,6 +63,7 @@ import time
 import numpy as np
 import torch
 from torch import nn
+from torch.nn import functional as F
 from torch.func import functional_call, stack_module_state, vmap
 
 from rlformulate.config.sections import FQEConfig
@@ -84,27 +85,35 @@ class _QValues(nn.Module):
         return self.q(x).q_value
 
 
-def _linear_relu_layers(module: _QValues) -> list[tuple[str, str, bool]] | None:
-    """(weight, bias, ReLU after?) of each layer when the Q-network is d3rlpy's plain MLP, else None.
+def _linear_relu_layers(module: _QValues) -> list[tuple[str, str, str | None]] | None:
+    """(weight, bias, what follows) of each layer when the Q-network is d3rlpy's MLP, else None.
 
-    d3rlpy's ``VectorEncoder`` without dropout, batch or layer norm is ``Sequential(Linear, ReLU, ...)``
-    and ``DiscreteMeanQFunction`` puts one ``Linear`` on it; such a network runs as batched matmuls
-    (``torch.baddbmm``), a third of the cost of vmap's dispatch on one thread. Anything else: None.
+    d3rlpy's ``VectorEncoder`` without dropout or batch norm is ``Sequential(Linear, ReLU, ...)``, with a
+    ``LayerNorm`` after each ReLU under ``use_layer_norm``, and ``DiscreteMeanQFunction`` puts one
+    ``Linear`` on it; such a network runs as batched matmuls (``torch.baddbmm``), a third of the cost of
+    vmap's dispatch on one thread. What follows a layer: "relu", "relu+ln:<prefix>" (the LayerNorm's
+    parameters are ``<prefix>.weight`` and ``<prefix>.bias``) or None (the output layer). Anything else: None.
     """
     q = module.q
     layers = getattr(getattr(q, "_encoder", None), "_layers", None)
     fc = getattr(q, "_fc", None)
-    if not isinstance(layers, nn.Sequential) or not isinstance(fc, nn.Linear) or len(layers) % 2:
+    if not isinstance(layers, nn.Sequential) or not isinstance(fc, nn.Linear):
         return None
-    out = []
-    for i in range(0, len(layers), 2):
-        linear, act = layers[i], layers[i + 1]
-        if type(linear) is not nn.Linear or linear.bias is None or type(act) is not nn.ReLU:
+    mods, out, i = list(layers), [], 0
+    while i < len(mods):
+        if i + 1 >= len(mods) or type(mods[i]) is not nn.Linear or mods[i].bias is None or type(mods[i + 1]) is not nn.ReLU:
             return None
-        out.append((f"q._encoder._layers.{i}.weight", f"q._encoder._layers.{i}.bias", True))
+        after, step = "relu", 2
+        if i + 2 < len(mods) and type(mods[i + 2]) is nn.LayerNorm:
+            ln = mods[i + 2]
+            if not ln.elementwise_affine or ln.bias is None or ln.eps != 1e-5:
+                return None
+            after, step = f"relu+ln:q._encoder._layers.{i + 2}", 3
+        out.append((f"q._encoder._layers.{i}.weight", f"q._encoder._layers.{i}.bias", after))
+        i += step
     if fc.bias is None or dict(module.named_buffers()):
         return None
-    return [*out, ("q._fc.weight", "q._fc.bias", False)]
+    return [*out, ("q._fc.weight", "q._fc.bias", None)]
 
 
 class _Member:
@@ -233,10 +242,14 @@ class BatchedFQE:
     def _q(self, params: dict, buffers: dict, x: torch.Tensor) -> torch.Tensor:  # (K, B, D) -> (K, B, A)
         if self._layers is None:
             return self._vmapped(params, buffers, x)
-        for weight, bias, relu in self._layers:  # y_k = x_k W_k^T + b_k, the K members in one batched matmul
+        for weight, bias, after in self._layers:  # y_k = x_k W_k^T + b_k, the K members in one batched matmul
             x = torch.baddbmm(params[bias].unsqueeze(1), x, params[weight].transpose(1, 2))
-            if relu:
+            if after is not None:
                 x = torch.relu(x)
+            if after and after.startswith("relu+ln:"):  # LayerNorm, each member with its own gain and shift
+                ln = after.split(":", 1)[1]
+                x = F.layer_norm(x, x.shape[-1:], eps=1e-5) * params[f"{ln}.weight"].unsqueeze(1) \
+                    + params[f"{ln}.bias"].unsqueeze(1)
         return x
 
     def q_values(self, observations: torch.Tensor) -> torch.Tensor:  # (n, D) -> (K, n, A)
