@@ -70,6 +70,12 @@ ope:
     learning_rate: 1.0e-4
     batch_size: 128
     target_update_interval: 100
+    # Least squares with LayerNorm, five bootstrap fits batched: on this config's data FQE's Spearman 1.000,
+    # regret@1 0, MRE 21.5%, 5 of 6 intervals (Huber alone: 0.771, 139.7%, 1 of 6; least squares alone
+    # diverges). docs/results/fqe-trust.md, "LayerNorm in FQE's Q-network".
+    loss: squared
+    layer_norm: true
+    ensemble: 5
   bootstrap:
     n_resamples: 2000
     confidence: 0.95
