@@ -6,8 +6,8 @@ times the cost of one fit, although each step of each fit is a small matrix prod
 leaves most of a core idle. Here the K Q-networks are stacked (``torch.func.stack_module_state``)
 and each step runs all K at once (``torch.func.vmap`` of ``functional_call``): one forward, one
 backward and one Adam step for the K members. d3rlpy's MLP (Linear and ReLU layers, what
-``hidden_units`` builds, with a LayerNorm after each under ``layer_norm``) runs as batched matrix products (``torch.baddbmm`` on the stacked weights);
-any other network through ``vmap``.
+``hidden_units`` builds, with a LayerNorm after each under ``layer_norm``) runs as batched matrix
+products (``torch.baddbmm`` on the stacked weights); any other network through ``vmap``.
 
 What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member by member:
 
@@ -63,8 +63,8 @@ import time
 import numpy as np
 import torch
 from torch import nn
-from torch.nn import functional as F
 from torch.func import functional_call, stack_module_state, vmap
+from torch.nn import functional as F
 
 from rlformulate.config.sections import FQEConfig
 from rlformulate.training.epochs import EpochLog

@@ -10,7 +10,8 @@ def make_fqe(policy, cfg: FQEConfig, gamma: float):
     """An unfitted DiscreteFQE for ``policy`` under ``cfg``: d3rlpy's, extended by ``rlformulate.ope.fqe.regression``.
 
     A stochastic policy gets the expected target; ``cfg.loss``, ``cfg.target_tau``, ``cfg.weight_decay`` and
-    ``cfg.layer_norm`` choose the regression loss, soft target updates, the Adam L2 penalty and LayerNorm (the defaults are d3rlpy's FQE).
+    ``cfg.layer_norm`` choose the regression loss, soft target updates, the Adam L2 penalty and LayerNorm
+    (the defaults are d3rlpy's FQE).
     """
     from d3rlpy.ope import FQEConfig as D3FQEConfig
     from d3rlpy.optimizers import AdamFactory
