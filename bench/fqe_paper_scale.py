@@ -30,14 +30,6 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs/lunarlander/ope_quality.yaml"
 
 
-def parse_sets(pairs: list[str]) -> dict:
-    out = {}
-    for pair in pairs:
-        key, _, value = pair.partition("=")
-        out[key] = json.loads(value) if value not in ("huber", "squared", "batched", "sequential") else value
-    return out
-
-
 def pct(x) -> str:
     return "n/a" if x is None else f"{100 * x:.1f}%"
 
@@ -55,12 +47,14 @@ def main() -> int:
     import torch
 
     from rlformulate import load_config
+    from rlformulate.config.load import ConfigError
     from rlformulate.data import sources
     from rlformulate.formulation.spaces import offline_observations
     from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
     from rlformulate.ope.fqe.convergence import fqe_convergence
     from rlformulate.ope.fqe.fit import fit_fqe_ensemble
-    from rlformulate.ope.quality import normalized_regret_at_k as normalized_regret, spearman
+    from rlformulate.ope.quality import normalized_regret_at_k as normalized_regret
+    from rlformulate.ope.quality import spearman
     from rlformulate.policies.references import PolicyHandle, load_policy, policy_index
     from rlformulate.policies.wrappers import ProjectedPolicy
     from rlformulate.studies.ope_quality.evaluate import resolve_policy
@@ -73,12 +67,12 @@ def main() -> int:
     truth = {c["name"]: c["ground_truth"]["discounted_mean"] for c in result["candidates"] if c.get("ground_truth")}
     handles = {c["name"]: c["policy"] for c in result["candidates"] if c.get("policy", {}).get("kind") == "train"}
     names = [n for n in args.policies.split(",") if n] or list(truth)
-    cfg = load_config(CONFIG, [])
-    try:
-        fqe_cfg = cfg.ope.fqe.model_validate({**cfg.ope.fqe.model_dump(), **parse_sets(args.set)})
-    except ValueError as exc:
+    try:  # the CLI's own --set parsing and validation, on ope.fqe
+        cfg = load_config(CONFIG, [f"ope.fqe.{pair}" for pair in args.set])
+    except ConfigError as exc:  # names the field
         print(f"--set: {exc}", file=sys.stderr)
         return 2
+    fqe_cfg = cfg.ope.fqe
     path = sources.ensure_dataset(cfg.dataset, args.datasets, show_progress=False)
     dataset = sources.open_dataset(cfg.dataset, path)
     plan = plan_quality_study(cfg, dataset)
