@@ -11,13 +11,19 @@
    down to theta - 0.05, as RB's does), else nothing", with the workload predicted
    from task features only or from task + physio (models fitted on all ``--fit`` sessions).
    theta is chosen per model on the ``--fit`` participants (a grid of quantiles of the
-   prediction) by mean true r3 return; the two chosen rules are then played on the evaluation
+   prediction, every 0.05 from 0.30 to 0.95) by mean true r3 return, smoothed over the grid (the
+   mean of each point and its ``--smooth`` neighbours on either side: neighbouring thresholds
+   differ by less than their noise, so a plain argmax jumps between them); the two chosen rules are then played on the evaluation
    participants (``session_seeds(--participants, --seed, --first-id)``, the README's 19 by
    default) with common random numbers, and the paired difference physio - task is printed
    with its paired SE (undiscounted and discounted, gamma 0.99).
 
-    python bench/matb_physio_value.py [--fit 19 --fit-seed 3 --fit-first-id 500] [--participants 19 --seed 0 --first-id 100]
-        [--target workload|strain] [--set NAME=VALUE ...]
+    python bench/matb_physio_value.py [--fit 38 --fit-seed 3 --fit-first-id 500] [--participants 19 --seed 0 --first-id 100]
+        [--quantiles 0.30,0.35,...] [--smooth 1] [--target workload|strain] [--set NAME=VALUE ...]
+
+The tenth calibration's and earlier runs (docs/matb-calibration.md) chose theta on 19 fit
+participants from 7 quantiles by plain argmax: ``--fit 19 --quantiles
+0.3,0.45,0.55,0.65,0.75,0.85,0.95 --smooth 0`` reproduces them.
 
 ``--target strain`` (ninth calibration) makes both rules threshold W + max(F, 0), F the hidden
 drowsiness (``OperatorParams.fatigue_*``), the operator's need of automation rather than its load.
@@ -94,11 +100,21 @@ def information(x, w, groups, folds=5):
             "physio_share_of_task_residual": 1 - sse["task+physio"] / sse["task"], "n": len(w)}
 
 
+def linear_form(model):
+    """``(weights, bias)`` with ``model.predict(x) == x @ weights + bias`` for the scaler + ridge
+    pipeline: one dot product per step instead of sklearn's per-call overhead."""
+    scaler, ridge = model[0], model[-1]
+    weights = ridge.coef_ / scaler.scale_
+    return weights, float(ridge.intercept_ - scaler.mean_ @ weights)
+
+
 def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
     """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
     an active automation stays on down to ``theta - release``."""
+    weights, bias = linear_form(model)
+
     def estimate(obs, _info):
-        return float(model.predict(obs[cols].astype(np.float64)[None, :])[0])
+        return float(obs[cols].astype(np.float64) @ weights + bias)
 
     return play_threshold(estimate, theta, pid, seed, gamma, release, params)
 
@@ -127,15 +143,27 @@ def play_threshold(estimate, theta, pid, seed, gamma=0.99, release=0.05, params=
     return ret, disc
 
 
+def choose(scores, smooth=1):
+    """Index of the best grid point by the scores' moving mean over ``smooth`` neighbours on
+    either side (fewer at the ends); ``smooth=0`` is the plain argmax. Ties go to the lower index."""
+    scores = np.asarray(scores, dtype=float)
+    n = len(scores)
+    smoothed = [scores[max(0, i - smooth):i + smooth + 1].mean() for i in range(n)]
+    return int(np.argmax(smoothed))
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--fit", type=int, default=19, help="participants whose logged sessions fit the models")
+    ap.add_argument("--fit", type=int, default=38, help="participants whose logged sessions fit the models")
     ap.add_argument("--fit-seed", type=int, default=3)
     ap.add_argument("--fit-first-id", type=int, default=500)
     ap.add_argument("--participants", type=int, default=19, help="evaluation participants")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--first-id", type=int, default=100)
-    ap.add_argument("--quantiles", default="0.3,0.45,0.55,0.65,0.75,0.85,0.95")
+    ap.add_argument("--quantiles", default=",".join(f"{q:.2f}" for q in np.arange(0.30, 0.951, 0.05)),
+                    help="the grid of thresholds, as quantiles of the model's prediction on the fit sessions")
+    ap.add_argument("--smooth", type=int, default=1,
+                    help="neighbours on either side in the fit scores' moving mean (0: plain argmax)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--target", default="workload", choices=("workload", "strain"),
                     help="what the rules predict: the latent workload W, or W + max(drowsiness, 0)")
@@ -162,7 +190,7 @@ def main(argv=None) -> int:
         model = _model().fit(x[:, cols], w)
         thetas = np.quantile(model.predict(x[:, cols]), qs)
         scores = [float(np.mean([play_rule(model, cols, th, p, s, params=params)[0] for p, s in fit_seeds])) for th in thetas]
-        best = int(np.argmax(scores))
+        best = choose(scores, args.smooth)
         res = np.array([play_rule(model, cols, thetas[best], p, s, params=params) for p, s in evals])
         per[name] = res
         out["rules"][name] = {"theta": float(thetas[best]), "quantile": qs[best],
