@@ -312,6 +312,12 @@ class FQEConfig(_FitSettings):
         "every step (target_update_interval is then ignored); null: hard copies every target_update_interval steps."
     )
     weight_decay: float = Field(0.0, ge=0, description="L2 penalty of FQE's Adam on the Q-network's weights.")
+    lr_schedule: Literal["constant", "cosine"] = Field(
+        "constant", description="FQE's learning rate over the fit: 'constant' (d3rlpy's default), or 'cosine', "
+        "annealed from learning_rate to 0 over n_steps (d3rlpy's CosineAnnealingLRFactory, T_max n_steps), so the "
+        "last epochs average the regression's noise out instead of ending on one noisy iterate. Its end settles "
+        "because the steps shrink: the convergence check then says the fit stopped moving, not that it is right."
+    )
     layer_norm: bool = Field(
         False, description="LayerNorm after each hidden layer of FQE's Q-network (d3rlpy's use_layer_norm), which "
         "keeps TD regression from diverging off-policy (Yue et al. 2023; Gallici et al. 2024). false: d3rlpy's MLP."

@@ -112,16 +112,28 @@ def test_small_ensembles_run_batched(k):
 
 
 @pytest.mark.parametrize("update", [{"loss": "squared"}, {"target_tau": 0.05}, {"weight_decay": 1e-2},
-                                    {"layer_norm": True}])
+                                    {"layer_norm": True}, {"lr_schedule": "cosine"}])
 def test_the_regression_options_run_batched_as_sequential_fits(update):
-    """loss, target_tau, weight_decay (rlformulate.ope.fqe.regression) and layer_norm (a network that runs through
-    vmap, not the plain-MLP matmuls) mean the same in the batched model."""
+    """loss, target_tau, weight_decay (rlformulate.ope.fqe.regression), layer_norm (a network that runs through
+    vmap, not the plain-MLP matmuls) and the cosine learning-rate schedule mean the same in the batched model."""
     mdp, data, space, obs = _setup()
     policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
     out = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update=update))
     np.testing.assert_allclose(out["batched"][2], out["sequential"][2], rtol=1e-5, atol=1e-5)
     plain = _both(policy, data, obs, mdp.gamma, CFG.model_copy(update={"ensemble_mode": "batched"}))
     assert np.max(np.abs(out["batched"][2] - plain["batched"][2])) > 1e-3  # the option changed the fit
+
+
+def test_the_cosine_schedule_anneals_the_learning_rate_to_zero_over_n_steps():
+    """A cosine fit ends at learning rate 0 (T_max = n_steps), a constant one where it began. (That the batched
+    model follows the same schedule is the equality test above.)"""
+    mdp, data, space, obs = _setup()
+    policy = ProjectedPolicy(OneHotTablePolicy(COVERAGE_TABLE), projection_indices(space, space))
+    rewards, init = data.frame["r.task"].to_numpy(), obs[data.initial_rows()]
+    for schedule, last in (("constant", CFG.learning_rate), ("cosine", 0.0)):
+        cfg = CFG.model_copy(update={"ensemble": 1, "lr_schedule": schedule})
+        fqe, _, _ = fit_fqe_ensemble(policy, obs, data, rewards, cfg, mdp.gamma, 11, init)
+        assert fqe.impl.modules.optim.optim.param_groups[0]["lr"] == pytest.approx(last, abs=1e-12)
 
 
 @pytest.mark.parametrize("layer_norm", [False, True])

@@ -19,7 +19,8 @@ What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member b
   losses are summed, so each member's gradient is its own loss's gradient;
 - with ``ope.fqe.pessimism: beta > 0`` (this model only), the pessimistic target of the next section;
 - Adam with d3rlpy's defaults (lr from the config, betas (0.9, 0.999), eps 1e-8), fused as in the
-  fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams;
+  fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams; with
+  ``lr_schedule: cosine`` its learning rate follows d3rlpy's ``CosineAnnealingLRFactory`` (T_max n_steps);
 - a hard copy of the online weights into the target weights after the step whose grad step
   (counted from 0) is a multiple of ``target_update_interval``, or with ``target_tau`` d3rlpy's
   ``soft_sync`` after every step; ``weight_decay`` is Adam's L2 penalty, as d3rlpy's ``AdamFactory``.
@@ -154,7 +155,8 @@ class BatchedFQE:
     """K DiscreteFQE members, stacked; ``step(indices)`` is one d3rlpy FQE update of every member."""
 
     def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int,
-                 loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0, pessimism: float = 0.0):
+                 loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0, pessimism: float = 0.0,
+                 cosine_steps: int | None = None):
         self.members, self.gamma, self.interval = members, float(gamma), int(target_update_interval)
         self.loss, self.tau, self.pessimism = loss, tau, float(pessimism)
         if self.pessimism < 0 or (self.pessimism > 0 and len(members) < 2):
@@ -170,6 +172,9 @@ class BatchedFQE:
             self._vmapped = vmap(lambda p, b, x: functional_call(base, (p, b), (x,)))  # (K, B, D) -> (K, B, A)
         self.optim = torch.optim.Adam(list(self.params.values()), lr=learning_rate, betas=(0.9, 0.999), eps=1e-8,
                                       weight_decay=float(weight_decay), amsgrad=False, fused=True)
+        # d3rlpy's CosineAnnealingLRFactory(T_max=cosine_steps), stepped after every optimizer step as its OptimizerWrapper does
+        self.lr_scheduler = (None if cosine_steps is None
+                             else torch.optim.lr_scheduler.CosineAnnealingLR(self.optim, T_max=int(cosine_steps)))
         # all members' transitions in one table; member k's rows start at offsets[k]
         self.table = torch.cat([m.sampler.table for m in members])
         self.slices = members[0].sampler._slices
@@ -195,6 +200,8 @@ class BatchedFQE:
         self.optim.zero_grad()
         losses.sum().backward()
         self.optim.step()
+        if self.lr_scheduler is not None:
+            self.lr_scheduler.step()
         if self.tau is not None:  # d3rlpy's soft_sync after every step (target_update_interval 1)
             with torch.no_grad():
                 for name, p in self.params.items():
@@ -309,7 +316,8 @@ def fit_fqe_batched(
         raise ValueError(f"fit_fqe_batched needs one seed per dataset; got {len(datasets)} and {len(seeds)}")
     members = [_Member(make_fqe(policy, cfg, gamma), ds, s) for ds, s in zip(datasets, seeds)]
     model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval, loss=cfg.loss,
-                       tau=cfg.target_tau, weight_decay=cfg.weight_decay, pessimism=cfg.pessimism)
+                       tau=cfg.target_tau, weight_decay=cfg.weight_decay, pessimism=cfg.pessimism,
+                       cosine_steps=cfg.n_steps if cfg.lr_schedule == "cosine" else None)
     logger = D3RLPyLogger(algo=members[0].fqe, adapter_factory=logger_adapter or NoopAdapterFactory(),
                           experiment_name="fqe", n_steps_per_epoch=cfg.n_steps_per_epoch, with_timestamp=False)
     init_obs = torch.as_tensor(np.asarray(initial_observations, dtype=np.float32))
