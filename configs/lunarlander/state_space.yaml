@@ -63,6 +63,13 @@ ope:
     learning_rate: 1.0e-4
     batch_size: 128
     target_update_interval: 100
+    # Least squares, LayerNorm and a cosine learning rate, one fit: on this config's data FQE ranks the three
+    # candidates as the truth does and every fit passes the convergence check (d3rlpy's Huber: S_orig last,
+    # two fits flagged); on the paper's six policies Spearman 0.943, MRE 19.9% (Huber: 0.771, 139.7%).
+    # docs/results/fqe-trust.md, "A cosine learning-rate schedule".
+    loss: squared
+    layer_norm: true
+    lr_schedule: cosine
   bootstrap:
     n_resamples: 2000
     confidence: 0.95
