@@ -3,7 +3,8 @@
 Read top to bottom, it is the paper's method: collect the logged data, fan out two tasks per
 candidate (CQL on the candidate's space; then FQE on the union and ground-truth rollouts), fan in,
 select the argmax, record it. Finished candidates are persisted by their key, so a rerun
-reuses them and computes only what is missing or failed.
+reuses them and computes only what is missing or failed; trained policies by their training key,
+so a rerun with other OPE settings scores them again without training them again.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from rlformulate.flows.runtime import (
     run_study_flow,
 )
 from rlformulate.flows.state_space_search import search_candidates
-from rlformulate.studies.state_space import StudyConfig, build_result, plan_study
+from rlformulate.studies.state_space import StudyConfig, build_result, plan_study, training_key
 from rlformulate.tasks.dataset import collect_dataset
 from rlformulate.tasks.state_space import (
     assess_candidate,
@@ -51,10 +52,11 @@ def state_space_study(config: StudyConfig, output_dir: str, tracking_uri: str, a
 
     names = [c.name for c in config.candidates]
     keys = [session.keys[n] for n in names]
+    train_keys = [training_key(config, n, dataset.fingerprint, session.tracking_uri) for n in names]
     options = dict(retries=config.runtime.retries, retry_delay_seconds=config.runtime.retry_delay_seconds,
                    retry_condition_fn=retry_unless_diverged)
     args = (unmapped(config), unmapped(dataset_path), unmapped(session), unmapped(str(study_dir)))
-    trained = train_candidate.with_options(**options).map(names, keys, *args)
+    trained = train_candidate.with_options(**options).map(names, keys, train_keys, *args)
     # Each candidate's FQE and rollouts start as soon as its own CQL fit is done: a worker that
     # finishes a fit takes the next task (another fit, or an assessment), none waits for the slowest.
     assess = assess_candidate.with_options(**options)

@@ -32,8 +32,9 @@ def open_study(config: StudyConfig, dataset_path: str, tracking_uri: str, artifa
 
 
 def _train_cache_key(context, parameters) -> str:
-    """Persisted by the candidate's key (dataset fingerprint, spec, train/OPE config, seed, version)."""
-    return f"train-{parameters['name']}-{parameters['key']}"
+    """Persisted by the candidate's training key (dataset fingerprint, spec, train config, seed, version): a rerun
+    with other OPE settings reuses the policy."""
+    return f"train-{parameters['name']}-{parameters['train_key']}"
 
 
 def _candidate_cache_key(context, parameters) -> str:
@@ -42,13 +43,13 @@ def _candidate_cache_key(context, parameters) -> str:
 
 
 @task(name="train-candidate", task_run_name="train-{name}", cache_key_fn=_train_cache_key, persist_result=True)
-def train_candidate(name: str, key: str, config: StudyConfig, dataset_path: str, session: StudySession,
-                    work_dir: str) -> TrainedCandidate:
+def train_candidate(name: str, key: str, train_key: str, config: StudyConfig, dataset_path: str,
+                    session: StudySession, work_dir: str) -> TrainedCandidate:
     """CQL on the candidate's space, in its MLflow child run; returns where the policy is."""
     setup_worker(config)
     dataset = open_worker_dataset(config.dataset, dataset_path, session.dataset)
     return TrainedCandidate(**state_space.train_in_child_run(config, name, dataset, tracking_handle(session),
-                                                             worker_dir(work_dir), key))
+                                                             worker_dir(work_dir), key, train_key))
 
 
 @task(name="assess-candidate", task_run_name="assess-{name}", cache_key_fn=_candidate_cache_key,

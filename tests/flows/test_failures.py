@@ -115,6 +115,40 @@ def test_retries_leave_one_finished_child_run(store, monkeypatch):
     assert by["S_orig"]["status"] == "failed" and "worker lost" in by["S_orig"]["error"]
 
 
+def test_other_fqe_settings_score_the_trained_policies_again_without_training_them(store, monkeypatch):
+    out, uri, art = store
+    real, calls = rlformulate.studies.state_space.evaluate.train_candidate, []
+
+    def counted(cfg, name, *args, **kwargs):
+        calls.append(name)
+        return real(cfg, name, *args, **kwargs)
+
+    monkeypatch.setattr(rlformulate.studies.state_space.evaluate, "train_candidate", counted)
+    first = run_state_space_study(tiny_config("name=refit", "runtime.task_runner=thread"), out, uri, art).result()
+    assert sorted(calls) == ["S_less", "S_more", "S_orig"]
+
+    calls.clear()
+    other = tiny_config("name=refit", "runtime.task_runner=thread", "ope.fqe.n_steps=300", "ope.fqe.learning_rate=1e-4")
+    second = run_state_space_study(other, out, uri, art).result()
+    assert calls == []  # the policies are the first run's: only FQE and the rollouts ran again
+    by, again = ({c["name"]: c for c in r["candidates"]} for r in (first, second))
+    for name in ("S_orig", "S_more", "S_less"):
+        assert again[name]["status"] == "finished" and again[name]["reused"] is False
+        assert again[name]["policy_dir"] == by[name]["policy_dir"]
+        assert again[name]["ope"]["fqe"]["value"] != by[name]["ope"]["fqe"]["value"]  # scored with the new FQE
+        run = MlflowClient(uri).get_run(again[name]["mlflow_run_id"])
+        assert run.data.tags["rlformulate.trained_in"] == by[name]["mlflow_run_id"]
+        assert run.data.params["ope.fqe.n_steps"] == "300" and run.data.params["train.n_steps"] == "200"
+        assert "policy" in {a.path for a in MlflowClient(uri).list_artifacts(run.info.run_id)}
+    assert finished_per_candidate(uri, second) == {"S_orig": 1, "S_more": 1, "S_less": 1}
+
+    calls.clear()  # a training setting is part of the training key: that candidate trains again
+    retrain = tiny_config("name=refit", "runtime.task_runner=thread", "ope.fqe.n_steps=300",
+                          "ope.fqe.learning_rate=1e-4", "candidates.0.train={n_steps: 300}")
+    run_state_space_study(retrain, out, uri, art).result()
+    assert calls == ["S_orig"]
+
+
 def _cli(*args, cwd, **kw):
     return subprocess.Popen([sys.executable, "-m", "rlformulate.cli", *args], cwd=cwd, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True, **kw)

@@ -142,7 +142,7 @@ def _close_leftovers(uri: str, exp: str, parent: str, keys: dict[str, str]) -> N
             tracking.set_tags(uri, run["run_id"], {"rlformulate.error": "interrupted: the process stopped"})
             tracking.end_run(uri, run["run_id"], "KILLED")
         elif run["status"] == "FINISHED" and run["tags"].get("rlformulate.key") != keys.get(name):
-            tracking.set_tags(uri, run["run_id"], {"rlformulate.superseded": "config changed; retrained"})
+            tracking.set_tags(uri, run["run_id"], {"rlformulate.superseded": "config changed; run again"})
             tracking.end_run(uri, run["run_id"], "KILLED")
 
 

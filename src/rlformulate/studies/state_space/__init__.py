@@ -8,7 +8,7 @@
 
 from rlformulate.studies.registry import StudyKind, lazy_exports, register
 from rlformulate.studies.state_space.config import StudyConfig
-from rlformulate.studies.state_space.plan import StudyPlan, plan_study, validate_study
+from rlformulate.studies.state_space.plan import StudyPlan, plan_study, training_key, validate_study
 from rlformulate.studies.state_space.report import render_state_space
 
 KIND = register(StudyKind(
@@ -21,7 +21,7 @@ KIND = register(StudyKind(
 
 __all__ = ["KIND", "StudyConfig", "StudyPlan", "assess_candidate", "assess_in_child_run", "build_result", "is_baseline",
            "plan_study", "record_selection", "render_state_space", "score_candidate", "train_candidate",
-           "train_in_child_run", "validate_study"]
+           "train_in_child_run", "training_key", "validate_study"]
 
 # The rest loads on first use (``evaluate`` imports d3rlpy and torch): reading a config needs neither.
 __getattr__ = lazy_exports(__name__, {

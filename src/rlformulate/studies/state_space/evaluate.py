@@ -12,6 +12,7 @@ import json
 import logging
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 from rlformulate.data.table import LoggedDataset, to_mdp_dataset
@@ -194,12 +195,16 @@ def train_in_child_run(
     handle: TrackingHandle,
     work_dir: Path,
     key: str = "",
+    train_key: str = "",  # plan.training_key: names the policy's directory (default: ``key``)
 ) -> dict:
     """``train_candidate`` in the candidate's new MLflow child run, which stays RUNNING for ``assess_in_child_run``.
 
-    Returns ``train_candidate``'s record with the run's id (``mlflow_run_id``); raises CandidateFailed.
+    The run is tagged with the candidate's ``key``; the policy is saved under its ``train_key``, which
+    does not change with the OPE settings. Returns ``train_candidate``'s record with the run's id
+    (``mlflow_run_id``); raises CandidateFailed.
     """
-    policy_dir = contained(work_dir, "policies", f"{name}-{key[:12]}" if key else name)
+    policy_key = train_key or key
+    policy_dir = contained(work_dir, "policies", f"{name}-{policy_key[:12]}" if policy_key else name)
     return in_child_run(cfg, name, handle, key, lambda rec: train_candidate(cfg, name, dataset, policy_dir, rec),
                         dataset, keep_open=True)
 
@@ -214,13 +219,24 @@ def assess_in_child_run(
 ) -> dict:
     """``assess_candidate`` in the child run its training opened, which it ends; returns the candidate's entry.
 
-    A training reused from an execution under another parent run (or whose run is gone) gets a new child
-    run here, tagged ``rlformulate.trained_in`` with the training's run.
+    A training reused from an execution under another parent run, from a run of other OPE settings
+    (its ``rlformulate.key`` tag is not ``key``), or whose run is gone, gets a new child run here,
+    tagged ``rlformulate.trained_in`` with the training's run, with the candidate's params.
     """
     run_id = trained.get("mlflow_run_id")
     info = run_info_or_none(handle.tracking_uri, run_id)
-    if info is None or info["tags"].get("mlflow.parentRunId") != handle.parent_run_id:
+    work = partial(assess_candidate, cfg, name, dataset, trained)
+    if (info is None or info["tags"].get("mlflow.parentRunId") != handle.parent_run_id
+            or info["tags"].get("rlformulate.key", key) != key):
         handle = replace(handle, tags=(*handle.tags, ("rlformulate.trained_in", run_id or "")))
         run_id = None
-    return in_child_run(cfg, name, handle, key, lambda rec: assess_candidate(cfg, name, dataset, trained, rec),
-                        dataset, run_id=run_id)
+        work = partial(_with_params, cfg, name, dataset, work)
+    return in_child_run(cfg, name, handle, key, work, dataset, run_id=run_id)
+
+
+def _with_params(cfg: StudyConfig, name: str, dataset: LoggedDataset, work, rec) -> dict:
+    """``work(rec)`` in a new child run of a reused training: first what its training run logged (params, policy)."""
+    rec.params(_candidate_params(cfg, plan_study(cfg, dataset).spaces[name], dataset, cfg.train_for(name)))
+    entry = work(rec)
+    rec.artifact(entry["policy_dir"], artifact_path="policy")
+    return entry

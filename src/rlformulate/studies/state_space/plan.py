@@ -1,7 +1,7 @@
 """The state-space study's plan: candidate spaces, their union and the reward, resolved against the data.
 
-Also what identifies a candidate's result (its key), the parent run's params, and the check
-``rlformulate validate`` runs before any training.
+Also what identifies a candidate's result (its key) and its trained policy (its training key), the
+parent run's params, and the check ``rlformulate validate`` runs before any training.
 """
 
 from __future__ import annotations
@@ -36,20 +36,33 @@ def plan_study(cfg: StudyConfig, dataset: LoggedDataset) -> StudyPlan:
     return StudyPlan(spaces, union, reward)
 
 
+def _key(payload: dict) -> str:
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+
+
+def training_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
+    """Stable id of what a candidate's CQL policy depends on: its result's key without the OPE and ground truth.
+
+    Study name, dataset fingerprint, the candidate's spec, its training config, reward, gamma, seed,
+    the package version and the tracking URI. A study rerun with other FQE or ground-truth settings
+    reuses the trained policy under this key and only scores it again.
+    """
+    cand = next(c for c in cfg.candidates if c.name == name)
+    return _key({
+        "study": cfg.name, "dataset": fingerprint, "candidate": cand.model_dump(mode="json"),
+        "train": cfg.train_for(name).model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma,
+        "seed": cfg.seed, "version": cache_version(), "tracking_uri": tracking_uri,
+    })
+
+
 def candidate_key(cfg: StudyConfig, name: str, fingerprint: str, tracking_uri: str = "") -> str:
     """Stable id of everything a candidate's result depends on.
 
-    Study name, dataset fingerprint, the candidate's spec, its training and OPE config, reward, gamma,
-    seed, ground-truth settings and the package version. Same key, same result: a finished
-    candidate with this key is reused instead of retrained.
+    Its ``training_key`` with the OPE config and the ground-truth settings. Same key, same result: a
+    finished candidate with this key is reused instead of trained and scored again.
     """
-    cand = next(c for c in cfg.candidates if c.name == name)
-    payload = {
-        "study": cfg.name, "dataset": fingerprint, "candidate": cand.model_dump(mode="json"), "train": cfg.train_for(name).model_dump(),
-        "ope": cfg.ope.model_dump(), "reward": cfg.reward.model_dump(), "gamma": cfg.gamma, "seed": cfg.seed,
-        "ground_truth": cfg.ground_truth.model_dump(), "version": cache_version(), "tracking_uri": tracking_uri,
-    }
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:24]
+    return _key({"training": training_key(cfg, name, fingerprint, tracking_uri), "ope": cfg.ope.model_dump(),
+                 "ground_truth": cfg.ground_truth.model_dump()})
 
 
 def validate_study(cfg: StudyConfig) -> str:
