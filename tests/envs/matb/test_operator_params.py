@@ -22,8 +22,10 @@ def test_the_default_record_is_the_eighth_calibration():
     at 77c0ee9, 13 of them refitted in the sixth), 14 new in the sixth (automation's costs, the hidden
     state), 3 in the seventh (overload beyond the red line) and 1 in the eighth (``bored_all``; the
     eighth also refitted auto_switch_s, auto_switch_w, bored_per_min, bored_tau_s and bored_max). The
-    ninth (2026-12-21) added the hidden drowsiness's 4 (``fatigue_*``), off (``fatigue_sd`` 0): not adopted."""
-    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 71
+    ninth (2026-12-21) added the hidden drowsiness's 4 (``fatigue_*``), off (``fatigue_sd`` 0): not adopted.
+    The twelfth added ambient noise's 5 (``noise_*``), off (``noise_rate_per_min`` 0)."""
+    assert OperatorParams() == CALIBRATED and len(fields(OperatorParams)) == 76
+    assert (CALIBRATED.noise_rate_per_min, CALIBRATED.noise_hear, CALIBRATED.noise_slip) == (0.0, 0.0, 0.0)
     assert (CALIBRATED.fatigue_sd, CALIBRATED.fatigue_lapse, CALIBRATED.fatigue_redline) == (0.0, 0.0, 0.0)
     assert (CALIBRATED.overload_w, CALIBRATED.overload_gain, CALIBRATED.overload_max) == (1.2, 1.0, 0.6)
     assert (CALIBRATED.tau_s, CALIBRATED.automated_residual, CALIBRATED.rt_load) == (15.0, 0.2, 2.25)

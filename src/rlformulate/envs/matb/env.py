@@ -218,7 +218,7 @@ class MATBEnv(gymnasium.Env):
         self.sm.reset_counters()
         self.cm.reset_counters()
         comp = dict.fromkeys(REWARD_COMPONENTS, 0.0)
-        w, arousal, audio, fatigue, engaged = [], [], [], [], [0.0] * 4
+        w, arousal, audio, fatigue, ambient, engaged = [], [], [], [], [], [0.0] * 4
         err2 = in_target = idle = speaking = 0.0
         demand_sum = [0.0] * 4
         self._tank_s_out = 0.0
@@ -228,6 +228,7 @@ class MATBEnv(gymnasium.Env):
             w.append(self.op.W)
             arousal.append(self.op.arousal)
             fatigue.append(self.op.fatigue)
+            ambient.append(self.op.ambient_db)
             audio.append(s["audio"])
             err2 += s["err2"]
             in_target += s["in_target"]
@@ -237,7 +238,8 @@ class MATBEnv(gymnasium.Env):
                 engaged[self.op.focus] += 1.0 / DECISION_S
             demand_sum = [a + b for a, b in zip(demand_sum, s["demand"])]
         comp["sysmon_fixes"] = float(self.sm.hits + self.sm.auto_fixes)
-        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio), np.array(fatigue)))  # physiology reads arousal
+        self.physio.push(self.physio.generate(np.array(arousal), np.array(audio), np.array(fatigue),
+                                              np.array(ambient)))  # physiology reads arousal
         stats = {"err2": err2 / DECISION_S, "in_target": in_target / DECISION_S, "audio": sum(audio) / DECISION_S,
                  "engaged": engaged, "idle": idle / DECISION_S, "speaking": speaking / DECISION_S,
                  "demand": tuple(d / DECISION_S for d in demand_sum)}
@@ -332,6 +334,7 @@ class MATBEnv(gymnasium.Env):
             "participant": self.person.pid,
             "latent_workload": float(op.W),
             "fatigue": float(op.fatigue),
+            "ambient_noise_db": float(op.ambient_db),
             "engaged_task": TASKS[op.focus] if op.focus >= 0 else "none",
             "performance": {
                 "track_rmse_px": float(st["err2"] ** 0.5),

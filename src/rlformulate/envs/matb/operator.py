@@ -55,6 +55,17 @@ adaptability (Hancock & Warm 1989). Physiology shows it apart from W (``physiolo
 HR down, RMSSD up, Matuz et al. 2021; slump, quieter speech). Tried and not adopted: with the
 threshold rules of bench/matb_physio_value.py knowing F is worth nothing (docs/matb-calibration.md).
 
+*Ambient noise* (twelfth calibration; off: ``noise_rate_per_min`` 0): loud episodes in the room, a
+two-state process of its own stream (the drift seed's third child): each quiet second a loud
+episode begins with probability ``noise_rate_per_min / 60``, and each loud second it ends with
+``1 / noise_dur_s``; while it lasts the room is ``noise_db`` louder (``ambient_db``). A prompt whose
+onset falls in it is heard with ``noise_hear`` less chance and a heard one slips to a wrong
+frequency with ``noise_slip`` more: noise masks speech and degrades auditory and communication
+tasks most (Szalma & Hancock 2011, meta-analysis, Psychological Bulletin 137:682). Neither the task
+state nor the demand shows it; the microphone does (``physiology``: the noise channel, and speech
+intensity through the Lombard effect, Lane & Tranel 1971). So whether to automate *communications*
+depends on a state that only the physio group reveals.
+
 Individual workload sensitivity (``Participant.wl_sensitivity``, log-normal, sd 0.2; 0.15 before
 issue 33) scales
 the demand-driven part: the same task state loads people differently, which physiology shows
@@ -148,6 +159,8 @@ class Operator:
         # the overload lapses' uniforms: a child of the drift's seed (its state is untouched)
         self._lapse_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])
         self._fatigue_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])  # child 1
+        self._noise_rng = np.random.default_rng(self._drift_rng.bit_generator.seed_seq.spawn(1)[0])  # child 2
+        self.ambient_db = 0.0  # the room's noise above its own level (twelfth calibration): masks the comms audio
         self.fatigue = 0.0  # the hidden drowsiness F (ninth calibration): lapses, seen in HRV and posture
         self.lapsed = False  # the last second was lost to overload
         self.W = self.Wd = w0  # latent workload, and its demand-driven part
@@ -261,12 +274,13 @@ class Operator:
         self._prompt_seen = onset
         own = cm.prompt is not None and cm.prompt[0] == onset
         u = self.rng.uniform
+        loud = self.ambient_db > 0.0  # ambient noise masks the audio
         if own:
-            if u() >= c.hear - c.hear_load * load:  # not heard
+            if u() >= c.hear - c.hear_load * load - (c.noise_hear if loud else 0.0):  # not heard
                 self._responding = False
                 return
             radio, target = cm.prompt[1], cm.prompt[2]
-            if u() < c.slip + c.slip_load * max(self.W - 0.5, 0.0):  # slip: a wrong frequency
+            if u() < c.slip + c.slip_load * max(self.W - 0.5, 0.0) + (c.noise_slip if loud else 0.0):  # a wrong frequency
                 target += (self.rng.integer(5) + 1) * (1 if u() < 0.5 else -1)
         elif u() < 0.02 + 0.06 * load:  # answers another callsign
             radio = self.rng.integer(4)
@@ -438,6 +452,12 @@ class Operator:
         sd = c.fatigue_sd * self.p.fatigue_scale
         self.fatigue = (1.0 - a) * self.fatigue + sd * math.sqrt(1.0 - (1.0 - a) ** 2) * float(
             self._fatigue_rng.standard_normal())
+        if c.noise_rate_per_min > 0.0:  # ambient noise: a loud episode begins or ends
+            u = float(self._noise_rng.random())
+            if self.ambient_db > 0.0:
+                self.ambient_db = 0.0 if u < 1.0 / c.noise_dur_s else self.ambient_db
+            elif u < c.noise_rate_per_min / 60.0:
+                self.ambient_db = c.noise_db
         if auto >= 0 and self.Wd < c.bored_w:
             self.bored = min(self.bored + c.bored_per_min * self.p.boredom / 60.0, c.bored_max)
         else:

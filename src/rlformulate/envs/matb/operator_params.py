@@ -104,6 +104,14 @@ class OperatorParams:
     fatigue_sd: float = 0.0  # x the participant's fatigue_scale (0: the eighth calibration's operator)
     fatigue_lapse: float = 0.0
     fatigue_redline: float = 0.0  # ... and lowers the red line overload_w by this x F (Hancock & Warm 1989)
+    # ambient noise (twelfth calibration, issue 33; off: noise_rate_per_min 0): loud episodes in the room, which
+    # neither the task drives nor its state shows, mask the comms audio (Szalma & Hancock 2011: noise impairs
+    # auditory and communication tasks most); the physio microphone hears them, and speech gets louder (Lombard)
+    noise_rate_per_min: float = 0.0  # onsets of a loud episode per quiet minute (Poisson) ...
+    noise_dur_s: float = 60.0  # ... each lasting an exponential time of this mean (s) ...
+    noise_db: float = 15.0  # ... at this level above the room's own (dB(A))
+    noise_hear: float = 0.0  # while it is loud an own prompt is heard with this much less chance ...
+    noise_slip: float = 0.0  # ... and a heard one is aimed at a wrong frequency with this much more
 
 
 #: The current calibration (the eighth, issue 33, 2026-12-21: the sixth's 13 constants refitted after

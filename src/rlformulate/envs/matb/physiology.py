@@ -16,7 +16,7 @@ resp       respiration rate                        1/min 0.90 / 1.0   0.8
 posture    forward trunk inclination               deg   0.98 / 2.0   0.5
 pitch      speech fundamental frequency            Hz    0.80 / 5.0   6.0
 intensity  speech intensity                        dB    0.80 / 1.5   1.5
-noise      ambient noise (+8 dB while audio plays) dB(A) -            1.5
+noise      ambient noise (+8 dB audio; loud room)  dB(A) -            1.5
 ========== ======================================= ===== ============ =============
 
 Samples are clipped to sensor ranges (``SENSOR_RANGES``). Window features are computed over the last 30 samples (30 s) every 5 s (one env step): the
@@ -73,6 +73,9 @@ _SENSOR_SD = np.array([1.0, 4.0, 0.8, 0.5, 6.0, 1.5, 1.5])
 #: Krajewski et al. 2009, Behavior Research Methods 41:795); respiration and pitch are unmoved. Unlike
 #: workload (HR, respiration up, HRV down together) this pattern separates the two.
 FATIGUE_GAIN = np.array([-4.0, 20.0, 0.0, 8.0, 0.0, -2.0, 0.0])
+#: Speech intensity rises by this many dB per dB of ambient noise above the room's own level (the Lombard
+#: effect; Lane & Tranel 1971, J Speech Hear Res 14:677); the noise channel hears the noise itself.
+LOMBARD_DB_PER_DB = 0.4
 _INNOV_SD = _AR_SD * np.sqrt(1.0 - _PHI ** 2)
 _T = np.arange(WINDOW_S, dtype=np.float64) - (WINDOW_S - 1) / 2.0
 _T_SS = float((_T ** 2).sum())
@@ -92,9 +95,11 @@ class PhysiologySimulator:
         self.window = np.zeros((WINDOW_S, len(SIGNALS)))
         self.rest: np.ndarray | None = None  # the resting baseline's means (``prime``)
 
-    def generate(self, w: np.ndarray, audio: np.ndarray, fatigue: np.ndarray | None = None) -> np.ndarray:
-        """Samples for seconds with latent workloads ``w`` (n,), audio flags (n,) and the hidden
-        drowsiness (n,; ``FATIGUE_GAIN`` per unit, none if None): (n, 7)."""
+    def generate(self, w: np.ndarray, audio: np.ndarray, fatigue: np.ndarray | None = None,
+                 ambient: np.ndarray | None = None) -> np.ndarray:
+        """Samples for seconds with latent workloads ``w`` (n,), audio flags (n,), the hidden
+        drowsiness (n,; ``FATIGUE_GAIN`` per unit, none if None) and the ambient noise above the
+        room's own level (n,, dB; none if None): (n, 7)."""
         f = np.zeros(len(w)) if fatigue is None else fatigue
         n = len(w)
         innov = self.rng.standard_normal((n, len(SIGNALS))) * _INNOV_SD
@@ -106,6 +111,9 @@ class PhysiologySimulator:
             out[i] = self.base + self.gain * w[i] + FATIGUE_GAIN * f[i] + ar + sensor[i]
         self.ar = ar
         out[:, 6] += 8.0 * audio
+        if ambient is not None:
+            out[:, 6] += ambient
+            out[:, 5] += LOMBARD_DB_PER_DB * ambient
         return np.clip(out, _LO, _HI, out=out)
 
     def push(self, samples: np.ndarray) -> None:
