@@ -27,6 +27,15 @@ participants from 7 quantiles by plain argmax: ``--fit 19 --quantiles
 
 ``--target strain`` (ninth calibration) makes both rules threshold W + max(F, 0), F the hidden
 drowsiness (``OperatorParams.fatigue_*``), the operator's need of automation rather than its load.
+
+``--comms`` (twelfth calibration, ambient noise: ``OperatorParams.noise_*``) gives the form a second
+part, the same for both rules: while an own prompt is pending (``comm_prompt_pending``), automate
+communications if the model's predicted chance that the room is loud (``info["ambient_noise_db"] > 0``,
+ridge on the same columns, fitted on the ``--fit`` sessions) is at least theta_c, else the workload
+part decides. theta_c is chosen per model after theta, on the fit participants, from the same
+quantiles of its prediction and "never" (the workload rule alone), by the same smoothed mean return.
+
+    python bench/matb_physio_value.py --comms --set noise_rate_per_min=0.5 --set noise_dur_s=60 --set noise_hear=0.6
 """
 
 from __future__ import annotations
@@ -58,6 +67,7 @@ TASK_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["task"]]
 PHYSIO_IDX = [FEATURES.index(f) for f in FEATURE_GROUPS["physio"]]
 ENGAGED_IDX = [FEATURES.index(f"engaged_{k}") for k in TASKS]
 AUTO_IDX = [FEATURES.index(f"auto_{k}") for k in TASKS]
+PENDING_IDX = FEATURES.index("comm_prompt_pending")
 
 
 def target_of(info, target="workload"):
@@ -66,8 +76,9 @@ def target_of(info, target="workload"):
     return w + max(info["fatigue"], 0.0) if target == "strain" else w
 
 
-def log_sessions(seeds, epsilon=0.2, params=CALIBRATED, target="workload"):
-    """(X (n, features), target (n,), participant (n,)) of epsilon-greedy RB sessions."""
+def log_sessions(seeds, epsilon=0.2, params=CALIBRATED, target="workload", loud=None):
+    """(X (n, features), target (n,), participant (n,)) of epsilon-greedy RB sessions; with a list
+    ``loud``, whether the room was loud at each step is appended to it."""
     xs, ws, ps = [], [], []
     for pid, seed in seeds:
         env = MATBEnv(participant=pid, operator_params=params)
@@ -80,6 +91,8 @@ def log_sessions(seeds, epsilon=0.2, params=CALIBRATED, target="workload"):
             xs.append(obs.astype(np.float64))
             ws.append(target_of(info, target))
             ps.append(pid)
+            if loud is not None:
+                loud.append(float(info["ambient_noise_db"] > 0.0))
     return np.array(xs), np.array(ws), np.array(ps)
 
 
@@ -108,26 +121,31 @@ def linear_form(model):
     return weights, float(ridge.intercept_ - scaler.mean_ @ weights)
 
 
-def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
-    """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
-    an active automation stays on down to ``theta - release``."""
+def _linear(model, cols):
     weights, bias = linear_form(model)
-
-    def estimate(obs, _info):
-        return float(obs[cols].astype(np.float64) @ weights + bias)
-
-    return play_threshold(estimate, theta, pid, seed, gamma, release, params)
+    return lambda obs, _info=None: float(obs[cols].astype(np.float64) @ weights + bias)
 
 
-def play_threshold(estimate, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED):
-    """The threshold rule of ``play_rule`` on any workload estimate ``estimate(obs, info) -> float``."""
+def play_rule(model, cols, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED, comms=None):
+    """(return, discounted return) of the threshold rule on one session; as RB's, with hysteresis:
+    an active automation stays on down to ``theta - release``. ``comms``: ``(loud model, theta_c)``,
+    the form's communications part (``--comms``), or None."""
+    loud = None if comms is None else (_linear(comms[0], cols), comms[1])
+    return play_threshold(_linear(model, cols), theta, pid, seed, gamma, release, params, loud)
+
+
+def play_threshold(estimate, theta, pid, seed, gamma=0.99, release=0.05, params=CALIBRATED, loud=None):
+    """The threshold rule of ``play_rule`` on any workload estimate ``estimate(obs, info) -> float``;
+    ``loud``: ``(estimate of the chance that the room is loud, theta_c)`` or None."""
     env = MATBEnv(participant=pid, operator_params=params)
     obs, info = env.reset(seed=seed)
     ret = disc = 0.0
     k, trunc = 0, False
     while not trunc:
         wl = estimate(obs, info)
-        if wl < (theta - release if obs[AUTO_IDX].max() > 0.5 else theta):
+        if loud is not None and obs[PENDING_IDX] > 0.5 and loud[0](obs, info) >= loud[1]:
+            a = 1 + TASKS.index("comm")
+        elif wl < (theta - release if obs[AUTO_IDX].max() > 0.5 else theta):
             a = 0
         else:
             engaged = obs[ENGAGED_IDX]
@@ -167,6 +185,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     ap.add_argument("--target", default="workload", choices=("workload", "strain"),
                     help="what the rules predict: the latent workload W, or W + max(drowsiness, 0)")
+    ap.add_argument("--comms", action="store_true",
+                    help="the form's communications part: automate comms at a prompt when the room is predicted loud")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="an operator constant (OperatorParams field) other than the calibrated one; repeatable")
     args = ap.parse_args(argv)
@@ -177,7 +197,8 @@ def main(argv=None) -> int:
         return 2
     started = time.perf_counter()
     fit_seeds = session_seeds(args.fit, args.fit_seed, args.fit_first_id)
-    x, w, groups = log_sessions(fit_seeds, params=params, target=args.target)
+    loud = [] if args.comms else None
+    x, w, groups = log_sessions(fit_seeds, params=params, target=args.target, loud=loud)
     info = information(x, w, groups)
     print(f"{args.target} from features, {info['n']} logged steps of {args.fit} participants, "
           f"participant-grouped 5-fold CV: R2 task {info['r2_task']:.3f}, task+physio {info['r2_task_physio']:.3f}; "
@@ -191,10 +212,22 @@ def main(argv=None) -> int:
         thetas = np.quantile(model.predict(x[:, cols]), qs)
         scores = [float(np.mean([play_rule(model, cols, th, p, s, params=params)[0] for p, s in fit_seeds])) for th in thetas]
         best = choose(scores, args.smooth)
-        res = np.array([play_rule(model, cols, thetas[best], p, s, params=params) for p, s in evals])
+        comms, rule = None, {}
+        if args.comms:  # the communications part, chosen with theta fixed; "never" is the last grid point
+            loud_model = _model().fit(x[:, cols], np.array(loud))
+            pending = x[:, PENDING_IDX] > 0.5
+            grid = [*np.quantile(loud_model.predict(x[pending][:, cols]), qs), math.inf]
+            c_scores = [float(np.mean([play_rule(model, cols, thetas[best], p, s, params=params,
+                                                 comms=(loud_model, th))[0] for p, s in fit_seeds])) for th in grid]
+            c_best = choose(c_scores, args.smooth)
+            comms = (loud_model, grid[c_best])
+            rule = {"theta_c": grid[c_best], "comms_fit_scores": dict(zip([*map(str, qs), "never"], c_scores))}
+            print(f"  {name} comms part: theta_c {grid[c_best]:.3f}, fit returns "
+                  + ", ".join(f"{q}:{v:.0f}" for q, v in zip([*qs, "never"], c_scores)))
+        res = np.array([play_rule(model, cols, thetas[best], p, s, params=params, comms=comms) for p, s in evals])
         per[name] = res
         out["rules"][name] = {"theta": float(thetas[best]), "quantile": qs[best],
-                              "fit_scores": dict(zip(map(str, qs), scores)),
+                              "fit_scores": dict(zip(map(str, qs), scores)), **rule,
                               "ret_mean": float(res[:, 0].mean()), "disc_mean": float(res[:, 1].mean())}
         print(f"rule on {name}: theta {thetas[best]:.3f} (quantile {qs[best]}), fit returns "
               + ", ".join(f"{q}:{s:.0f}" for q, s in zip(qs, scores))
