@@ -6,7 +6,10 @@ features gets (bench/matb_physio_value.py ``--comms`` measures that). Plays the 
 participants (``session_seeds(19, 0, 100)``) with common random numbers and prints both mean
 returns and the paired difference with its paired SE, undiscounted and discounted (gamma 0.99).
 
-    python bench/matb_noise_headroom.py NAME=VALUE ...   (OperatorParams fields, e.g. noise_rate_per_min=0.5)
+    python bench/matb_noise_headroom.py [--every] NAME=VALUE ...   (OperatorParams fields, e.g. noise_rate_per_min=0.5)
+
+``--every`` automates comms at *every* pending prompt instead, loud or quiet: the task-only rule
+that the physio bench's comms part finds best (no oracle).
 """
 
 from __future__ import annotations
@@ -26,15 +29,16 @@ PENDING = FEATURES.index("comm_prompt_pending")
 COMM = 1 + TASKS.index("comm")
 
 
-def play(pid: int, seed: int, params, oracle: bool, gamma: float = 0.99) -> tuple[float, float]:
-    """(return, discounted return) of RB, or of RB with comms automated at a pending prompt in a loud room."""
+def play(pid: int, seed: int, params, oracle: bool, gamma: float = 0.99, every: bool = False) -> tuple[float, float]:
+    """(return, discounted return) of RB, or of RB with comms automated at a pending prompt in a loud room
+    (``every``: at every pending prompt)."""
     env = MATBEnv(participant=pid, operator_params=params)
     obs, info = env.reset(seed=seed)
     ret = disc = 0.0
     k, trunc, loud = 0, False, 0.0
     while not trunc:
         a = rule_based_action(obs)
-        if oracle and obs[PENDING] > 0.5 and loud > 0:
+        if oracle and obs[PENDING] > 0.5 and (loud > 0 or every):
             a = COMM
         obs, r, _, trunc, info = env.step(a)
         loud = info["ambient_noise_db"]
@@ -45,15 +49,17 @@ def play(pid: int, seed: int, params, oracle: bool, gamma: float = 0.99) -> tupl
 
 
 def main(argv: list[str]) -> int:
+    every = "--every" in argv
+    argv = [a for a in argv if a != "--every"]
     try:
         params = with_settings(argv)
     except ValueError as e:
         print(e, file=sys.stderr)
         return 2
     started = time.perf_counter()
-    rows = np.array([(*play(pid, seed, params, False), *play(pid, seed, params, True))
+    rows = np.array([(*play(pid, seed, params, False), *play(pid, seed, params, True, every=every))
                      for pid, seed in session_seeds(19, 0, 100)])
-    print(" ".join(argv) or "(defaults)", f"RB {rows[:, 0].mean():.1f}, RB + comms when loud {rows[:, 2].mean():.1f}")
+    print(" ".join(argv) or "(defaults)", f"RB {rows[:, 0].mean():.1f}, RB + comms {'at every prompt' if every else 'when loud'} {rows[:, 2].mean():.1f}")
     for name, j in (("return", 0), ("discounted", 1)):
         d = rows[:, 2 + j] - rows[:, j]
         se = float(d.std(ddof=1) / math.sqrt(len(d)))
