@@ -5,6 +5,8 @@ rows of the running envs, in env order) and, for the stochastic policy, the rows
 a loop that resets a finished env one tick later, or batches other rows, gives other numbers.
 """
 
+from dataclasses import astuple
+
 import numpy as np
 import pytest
 
@@ -57,5 +59,8 @@ class Reward:
 ], ids=["linear", "stochastic", "more-envs-than-episodes-own-reward", "one-env", "time-limit"])
 def test_rollout_pinned(policy, kwargs, expected):
     seen = []
-    assert rollout(policy(), SPACE, "LunarLander-v3", progress=seen.append, **kwargs) == expected
+    got = rollout(policy(), SPACE, "LunarLander-v3", progress=seen.append, **kwargs)
+    # to the last bits but one: other CPUs round a standard deviation's sum differently (1 ulp seen on an AMD EPYC),
+    # while a loop that steps, resets or batches differently moves every number far more
+    assert astuple(got) == pytest.approx(astuple(expected), rel=1e-13, abs=0)
     assert seen == list(range(1, expected.episodes + 1))

@@ -319,11 +319,17 @@ def _whole(stack: Stack, study: str, kept: dict[str, str] | None = None) -> str:
 def _prefect_whole(stack: Stack, run_id: str) -> None:
     """Prefect's record of the deployment run is whole too: it and every task run in it, or in its study subflow,
     ended Completed (a task run's state reaches the server as an event: one sent while the server was down is
-    sent again once it is back)."""
-    states = stack.sql(
-        "SELECT t.name || '=' || t.state_type FROM task_run t JOIN flow_run f ON f.id = t.flow_run_id"
-        f" WHERE f.id = '{run_id}' OR f.parent_task_run_id IN (SELECT id FROM task_run WHERE flow_run_id = '{run_id}')",
-        db="prefect").split()
+    sent again once it is back, and the server records it when it has processed it: up to a minute here)."""
+    deadline = time.monotonic() + 60.0
+    while True:
+        states = stack.sql(
+            "SELECT t.name || '=' || t.state_type FROM task_run t JOIN flow_run f ON f.id = t.flow_run_id"
+            f" WHERE f.id = '{run_id}' OR f.parent_task_run_id IN (SELECT id FROM task_run WHERE flow_run_id = '{run_id}')",
+            db="prefect").split()
+        whole = len(states) >= 2 + 2 * len(CANDIDATES) and all(s.endswith("=COMPLETED") for s in states)
+        if whole or time.monotonic() > deadline:
+            break
+        time.sleep(2.0)
     assert len(states) >= 2 + 2 * len(CANDIDATES), states  # collect, open, train and assess each, record
     assert all(s.endswith("=COMPLETED") for s in states), states
 

@@ -227,5 +227,6 @@ def test_bootstrap_estimator_pinned(name, expected):
     batch = MDP.sample(MU, 30, np.random.default_rng(8))
     got = bootstrap_estimator(get_estimator(name), batch, MDP.policy(PI), MDP.gamma, NOISY_Q, n_resamples=40,
                               confidence=0.9, seed=3)
-    assert (got.value, got.ci_low, got.ci_high) == expected
+    # to the last bits but one: other CPUs sum in another order (1 ulp seen on an AMD EPYC); a changed resample is far off
+    assert (got.value, got.ci_low, got.ci_high) == pytest.approx(expected, rel=1e-13, abs=0)
     assert resample_counts(4, 3, 2).tolist() == [[1.0, 2.0, 0.0, 1.0], [1.0, 2.0, 0.0, 1.0], [0.0, 1.0, 2.0, 1.0]]
