@@ -335,6 +335,12 @@ class FQEConfig(_FitSettings):
         "r + gamma (mean - beta std) of the K target networks' values at its s' (a shared pessimistic target, "
         "Ghasemipour et al. 2022); needs ensemble >= 2 and ensemble_mode batched. 0: each member's own target."
     )
+    prior_scale: float = Field(
+        0.0, ge=0, description="Randomized prior functions (Osband et al. 2018): each ensemble member's Q is its "
+        "network plus prior_scale times a fixed random network of its own, so the members disagree where the data "
+        "does not pin Q down (bootstrap members alone extrapolate alike); needs ensemble >= 2 and ensemble_mode "
+        "batched, and not pessimism. 0: no prior."
+    )
     select: FQESelectConfig | None = Field(
         None, description="Choose these settings per policy from a grid, scored on held-out episodes (BVFT or TD "
         "error; no ground truth); null: use them as set."
@@ -354,6 +360,18 @@ class FQEConfig(_FitSettings):
             raise ValueError(f"pessimism {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched (the spread "
                              f"is over the batched ensemble's members); got ensemble {info.data.get('ensemble')}, "
                              f"ensemble_mode {info.data.get('ensemble_mode')}")
+        return value
+
+    @field_validator("prior_scale")
+    @classmethod
+    def _prior_needs_batched_ensemble(cls, value: float, info: ValidationInfo) -> float:
+        if value > 0 and (info.data.get("ensemble", 1) < 2 or info.data.get("ensemble_mode") != "batched"):
+            raise ValueError(f"prior_scale {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched (each "
+                             f"member of the batched ensemble gets its own prior); got ensemble "
+                             f"{info.data.get('ensemble')}, ensemble_mode {info.data.get('ensemble_mode')}")
+        if value > 0 and info.data.get("pessimism", 0) > 0:
+            raise ValueError(f"prior_scale {value:g} > 0 does not combine with pessimism "
+                             f"{info.data.get('pessimism'):g} > 0; set one of them to 0")
         return value
 
 

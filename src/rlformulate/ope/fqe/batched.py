@@ -18,6 +18,9 @@ What each member computes is d3rlpy's ``DiscreteFQEImpl.inner_update``, member b
   ``rlformulate.ope.fqe.regression``), the mean over the member's minibatch; the K members'
   losses are summed, so each member's gradient is its own loss's gradient;
 - with ``ope.fqe.pessimism: beta > 0`` (this model only), the pessimistic target of the next section;
+- with ``ope.fqe.prior_scale: beta > 0`` (this model only), randomized prior functions: member k's Q is its
+  network plus beta times a fixed random network of its own, in the step, its target and V(s0)
+  (``rlformulate.ope.fqe.prior``); the prior's values at each transition's s and s' are computed once;
 - Adam with d3rlpy's defaults (lr from the config, betas (0.9, 0.999), eps 1e-8), fused as in the
   fast trainer; Adam is elementwise, so one Adam over the stacked weights is K Adams; with
   ``lr_schedule: cosine`` its learning rate follows d3rlpy's ``CosineAnnealingLRFactory`` (T_max n_steps);
@@ -156,11 +159,13 @@ class BatchedFQE:
 
     def __init__(self, members: list[_Member], gamma: float, learning_rate: float, target_update_interval: int,
                  loss: str = "huber", tau: float | None = None, weight_decay: float = 0.0, pessimism: float = 0.0,
-                 cosine_steps: int | None = None):
+                 cosine_steps: int | None = None, prior_scale: float = 0.0, prior_seeds: list[int] | None = None):
         self.members, self.gamma, self.interval = members, float(gamma), int(target_update_interval)
-        self.loss, self.tau, self.pessimism = loss, tau, float(pessimism)
+        self.loss, self.tau, self.pessimism, self.prior_scale = loss, tau, float(pessimism), float(prior_scale)
         if self.pessimism < 0 or (self.pessimism > 0 and len(members) < 2):
             raise ValueError(f"pessimism {pessimism} needs to be >= 0, and > 0 needs at least 2 members")
+        if self.prior_scale < 0 or (self.prior_scale > 0 and self.pessimism > 0):
+            raise ValueError(f"prior_scale {prior_scale} needs to be >= 0, and > 0 does not combine with pessimism")
         modules = [_QValues(m.fqe.impl.modules.q_funcs[0]) for m in members]
         params, buffers = stack_module_state(modules)
         self.params = {k: v.detach().clone().requires_grad_(True) for k, v in params.items()}
@@ -182,6 +187,17 @@ class BatchedFQE:
         self.offsets = torch.as_tensor(np.concatenate([[0], np.cumsum(sizes)[:-1]]), dtype=torch.long)[:, None]
         self.next_target = torch.cat([m.target for m in members])  # (sum N,) actions or (sum N, A) probabilities
         self.grad_step = 0
+        self.priors: list[nn.Module] = []  # member k's randomized prior (rlformulate.ope.fqe.prior), if any
+        if self.prior_scale > 0:
+            from rlformulate.ope.fqe.prior import prior_network
+
+            seeds = prior_seeds if prior_seeds is not None else list(range(len(members)))
+            if len(seeds) != len(members):
+                raise ValueError(f"prior_seeds needs one seed per member; got {len(seeds)} for {len(members)}")
+            self.priors = [prior_network(mod, s) for mod, s in zip(modules, seeds)]
+            # p_k at each of member k's rows' s and s' is fixed: computed once, (sum N, A) each
+            self.prior_obs, self.prior_next = (torch.cat([self._prior_at(k, m.sampler.table[:, self.slices[i]])
+                                                          for k, m in enumerate(members)]) for i in (0, 1))
 
     @property
     def k(self) -> int:
@@ -190,7 +206,10 @@ class BatchedFQE:
     def step(self, indices: torch.Tensor) -> torch.Tensor:
         """One update of every member; ``indices`` (K, B) index each member's own transitions. Returns (K,) losses."""
         obs, actions, y = self.regression_targets(indices)
-        q = self._q(self.params, self.buffers, obs).gather(2, actions.long())  # (K, B, 1)
+        q = self._q(self.params, self.buffers, obs)
+        if self.priors:
+            q = q + self.prior_scale * self.prior_obs.index_select(0, (indices + self.offsets).reshape(-1)).reshape(q.shape)
+        q = q.gather(2, actions.long())  # (K, B, 1)
         diff = y - q
         if self.loss == "squared":
             per = 0.5 * diff**2
@@ -225,6 +244,8 @@ class BatchedFQE:
                 v_next = self._pessimistic_next_values(next_obs, served)
             else:
                 q_next = self._q(self.target, self.buffers, next_obs)  # (K, B, A)
+                if self.priors:
+                    q_next = q_next + self.prior_scale * self.prior_next.index_select(0, flat).reshape(q_next.shape)
                 if served.dim() == 1:  # a deterministic policy's actions
                     v_next = q_next.gather(2, served.reshape(k, b, 1).long())
                 else:  # pi(a | s'): the expected target
@@ -259,9 +280,16 @@ class BatchedFQE:
                     + params[f"{ln}.bias"].unsqueeze(1)
         return x
 
+    def _prior_at(self, k: int, x: torch.Tensor) -> torch.Tensor:  # member k's p_k(x, .), (n, D) -> (n, A)
+        with torch.no_grad():
+            return torch.cat([self.priors[k](x[i:i + _CHUNK]) for i in range(0, max(len(x), 1), _CHUNK)])
+
     def q_values(self, observations: torch.Tensor) -> torch.Tensor:  # (n, D) -> (K, n, A)
         with torch.no_grad():
-            return self._q(self.params, self.buffers, observations.expand(self.k, -1, -1))
+            q = self._q(self.params, self.buffers, observations.expand(self.k, -1, -1))
+            if self.priors:
+                q = q + self.prior_scale * torch.stack([self._prior_at(k, observations) for k in range(self.k)])
+            return q
 
     def write_back(self) -> None:
         """Each member's weights (online and target) into its d3rlpy DiscreteFQE, and the grad step."""
@@ -272,6 +300,12 @@ class BatchedFQE:
                     for name, p in module.named_parameters():
                         p.copy_(stacked[f"q.{name}"][i])
                 m.fqe.set_grad_step(self.grad_step)
+        if self.priors:  # fold beta * p_k into member k's d3rlpy networks, online and target
+            from rlformulate.ope.fqe.prior import fold_prior
+
+            for m, prior in zip(self.members, self.priors):
+                for module in (m.fqe.impl.modules.q_funcs[0], m.fqe.impl.modules.targ_q_funcs[0]):
+                    fold_prior(module, prior, self.prior_scale)
 
 
 def _initial_targets(policy, initial_observations: np.ndarray):
@@ -317,7 +351,8 @@ def fit_fqe_batched(
     members = [_Member(make_fqe(policy, cfg, gamma), ds, s) for ds, s in zip(datasets, seeds)]
     model = BatchedFQE(members, gamma, cfg.learning_rate, cfg.target_update_interval, loss=cfg.loss,
                        tau=cfg.target_tau, weight_decay=cfg.weight_decay, pessimism=cfg.pessimism,
-                       cosine_steps=cfg.n_steps if cfg.lr_schedule == "cosine" else None)
+                       cosine_steps=cfg.n_steps if cfg.lr_schedule == "cosine" else None,
+                       prior_scale=cfg.prior_scale, prior_seeds=seeds)
     logger = D3RLPyLogger(algo=members[0].fqe, adapter_factory=logger_adapter or NoopAdapterFactory(),
                           experiment_name="fqe", n_steps_per_epoch=cfg.n_steps_per_epoch, with_timestamp=False)
     init_obs = torch.as_tensor(np.asarray(initial_observations, dtype=np.float32))
