@@ -16,7 +16,8 @@ Per policy: the share of logged states where its greedy action differs from the 
 (``mismatch``, 1 - E pi(a_logged | s) for a stochastic policy) and from the heuristic's action, FQE's
 mean V(s0) per epoch, its final value and the error against the truth (with ``ensemble=K``, the mean of the K
 fits; each fit's mean V(s0) is in the JSON line's ``v0_members``). ``--set`` takes any ``ope.fqe`` field, e.g.
-``--set ensemble=5 --set pessimism=1`` for the pessimistic target from the ensemble's spread.
+``--set ensemble=5 --set pessimism=1`` for the pessimistic target from the ensemble's spread, or
+``--set ensemble=5 --set prior_scale=100`` for randomized prior functions.
 
     OMP_NUM_THREADS=1 python bench/fqe_bias.py [--seed 0] [--policies heuristic,cql] [--set n_steps=30000 ...]
 """

@@ -6,7 +6,7 @@
 # for 38 minutes, which a demo cannot. At this budget CQL learns to land from S_orig and S_more,
 # and S_less (no position) hovers until the time limit: the ground truth puts it clearly last.
 # FQE's estimates are too high (it extrapolates into states the data does not cover); the table
-# shows them beside the rollouts. docs/results/lunarlander.md ("Quick demo, seed by seed") has the picks for seeds 0-4.
+# shows them beside the rollouts. docs/results/lunarlander.md ("Quick demo, seed by seed") has the picks for seeds 0-9.
 name: lunarlander-state-space-quick
 kind: state_space
 seed: 0
@@ -50,6 +50,9 @@ ope:
     batch_size: 256
     target_update_interval: 200
     hidden_units: [128, 128]
+    loss: squared                    # the paper-scale recipe (state_space.yaml): least squares, LayerNorm and a
+    layer_norm: true                 # cosine learning rate; on seeds 0-4 it picks within noise as often as Huber
+    lr_schedule: cosine              # with less error, and every fit settles (docs/results/lunarlander.md)
 
 ground_truth:
   episodes: 30
