@@ -38,23 +38,15 @@ SETTINGS = {
 }
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=6000, help="gradient steps per fit (3 epochs)")
-    p.add_argument("--rounds", type=int, default=3)
-    p.add_argument("--k", type=int, default=5)
-    p.add_argument("--sequential", action="store_true", help="also time K sequential fits (K times longer)")
-    p.add_argument("--no-compiled", action="store_true", help="skip the compiled single fit")
-    args = p.parse_args()
-    info = machine()
-
+def quick_setup():
+    """The quick study's data on the union space and a short CQL on S_orig to evaluate (1 thread):
+    (cfg, dataset, rewards, union observations, policy, initial observations)."""
     import torch
 
     from rlformulate import load_config
     from rlformulate.data import sources
     from rlformulate.data.table import to_mdp_dataset
     from rlformulate.formulation.spaces import offline_observations, projection_indices
-    from rlformulate.ope.fqe.fit import fit_fqe_ensemble
     from rlformulate.policies.wrappers import ProjectedPolicy
     from rlformulate.studies.state_space import plan_study
     from rlformulate.training.cql import fit_cql
@@ -72,7 +64,22 @@ def main() -> None:
                   cfg.train.model_copy(update={"n_steps": 2000, "n_steps_per_epoch": 1000}), cfg.gamma, cfg.seed)
     union = offline_observations(plan.union, dataset.frame, cfg.seed)
     policy = ProjectedPolicy(cql, projection_indices(plan.spaces["S_orig"], plan.union))
-    init = union[dataset.initial_rows()]
+    return cfg, dataset, rewards, union, policy, union[dataset.initial_rows()]
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--steps", type=int, default=6000, help="gradient steps per fit (3 epochs)")
+    p.add_argument("--rounds", type=int, default=3)
+    p.add_argument("--k", type=int, default=5)
+    p.add_argument("--sequential", action="store_true", help="also time K sequential fits (K times longer)")
+    p.add_argument("--no-compiled", action="store_true", help="skip the compiled single fit")
+    args = p.parse_args()
+    info = machine()
+
+    from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+
+    cfg, dataset, rewards, union, policy, init = quick_setup()
     epoch = args.steps // 3
 
     methods = {"one": {"ensemble": 1, "compile": False}}

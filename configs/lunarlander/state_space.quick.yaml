@@ -51,8 +51,8 @@ ope:
     target_update_interval: 200
     hidden_units: [128, 128]
     loss: squared                    # the paper-scale recipe (state_space.yaml): least squares, LayerNorm and a
-    layer_norm: true                 # cosine learning rate; on seeds 0-4 it picks within noise as often as Huber
-    lr_schedule: cosine              # with less error, and every fit settles (docs/results/lunarlander.md)
+    layer_norm: true                 # cosine learning rate; on seeds 0-4 it picks within noise as often as Huber,
+    lr_schedule: cosine              # with less error (docs/results/lunarlander.md, "Quick demo, seed by seed")
 
 ground_truth:
   episodes: 30

@@ -232,3 +232,33 @@ def test_fused_adam_is_used_while_training_and_hands_its_state_back():
     assert original is not fused and not original.param_groups[0]["fused"]
     assert all(s["step"].item() == 40 for s in original.state.values())  # Adam's moments and step came back
     assert all(torch.equal(original.state[p]["exp_avg"], fused.state[p]["exp_avg"]) for p in original.state)
+
+
+def test_fused_adam_follows_a_learning_rate_schedule_and_hands_it_back():
+    """With d3rlpy's cosine scheduler (FQE's ``lr_schedule: cosine``) Adam is fused too, and the lr follows the
+    schedule: lr0 (1 + cos(pi t / 80)) / 2 after t of T_max 80 steps, t = 20 while it trains and 40 on the optimizer
+    handed back."""
+    import math
+
+    import d3rlpy
+    from d3rlpy.optimizers import AdamFactory, CosineAnnealingLRFactory
+
+    from rlformulate.training.epochs import encoder_factory
+
+    d3rlpy.seed(0)
+    optim = AdamFactory(lr_scheduler_factory=CosineAnnealingLRFactory(T_max=80))
+    algo = d3rlpy.algos.DiscreteCQLConfig(batch_size=16, learning_rate=1e-3, optim_factory=optim,
+                                          encoder_factory=encoder_factory([8])).create(device="cpu:0")
+    epochs = fast_fitter(algo, synthetic(n=400), n_steps=40, n_steps_per_epoch=20, show_progress=False)
+    next(epochs)
+    wrapper = algo.impl.modules.optim
+    assert wrapper.optim.param_groups[0]["fused"] is True and wrapper._lr_scheduler.optimizer is wrapper.optim
+    lr_half_way = 1e-3 * (1 + math.cos(math.pi * 20 / 80)) / 2
+    assert wrapper.optim.param_groups[0]["lr"] == pytest.approx(lr_half_way, rel=1e-9)
+    for _ in epochs:
+        pass
+    original = wrapper.optim
+    assert not original.param_groups[0]["fused"] and wrapper._lr_scheduler.optimizer is original
+    assert original.param_groups[0]["lr"] == pytest.approx(1e-3 * (1 + math.cos(math.pi * 40 / 80)) / 2, rel=1e-9)
+    assert wrapper._lr_scheduler.last_epoch == 40
+    assert all(s["step"].item() == 40 for s in original.state.values())

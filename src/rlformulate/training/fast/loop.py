@@ -251,8 +251,10 @@ class FusedAdam:
     """Swaps the torch Adam inside every d3rlpy ``OptimizerWrapper`` of ``modules`` for ``fused=True``.
 
     Same param groups, hyperparameters and state; ``remove()`` hands the state back to the
-    original optimizer object. Optimizers that are not plain Adam, or that have a learning-rate
-    scheduler (it holds the optimizer object), are left alone.
+    original optimizer object. A learning-rate scheduler (d3rlpy's ``lr_scheduler_factory``, e.g.
+    FQE's ``lr_schedule: cosine``) holds the optimizer object, so it is pointed at the fused one
+    while it trains and back at the original after: it reads and writes each group's ``lr``, which
+    the swap carries over (``initial_lr`` included). Optimizers that are not plain Adam are left alone.
     """
 
     def __init__(self, modules):
@@ -262,7 +264,7 @@ class FusedAdam:
         wrappers = [] if modules is None else [v for v in vars(modules).values() if isinstance(v, OptimizerWrapper)]
         for wrapper in wrappers:
             old = wrapper.optim
-            if type(old) is not torch.optim.Adam or wrapper._lr_scheduler is not None:
+            if type(old) is not torch.optim.Adam:
                 continue
             if any(g.get(k) for g in old.param_groups for k in ("foreach", "capturable", "differentiable", "fused")):
                 continue
@@ -272,6 +274,8 @@ class FusedAdam:
             for g in new.param_groups:
                 g["fused"] = True
             wrapper._optim = new
+            if wrapper._lr_scheduler is not None:
+                wrapper._lr_scheduler.optimizer = _tracked_by_scheduler(new)
             self._swapped.append((wrapper, old))
 
     def remove(self) -> None:
@@ -281,7 +285,24 @@ class FusedAdam:
             for g, flag in zip(old.param_groups, flags):
                 g["fused"] = flag
             wrapper._optim = old
+            if wrapper._lr_scheduler is not None:
+                wrapper._lr_scheduler.optimizer = old
         self._swapped = []
+
+
+def _tracked_by_scheduler(optim: torch.optim.Optimizer) -> torch.optim.Optimizer:
+    """Mark ``optim.step`` as a scheduler does when it is built on the optimizer (torch's ``LRScheduler``
+    wraps it to check that the optimizer steps first), so the scheduler's first step does not warn that
+    ``optimizer.step`` was overridden."""
+    step = optim.step
+
+    def tracked(*args, **kwargs):
+        optim._opt_called = True
+        return step(*args, **kwargs)
+
+    tracked._wrapped_by_lr_sched = True
+    optim.step = tracked
+    return optim
 
 
 class TargetPolicyActions:
