@@ -353,23 +353,16 @@ class FQEConfig(_FitSettings):
         "epochs, (max - min) / max(|last|, 1), for FQE to count as converged; otherwise a warning."
     )
 
-    @field_validator("pessimism")
+    @field_validator("pessimism", "prior_scale")
     @classmethod
-    def _pessimism_needs_batched_ensemble(cls, value: float, info: ValidationInfo) -> float:
+    def _needs_batched_ensemble(cls, value: float, info: ValidationInfo) -> float:
+        """pessimism and prior_scale act on the batched ensemble's members, and do not combine."""
+        why = {"pessimism": "the spread is over the batched ensemble's members",
+               "prior_scale": "each member of the batched ensemble gets its own prior"}[info.field_name]
         if value > 0 and (info.data.get("ensemble", 1) < 2 or info.data.get("ensemble_mode") != "batched"):
-            raise ValueError(f"pessimism {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched (the spread "
-                             f"is over the batched ensemble's members); got ensemble {info.data.get('ensemble')}, "
-                             f"ensemble_mode {info.data.get('ensemble_mode')}")
-        return value
-
-    @field_validator("prior_scale")
-    @classmethod
-    def _prior_needs_batched_ensemble(cls, value: float, info: ValidationInfo) -> float:
-        if value > 0 and (info.data.get("ensemble", 1) < 2 or info.data.get("ensemble_mode") != "batched"):
-            raise ValueError(f"prior_scale {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched (each "
-                             f"member of the batched ensemble gets its own prior); got ensemble "
-                             f"{info.data.get('ensemble')}, ensemble_mode {info.data.get('ensemble_mode')}")
-        if value > 0 and info.data.get("pessimism", 0) > 0:
+            raise ValueError(f"{info.field_name} {value:g} > 0 needs ensemble >= 2 and ensemble_mode batched ({why}); "
+                             f"got ensemble {info.data.get('ensemble')}, ensemble_mode {info.data.get('ensemble_mode')}")
+        if info.field_name == "prior_scale" and value > 0 and info.data.get("pessimism", 0) > 0:
             raise ValueError(f"prior_scale {value:g} > 0 does not combine with pessimism "
                              f"{info.data.get('pessimism'):g} > 0; set one of them to 0")
         return value
