@@ -41,12 +41,15 @@ train:
   target_update_interval: 2000
 
 ope:
-  fqe:
-    n_steps: 40000
+  fqe:                           # the state-space study's FQE (configs/matb/state_space.yaml): the same fit of
+    n_steps: 40000               # pi+ under r3 gives the same value in both studies
     n_steps_per_epoch: 5000
-    learning_rate: 1.0e-4
+    learning_rate: 1.0e-3
     batch_size: 128
-    target_update_interval: 100
+    target_update_interval: 50
+    loss: squared
+    layer_norm: true
+    lr_schedule: cosine
 
 separation:
   estimator: histogram

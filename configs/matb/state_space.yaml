@@ -52,12 +52,15 @@ train:
   target_update_interval: 2000
 
 ope:
-  fqe:
-    n_steps: 40000
-    n_steps_per_epoch: 5000
-    learning_rate: 1.0e-4
-    batch_size: 128
-    target_update_interval: 100
+  fqe:                               # the Lunar Lander recipe (least squares, LayerNorm, cosine), 10x the learning
+    n_steps: 40000                   # rate and twice the target updates: chosen on S_task alone, it takes the mean
+    n_steps_per_epoch: 5000          # relative error over the seven candidates from 31.9% to 21.7% and Spearman from
+    learning_rate: 1.0e-3            # 0.21 to 0.89 (docs/results/fqe-trust.md, "MATB at paper scale"); FQE is still
+    batch_size: 128                  # about 20% low, and some fits still move by 5-7% over their last 3 epochs
+    target_update_interval: 50
+    loss: squared
+    layer_norm: true
+    lr_schedule: cosine
 
 ground_truth:
   env: rlformulate/MATB-v0
