@@ -41,6 +41,7 @@ def main() -> int:
     from rlformulate.ope.fqe.convergence import fqe_convergence
     from rlformulate.ope.fqe.fit import fit_fqe_ensemble
     from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy
+    from rlformulate.studies.state_space.evaluate import is_baseline
     from rlformulate.studies.state_space.plan import plan_study
     from rlformulate.tracking.registry import load_checked_policy
     from rlformulate.training.epochs import quiet_d3rlpy_logs
@@ -66,7 +67,7 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|")
     for name in [n for n in args.names.split(",") if n]:
         c = candidates[name]
-        algo = (RandomPolicy(dataset.schema.action_size, cfg.seed) if c.get("policy_dir") is None or name == "random"
+        algo = (RandomPolicy(dataset.schema.action_size, cfg.seed) if is_baseline(cfg, name)
                 else load_checked_policy(c["policy_dir"])[1])
         policy = ProjectedPolicy(algo, projection_indices(plan.spaces[name], plan.union))
         started = time.perf_counter()
