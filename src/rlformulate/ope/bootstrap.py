@@ -4,7 +4,10 @@
   ``rng.integers`` call of shape (R, n)) and the two-sided percentile interval every bootstrap here uses;
 - ``percentile_bootstrap``: the interval of any statistic of one or more samples, paired or not;
 - ``bootstrap_mean``: the mean of per-unit values (initial states, episodes, ...) with its interval;
-- ``bootstrap_episode_rows``: the rows of a resample of whole episodes (the FQE ensemble's fits);
+- ``bootstrap_episode_rows``: the rows of a resample of whole episodes, or of whole clusters of them
+  (the FQE ensemble's fits);
+- ``cluster_means``: per-unit values averaged within clusters (``ope.bootstrap.cluster``), so that the
+  cluster is the unit the intervals resample;
 - ``bootstrap_ensemble_mean``: a mean over K fits whose interval holds the fits' spread.
 
 ``scipy.stats.bootstrap(..., method="percentile")`` draws the very same resamples from the same
@@ -90,13 +93,31 @@ def bootstrap_mean(
 def bootstrap_episode_rows(episodes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Rows of a bootstrap resample of whole episodes (drawn with replacement), episode after episode, (N',).
 
-    ``episodes`` (N,) is each row's episode id; an episode's rows stay in their logged order.
+    ``episodes`` (N,) is each row's episode id; an episode's rows stay in their logged order. Labels that
+    group several episodes (each row's participant, say) resample whole clusters of episodes the same way:
+    the cluster bootstrap (Davison & Hinkley 1997, section 3.8), for data whose episodes are not independent.
     """
     ids, counts = np.unique(episodes, return_counts=True)
     order = np.argsort(episodes, kind="stable")  # rows grouped by episode, in their logged order
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     chosen = rng.integers(0, len(ids), size=len(ids))
     return np.concatenate([order[starts[i]:starts[i] + counts[i]] for i in chosen])
+
+
+def cluster_means(values: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(K, n) per-unit values -> (K, G): the mean within each of the G clusters, in sorted label order.
+
+    ``labels`` (n,) is each unit's cluster (the participant of each initial state). With the clusters as
+    the units, ``bootstrap_ensemble_mean`` and ``paired_replicates`` resample clusters, not units.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    labels = np.asarray(labels).reshape(-1)
+    if v.ndim != 2 or v.shape[1] != labels.size:
+        raise ValueError(f"cluster_means needs (K, n) values and n labels; got {v.shape} and {labels.size}")
+    _, group = np.unique(labels, return_inverse=True)
+    sums = np.zeros((v.shape[0], group.max() + 1))
+    np.add.at(sums, (slice(None), group), v)
+    return sums / np.bincount(group)
 
 
 def bootstrap_ensemble_mean(

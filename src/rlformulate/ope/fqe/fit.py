@@ -52,11 +52,12 @@ def fit_fqe(
 
 
 def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndarray, cfg: FQEConfig, gamma: float,
-                     seed: int, initial_observations: np.ndarray, **fit_kwargs):
+                     seed: int, initial_observations: np.ndarray, clusters: np.ndarray | None = None, **fit_kwargs):
     """``cfg.ensemble`` FQE fits; returns (first fit, its curve, V(s0) of every fit (K, n0)).
 
     With ``ensemble: 1``, one fit on all the data. With K > 1, fit k learns from a bootstrap resample
-    of the episodes with seed ``seed + k``, so the spread of the K fits holds FQE's fitting and
+    of the episodes with seed ``seed + k`` (of whole clusters of episodes when ``clusters``, each row's
+    cluster label (N,), is given: ``ope.bootstrap.cluster``, e.g. the participant), so the spread of the K fits holds FQE's fitting and
     data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them). The K fits
     train together in one batched model (``ensemble_mode: batched``, ``rlformulate.ope.fqe.batched``)
     or one after another (``sequential``); the two agree to float rounding.
@@ -69,10 +70,10 @@ def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndar
         fqe, curve = fit_fqe(policy, to_mdp_dataset(observations, dataset, rewards), cfg, gamma, seed,
                              initial_observations, **fit_kwargs)
         return fqe, curve, initial_state_values(fqe, initial_observations, policy)[None, :]
-    episodes = dataset.frame[dataset.schema.episode].to_numpy()
+    units = dataset.frame[dataset.schema.episode].to_numpy() if clusters is None else np.asarray(clusters)
     resamples, seeds = [], []
     for k in range(cfg.ensemble):
-        rows = bootstrap_episode_rows(episodes, np.random.default_rng([seed, k]))
+        rows = bootstrap_episode_rows(units, np.random.default_rng([seed, k]))
         sub = dataclasses.replace(dataset, frame=dataset.frame.iloc[rows].reset_index(drop=True))
         resamples.append(to_mdp_dataset(observations[rows], sub, rewards[rows]))
         seeds.append(seed + k)

@@ -24,6 +24,7 @@ from rlformulate.data.table import LoggedDataset, to_mdp_dataset
 from rlformulate.evaluation.ground_truth import rollout
 from rlformulate.formulation.spaces import offline_observations
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.episodes import EpisodeBatch
 from rlformulate.ope.estimators import get_estimator
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
@@ -193,8 +194,9 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
     rewards = plan.reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
     init_obs = obs[dataset.initial_rows()]
+    clusters = row_clusters(dataset, cfg.ope.bootstrap.cluster)
     fqe, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-                                        logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
+                                        clusters, logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
@@ -206,7 +208,8 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
     ope, errors = estimate_all(cfg, batch, greedy, soft, q_greedy, q_soft)
     if fits.shape[0] > 1 and "dm" in ope:  # the ensemble's interval holds FQE's fitting error too
         boot = cfg.ope.bootstrap
-        ope["dm"] = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
+        ope["dm"] = bootstrap_ensemble_mean(resampled_units(fits, dataset, clusters), boot.n_resamples,
+                                            boot.confidence, seed=cfg.seed).to_dict()
     rec.metrics({f"ope.{e}.{k}": v for e, d in ope.items() for k, v in d.items() if v is not None})
     for e, d in ope.items():
         ess = f", ESS {d['ess']:.1f} of {batch.n_episodes}" if "ess" in d else ""

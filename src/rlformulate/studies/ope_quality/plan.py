@@ -20,6 +20,7 @@ from rlformulate.data.table import LoggedDataset
 from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, study_space
+from rlformulate.ope.clusters import check_cluster, row_clusters
 from rlformulate.policies.references import check_reference
 from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.ope_quality.config import OPEQualityStudyConfig
@@ -39,6 +40,7 @@ def _plan(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> QualityPlan:
 
 def plan_quality_study(cfg: OPEQualityStudyConfig, dataset: LoggedDataset) -> QualityPlan:
     """Resolve the state space and the reward against the dataset. Raises ConfigError."""
+    row_clusters(dataset, cfg.ope.bootstrap.cluster)
     return _plan(cfg, dataset.schema)
 
 
@@ -54,6 +56,7 @@ def validate_ope_quality(cfg: OPEQualityStudyConfig) -> str:
     """Check the config against its dataset (or collector) and the references that can be checked now."""
     schema, where = dataset_schema(cfg.dataset)
     plan = _plan(cfg, schema)
+    check_cluster(cfg.dataset, cfg.ope.bootstrap.cluster)
     source = _behavior_source(cfg, schema)
     for i, p in enumerate(cfg.policies):
         if p.reference:

@@ -18,6 +18,7 @@ from rlformulate.evaluation.ground_truth import rollout
 from rlformulate.files import contained
 from rlformulate.formulation.spaces import offline_observations
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 from rlformulate.policies.references import PolicyHandle, load_policy, policy_index
@@ -56,19 +57,21 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
     obs = offline_observations(space, dataset.frame, cfg.seed)
     init_obs = obs[dataset.initial_rows()]
     boot = cfg.ope.bootstrap
+    clusters = row_clusters(dataset, boot.cluster)
     values, ope, convergence = {}, {}, {}
     for role in ROLES:
         handle = PolicyHandle.from_dict(policies[role]["handle"])
         policy = ProjectedPolicy(load_policy(handle, cfg.seed), policy_index(handle, space))
         _, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-                                          logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars,
+                                          clusters, logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars,
                                           label=f"{name} FQE {role}")  # fits: V(s0) of each fit, (K, n0)
         for epoch, v in enumerate(curve, start=1):
             rec.metrics({f"fqe_{role}.initial_value": v}, step=epoch)
         convergence[role] = check_convergence(curve, cfg.ope.fqe, f"{name} FQE {role}")
         rec.metrics(convergence_metrics(convergence[role], f"fqe_{role}"))
         values[role] = fits.mean(axis=0)  # per initial state, averaged over the ensemble's fits
-        ope[f"fqe_{role}"] = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict()
+        ope[f"fqe_{role}"] = bootstrap_ensemble_mean(resampled_units(fits, dataset, clusters), boot.n_resamples,
+                                                     boot.confidence, seed=cfg.seed).to_dict()
     s = cfg.separation
     # both policies are valued by FQE at the same initial states (init_obs): paired samples
     sep = separation(values["good"], values["bad"], paired=True, estimator=s.estimator, n_bins=s.n_bins,

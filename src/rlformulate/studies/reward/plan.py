@@ -19,6 +19,7 @@ from rlformulate.data.table import LoggedDataset
 from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, study_space
+from rlformulate.ope.clusters import check_cluster, row_clusters
 from rlformulate.policies.references import check_reference
 from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.reward.config import RewardStudyConfig
@@ -42,6 +43,7 @@ def _plan(cfg: RewardStudyConfig, schema: TableSchemaConfig) -> RewardPlan:
 
 def plan_reward_study(cfg: RewardStudyConfig, dataset: LoggedDataset) -> RewardPlan:
     """Resolve the state space and the rewards against the dataset. Raises ConfigError."""
+    row_clusters(dataset, cfg.ope.bootstrap.cluster)
     return _plan(cfg, dataset.schema)
 
 
@@ -49,6 +51,7 @@ def validate_reward_study(cfg: RewardStudyConfig) -> str:
     """Check the config against its dataset (or collector) and the references that can be checked now."""
     schema, where = dataset_schema(cfg.dataset)
     plan = _plan(cfg, schema)
+    check_cluster(cfg.dataset, cfg.ope.bootstrap.cluster)
     for role in ROLES:
         check_reference(role, getattr(cfg, role), cfg.dataset, schema, plan.space)
     return (f"dataset {where}; state {plan.space.name} {plan.space.columns}; {len(plan.rewards)} reward "

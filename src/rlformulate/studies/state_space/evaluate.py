@@ -25,6 +25,7 @@ from rlformulate.formulation.spaces import (
     projection_indices,
 )
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 from rlformulate.ope.fqe.select import select_fqe_setting
@@ -120,27 +121,28 @@ def assess_candidate(
                                                 label=f"{name} FQE")
         rec.params(selection.params())
         rec.metrics(selection.metrics())
+    clusters = row_clusters(dataset, cfg.ope.bootstrap.cluster)
     fqe, curve, fits = fit_fqe_ensemble(
-        policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed, init_obs,
+        policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed, init_obs, clusters,
         logger_adapter=rec.adapter("fqe"), show_progress=_bars(cfg), label=f"{name} FQE",
     )  # fits: V(s0) of each of the ope.fqe.ensemble fits, (K, n0)
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, fqe_cfg, f"{name} FQE")
     rec.metrics(convergence_metrics(convergence))
-    values = fits.mean(axis=0)
+    units = resampled_units(fits, dataset, clusters)  # initial states, or the clusters' means
     boot = cfg.ope.bootstrap
-    est = bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed)
+    est = bootstrap_ensemble_mean(units, boot.n_resamples, boot.confidence, seed=cfg.seed)
     rec.metrics({f"ope.fqe.{k}": v for k, v in est.to_dict().items()})
-    LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d initial states", name,
-             est.value, est.ci_low, est.ci_high, len(values))
+    LOG.info("%s OPE (FQE on the union space): %.2f [%.2f, %.2f] over %d %s", name, est.value, est.ci_low,
+             est.ci_high, units.shape[1], "initial states" if clusters is None else f"clusters ({boot.cluster})")
     entry = {
         "name": name, "status": "finished", "reused": False, "mlflow_run_id": None,
         "features": space.columns, "ope": {"fqe": est.to_dict()}, "ground_truth": None, "error": None,
         "fqe_convergence": convergence,
         **({"fqe_select": selection.to_dict()} if selection is not None else {}),
         # paired with every other candidate's (the study seed's indices): P(best) at fan-in, not kept in result.json
-        "fqe_replicates": paired_replicates(fits, boot.p_best_replicates, cfg.seed).to_dict(),
+        "fqe_replicates": paired_replicates(units, boot.p_best_replicates, cfg.seed).to_dict(),
     }
     if cfg.ground_truth.enabled:
         g = cfg.ground_truth

@@ -16,6 +16,7 @@ from rlformulate.data.table import LoggedDataset
 from rlformulate.fingerprint import cache_version
 from rlformulate.formulation.rewards import RewardFunction, build_reward
 from rlformulate.formulation.spaces import StateSpace, build_space, union_space
+from rlformulate.ope.clusters import check_cluster, row_clusters
 from rlformulate.runs.execution import FlowRun, StudySession, open_session
 from rlformulate.studies.state_space.config import StudyConfig
 
@@ -33,6 +34,7 @@ def plan_study(cfg: StudyConfig, dataset: LoggedDataset) -> StudyPlan:
     spaces = {c.name: build_space(c, groups, i) for i, c in enumerate(cfg.candidates)}
     union = union_space(list(spaces.values()), dataset.feature_names)
     reward = build_reward(cfg.reward, dataset.schema.reward_components)
+    row_clusters(dataset, cfg.ope.bootstrap.cluster)  # a bad ope.bootstrap.cluster fails here, before any training
     return StudyPlan(spaces, union, reward)
 
 
@@ -72,6 +74,7 @@ def validate_study(cfg: StudyConfig) -> str:
     spaces = [build_space(c, schema.features, i) for i, c in enumerate(cfg.candidates)]
     union = union_space(spaces, order)
     build_reward(cfg.reward, schema.reward_components)
+    check_cluster(cfg.dataset, cfg.ope.bootstrap.cluster)
     return f"dataset {where}; {len(spaces)} candidates; union space {union.columns}"
 
 

@@ -17,6 +17,7 @@ from rlformulate.data.table import LoggedDataset, to_mdp_dataset
 from rlformulate.files import contained
 from rlformulate.formulation.spaces import offline_observations, projection_indices
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
+from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
 from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy, save_policy
 from rlformulate.runs.child_runs import TrackingHandle, in_child_run
@@ -134,11 +135,13 @@ def _rung_score(cfg: StudyConfig, name: str, dataset: LoggedDataset, algo, n_ste
     fqe_cfg = cfg.ope.fqe.model_copy(update={"n_steps": n_steps, "select": None})
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
     policy = ProjectedPolicy(algo, projection_indices(plan.spaces[name], plan.union))
-    _, _, fits = fit_fqe_ensemble(policy, union_obs, dataset, plan.reward.relabel(dataset), fqe_cfg, cfg.gamma,
-                                  cfg.seed, union_obs[dataset.initial_rows()], show_progress=_bars(cfg),
-                                  label=f"{name} FQE")  # fits: V(s0) of each fit, (K, n0)
     boot = cfg.ope.bootstrap
-    return score_value(cfg, bootstrap_ensemble_mean(fits, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict())
+    clusters = row_clusters(dataset, boot.cluster)
+    _, _, fits = fit_fqe_ensemble(policy, union_obs, dataset, plan.reward.relabel(dataset), fqe_cfg, cfg.gamma,
+                                  cfg.seed, union_obs[dataset.initial_rows()], clusters, show_progress=_bars(cfg),
+                                  label=f"{name} FQE")  # fits: V(s0) of each fit, (K, n0)
+    units = resampled_units(fits, dataset, clusters)
+    return score_value(cfg, bootstrap_ensemble_mean(units, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict())
 
 
 def rung_in_child_run(
