@@ -44,6 +44,7 @@ def main() -> int:
     from rlformulate.ope.clusters import resampled_units, row_clusters
     from rlformulate.ope.fqe.convergence import fqe_convergence
     from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+    from rlformulate.ope.fqe.inputs import fqe_view
     from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy
     from rlformulate.studies.state_space.evaluate import is_baseline
     from rlformulate.studies.state_space.plan import plan_study
@@ -64,7 +65,6 @@ def main() -> int:
     plan = plan_study(cfg, dataset)
     rewards = plan.reward.relabel(dataset)
     union = offline_observations(plan.union, dataset.frame, cfg.seed)
-    init = union[dataset.initial_rows()]
     fqe = cfg.ope.fqe
     clusters = row_clusters(dataset, args.cluster)
     print(f"FQE {' '.join(args.set) or '(as configured)'}: {fqe.n_steps} steps; unit: {args.cluster or 'initial state'}")
@@ -75,8 +75,9 @@ def main() -> int:
         algo = (RandomPolicy(dataset.schema.action_size, cfg.seed) if is_baseline(cfg, name)
                 else load_checked_policy(c["policy_dir"])[1])
         policy = ProjectedPolicy(algo, projection_indices(plan.spaces[name], plan.union))
+        policy, inputs, init = fqe_view(fqe, policy, union, dataset)  # as the study: standardize, time_feature
         started = time.perf_counter()
-        _, curve, fits = fit_fqe_ensemble(policy, union, dataset, rewards, fqe, cfg.gamma, cfg.seed, init, clusters)
+        _, curve, fits = fit_fqe_ensemble(policy, inputs, dataset, rewards, fqe, cfg.gamma, cfg.seed, init, clusters)
         est = bootstrap_ensemble_mean(resampled_units(fits, dataset, clusters), 2000, 0.95, seed=cfg.seed)
         value, truth = est.value, c["ground_truth"]["discounted_mean"]
         drift = fqe_convergence(list(curve), fqe.convergence_window, fqe.convergence_tolerance)["drift"]

@@ -322,6 +322,16 @@ class FQEConfig(_FitSettings):
         False, description="LayerNorm after each hidden layer of FQE's Q-network (d3rlpy's use_layer_norm), which "
         "keeps TD regression from diverging off-policy (Yue et al. 2023; Gallici et al. 2024). false: d3rlpy's MLP."
     )
+    standardize: bool = Field(
+        False, description="Z-score each of FQE's input columns over the logged rows (the evaluated policies still "
+        "read the raw observations). Inputs of very different scales (MATB: 0/1 flags to tank levels in thousands) "
+        "otherwise leave the small columns unused."
+    )
+    time_feature: bool = Field(
+        False, description="Append the logged step within the episode to FQE's inputs, so it fits Q(s, t, a): for "
+        "sessions with a schedule, where a state's value depends on where in the session it is. The policies never "
+        "see it. State-space and reward studies."
+    )
     ensemble: int = Field(
         1, ge=1, description="FQE fits per policy, each on a bootstrap resample of the episodes with its own seed; "
         "their spread joins the interval (and so the lower-bound rule). 1: one fit on all data, initial-state error only."

@@ -34,7 +34,8 @@ def row_clusters(dataset, column: str | None) -> np.ndarray | None:
         raise ConfigError(f"{FIELD}: episode {split.index[0]} has {int(split.iloc[0])} values of {column!r}; "
                           "a cluster must hold whole episodes")
     if labels.nunique() < 2:
-        raise ConfigError(f"{FIELD}: column {column!r} has a single value; a cluster bootstrap needs at least 2 clusters")
+        raise ConfigError(f"{FIELD}: column {column!r} has a single value; a cluster bootstrap needs at least 2 "
+                          "clusters")
     return labels.to_numpy()
 
 

@@ -35,6 +35,10 @@ class QualityPlan:
 
 def _plan(cfg: OPEQualityStudyConfig, schema: TableSchemaConfig) -> QualityPlan:
     space = study_space(cfg.state, schema.features)
+    for key in ("standardize", "time_feature"):  # the per-step estimators (DR, WDR) read FQE's Q on raw states
+        if getattr(cfg.ope.fqe, key):
+            raise ConfigError(f"ope.fqe.{key}: not supported by ope_quality studies (their DR and WDR read FQE's Q on "
+                              "the logged states); use it in state_space and reward studies")
     return QualityPlan(space, build_reward(cfg.reward, schema.reward_components))
 
 

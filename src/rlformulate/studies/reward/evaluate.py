@@ -21,6 +21,7 @@ from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.ope.fqe.inputs import fqe_view
 from rlformulate.policies.references import PolicyHandle, load_policy, policy_index
 from rlformulate.policies.wrappers import ProjectedPolicy, save_policy
 from rlformulate.runs.child_runs import TrackingHandle, in_child_run
@@ -55,14 +56,14 @@ def score_reward(cfg: RewardStudyConfig, name: str, dataset: LoggedDataset, poli
                 **{f"ope.fqe.{k}": v for k, v in cfg.ope.fqe.model_dump().items()}})
     rewards = reward.relabel(dataset)
     obs = offline_observations(space, dataset.frame, cfg.seed)
-    init_obs = obs[dataset.initial_rows()]
     boot = cfg.ope.bootstrap
     clusters = row_clusters(dataset, boot.cluster)
     values, ope, convergence = {}, {}, {}
     for role in ROLES:
         handle = PolicyHandle.from_dict(policies[role]["handle"])
         policy = ProjectedPolicy(load_policy(handle, cfg.seed), policy_index(handle, space))
-        _, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
+        policy, fqe_obs, init_obs = fqe_view(cfg.ope.fqe, policy, obs, dataset)  # ope.fqe.standardize, time_feature
+        _, curve, fits = fit_fqe_ensemble(policy, fqe_obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
                                           clusters, logger_adapter=rec.adapter(f"fqe_{role}"), show_progress=bars,
                                           label=f"{name} FQE {role}")  # fits: V(s0) of each fit, (K, n0)
         for epoch, v in enumerate(curve, start=1):

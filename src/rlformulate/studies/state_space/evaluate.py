@@ -28,6 +28,7 @@ from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.convergence import check_convergence, convergence_metrics
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.ope.fqe.inputs import fqe_view
 from rlformulate.ope.fqe.select import select_fqe_setting
 from rlformulate.ope.replicates import paired_replicates
 from rlformulate.plotting import plot_utilization
@@ -112,18 +113,18 @@ def assess_candidate(
     algo = RandomPolicy(dataset.schema.action_size, cfg.seed) if baseline else load_checked_policy(trained["policy_dir"])[1]
     rewards = plan.reward.relabel(dataset)
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
-    init_obs = union_obs[dataset.initial_rows()]
     own_columns = projection_indices(space, plan.union)
-    policy = ProjectedPolicy(algo, own_columns)
+    # FQE reads the union space (standardized, with the step: ope.fqe.standardize, time_feature); the policy its own
+    policy, fqe_obs, init_obs = fqe_view(cfg.ope.fqe, ProjectedPolicy(algo, own_columns), union_obs, dataset)
     fqe_cfg, selection = cfg.ope.fqe, None
     if fqe_cfg.select is not None:  # FQE's settings for this policy, chosen from the data (held-out episodes)
-        fqe_cfg, selection = select_fqe_setting(policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed,
+        fqe_cfg, selection = select_fqe_setting(policy, fqe_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed,
                                                 label=f"{name} FQE")
         rec.params(selection.params())
         rec.metrics(selection.metrics())
     clusters = row_clusters(dataset, cfg.ope.bootstrap.cluster)
     fqe, curve, fits = fit_fqe_ensemble(
-        policy, union_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed, init_obs, clusters,
+        policy, fqe_obs, dataset, rewards, fqe_cfg, cfg.gamma, cfg.seed, init_obs, clusters,
         logger_adapter=rec.adapter("fqe"), show_progress=_bars(cfg), label=f"{name} FQE",
     )  # fits: V(s0) of each of the ope.fqe.ensemble fits, (K, n0)
     for epoch, v in enumerate(curve, start=1):

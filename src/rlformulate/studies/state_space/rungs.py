@@ -19,6 +19,7 @@ from rlformulate.formulation.spaces import offline_observations, projection_indi
 from rlformulate.ope.bootstrap import bootstrap_ensemble_mean
 from rlformulate.ope.clusters import resampled_units, row_clusters
 from rlformulate.ope.fqe.fit import fit_fqe_ensemble
+from rlformulate.ope.fqe.inputs import fqe_view
 from rlformulate.policies.wrappers import ProjectedPolicy, RandomPolicy, save_policy
 from rlformulate.runs.child_runs import TrackingHandle, in_child_run
 from rlformulate.studies.state_space.config import StudyConfig
@@ -134,11 +135,12 @@ def _rung_score(cfg: StudyConfig, name: str, dataset: LoggedDataset, algo, n_ste
     plan = plan_study(cfg, dataset)
     fqe_cfg = cfg.ope.fqe.model_copy(update={"n_steps": n_steps, "select": None})
     union_obs = offline_observations(plan.union, dataset.frame, cfg.seed)
-    policy = ProjectedPolicy(algo, projection_indices(plan.spaces[name], plan.union))
+    own = ProjectedPolicy(algo, projection_indices(plan.spaces[name], plan.union))
+    policy, fqe_obs, init_obs = fqe_view(fqe_cfg, own, union_obs, dataset)
     boot = cfg.ope.bootstrap
     clusters = row_clusters(dataset, boot.cluster)
-    _, _, fits = fit_fqe_ensemble(policy, union_obs, dataset, plan.reward.relabel(dataset), fqe_cfg, cfg.gamma,
-                                  cfg.seed, union_obs[dataset.initial_rows()], clusters, show_progress=_bars(cfg),
+    _, _, fits = fit_fqe_ensemble(policy, fqe_obs, dataset, plan.reward.relabel(dataset), fqe_cfg, cfg.gamma,
+                                  cfg.seed, init_obs, clusters, show_progress=_bars(cfg),
                                   label=f"{name} FQE")  # fits: V(s0) of each fit, (K, n0)
     units = resampled_units(fits, dataset, clusters)
     return score_value(cfg, bootstrap_ensemble_mean(units, boot.n_resamples, boot.confidence, seed=cfg.seed).to_dict())
