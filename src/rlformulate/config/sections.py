@@ -385,10 +385,11 @@ class BootstrapConfig(StrictModel):
         1_000, ge=100, description="Paired bootstrap replicates of each candidate's FQE value behind P(best), the "
         "probability that it is best (state-space studies; its standard error is at most 0.5/sqrt(this)).")
     cluster: str | None = Field(
-        None, min_length=1, description="A column of the logged table that groups episodes (e.g. participant): the FQE "
-        "ensemble's fits resample whole clusters, and the intervals and P(best) resample clusters of initial states, so "
-        "they hold the spread between clusters (the value then weighs the clusters equally). None: episodes are the "
-        "unit. Use it when the logged episodes come from a few people and the policy will meet new ones.")
+        None, min_length=1, description="A column of the logged table that groups episodes (e.g. participant): the "
+        "FQE ensemble's fits resample whole clusters, and the intervals and P(best) resample clusters of initial "
+        "states, so they hold the spread between clusters (the value then weighs the clusters equally). None: "
+        "episodes are the unit. Use it when the logged episodes come from a few people and the policy will meet new "
+        "ones.")
 
 
 class OPEConfig(StrictModel):

@@ -57,8 +57,9 @@ def fit_fqe_ensemble(policy, observations: np.ndarray, dataset, rewards: np.ndar
 
     With ``ensemble: 1``, one fit on all the data. With K > 1, fit k learns from a bootstrap resample
     of the episodes with seed ``seed + k`` (of whole clusters of episodes when ``clusters``, each row's
-    cluster label (N,), is given: ``ope.bootstrap.cluster``, e.g. the participant), so the spread of the K fits holds FQE's fitting and
-    data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean`` combines them). The K fits
+    cluster label (N,), is given: ``ope.bootstrap.cluster``, e.g. the participant), so the spread of
+    the K fits holds FQE's fitting and data error (``rlformulate.ope.bootstrap.bootstrap_ensemble_mean``
+    combines them). The K fits
     train together in one batched model (``ensemble_mode: batched``, ``rlformulate.ope.fqe.batched``)
     or one after another (``sequential``); the two agree to float rounding.
     """

@@ -8,10 +8,14 @@ step, goes unused.
 
 ``ope.fqe.time_feature`` appends the logged step within the episode, so FQE fits Q(s, t, a). A session
 with a schedule (MATB's OL-UL-OL-NL-UL-NL-OL blocks) makes the value of a state depend on where in the
-session it is, which the task features do not say; without the step, FQE mixes the start of a session
-with its end, and V(s0) of the logged behaviour on its own episodes was 13.8% below their Monte Carlo
-return (docs/results/fqe-trust.md, "MATB: the logged participants are not the truth's"). The policies
-never see the step: ``FQEInputs.wrap`` hands them the union observations they were trained on.
+session it is, which the task features do not say. The policies never see the step: ``FQEInputs.wrap``
+hands them the union observations they were trained on.
+
+On MATB's paper-scale data, FQE of the logged behaviour on its own episodes is 13.8% below their Monte
+Carlo return with raw inputs, 1.6% below standardized and 0.0% with the step too; but off-policy the
+trained candidates' errors then scatter from -39% to +11% (against -16% to -26% raw), so both options
+are off in every shipped config (docs/results/fqe-trust.md, "MATB: the logged participants are not the
+truth's").
 """
 
 from __future__ import annotations

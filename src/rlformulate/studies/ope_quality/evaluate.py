@@ -196,7 +196,8 @@ def score_policy(cfg: OPEQualityStudyConfig, name: str, dataset: LoggedDataset, 
     init_obs = obs[dataset.initial_rows()]
     clusters = row_clusters(dataset, cfg.ope.bootstrap.cluster)
     fqe, curve, fits = fit_fqe_ensemble(policy, obs, dataset, rewards, cfg.ope.fqe, cfg.gamma, cfg.seed, init_obs,
-                                        clusters, logger_adapter=rec.adapter("fqe"), show_progress=bars, label=f"{name} FQE")
+                                        clusters, logger_adapter=rec.adapter("fqe"), show_progress=bars,
+                                        label=f"{name} FQE")
     for epoch, v in enumerate(curve, start=1):
         rec.metrics({"fqe.initial_value": v}, step=epoch)
     convergence = check_convergence(curve, cfg.ope.fqe, f"{name} FQE")
